@@ -1,0 +1,51 @@
+"""``convoy bench TARGET``: benchmarks that print figures (JSON or a table); they are not tests."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+
+HELP = "run a benchmark and print its figures"
+
+TARGETS = {
+    "transport": "convoy.transport.bench",
+    "render": "convoy.sim.bench",
+    "detect": "convoy.perception.bench",
+    "agent": "convoy.agent.bench",
+    "tracker": "convoy.perception.tracker_bench",
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="target", metavar="TARGET", required=True)
+    for name, modname in TARGETS.items():
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name != modname:
+                raise
+            continue
+        bp = sub.add_parser(name, help=mod.__doc__.strip().splitlines()[0] if mod.__doc__ else name)
+        bp.add_argument("--format", choices=("json", "table"), default="table")
+        mod.add_arguments(bp)
+        bp.set_defaults(_bench=mod.run)
+
+
+def _table(result: object) -> str:
+    rows = result if isinstance(result, list) else [result]
+    out = []
+    for row in rows:
+        out.append("  ".join(f"{k}={v}" for k, v in row.items()))
+    return "\n".join(out)
+
+
+def run(args: argparse.Namespace) -> int:
+    result = args._bench(args)
+    if args.format == "json":
+        print(json.dumps(result))
+    else:
+        print(_table(result))
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,226 @@
+"""Validated, frozen settings dataclasses built from TOML tables.
+
+Every configurable component declares its settings as a frozen dataclass whose fields are made
+with :func:`setting`, which records the allowed range or choices next to the default. The generic
+:func:`build` turns a TOML table into such a dataclass, rejecting unknown keys, wrong types and
+out-of-range values with a :class:`ConfigError` that names the file, the dotted key, the value and
+what would be allowed. Nothing here imports anything heavy, so the shore CLI can load configs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range.
+
+    The message is one line: ``<file>: <key> <what is wrong>, got <value>``.
+    """
+
+
+def setting(
+    default: Any = dataclasses.MISSING,
+    *,
+    ge: float | None = None,
+    le: float | None = None,
+    gt: float | None = None,
+    lt: float | None = None,
+    choices: Sequence[Any] | None = None,
+    length: int | None = None,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with its allowed range, checked by :func:`build` and :func:`check`."""
+    meta = {"ge": ge, "le": le, "gt": gt, "lt": lt, "choices": choices, "length": length, "doc": doc}
+    if isinstance(default, (list, dict, set)):
+        raise TypeError("use a tuple for sequence defaults; settings are immutable")
+    if dataclasses.is_dataclass(default) and not isinstance(default, type):
+        return dataclasses.field(default_factory=lambda: default, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _type_name(tp: Any) -> str:
+    if isinstance(tp, type):
+        return {"str": "a string", "int": "an integer", "float": "a number", "bool": "true or false"}.get(
+            tp.__name__, tp.__name__
+        )
+    return str(tp).replace("typing.", "")
+
+
+def _describe(value: Any) -> str:
+    return repr(value) if not isinstance(value, Mapping) else "a table"
+
+
+def _coerce(value: Any, tp: Any, where: str, source: str) -> Any:
+    """Check ``value`` against the type annotation ``tp``; return it in the dataclass's form."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(value, arg, where, source)
+            except ConfigError as exc:
+                errors.append(exc)
+        raise errors[0] if errors else ConfigError(f"{source}: {where} must not be empty")
+    if origin is typing.Literal:
+        allowed = typing.get_args(tp)
+        if value not in allowed:
+            raise ConfigError(f"{source}: {where} must be one of {', '.join(map(repr, allowed))}, got {_describe(value)}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{source}: {where} must be a list, got {_describe(value)}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{where}[{i}]", source) for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(f"{source}: {where} must have {len(args)} items, got {len(value)}")
+        return tuple(_coerce(v, a, f"{where}[{i}]", source) for i, (v, a) in enumerate(zip(args, value)))
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            return value
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{source}: {where} must be a table, got {_describe(value)}")
+        return build(tp, value, source=source, prefix=where)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: {where} must be true or false, got {_describe(value)}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: {where} must be an integer, got {_describe(value)}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{source}: {where} must be a number, got {_describe(value)}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{source}: {where} must be finite, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: {where} must be a string, got {_describe(value)}")
+        return value
+    if tp is Any:
+        return value
+    raise ConfigError(f"{source}: {where} has an unsupported type {_type_name(tp)}")
+
+
+def _check_range(value: Any, meta: Mapping[str, Any], where: str, source: str) -> None:
+    if value is None:
+        return
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{source}: {where} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+    length = meta.get("length")
+    if length is not None and len(value) != length:
+        raise ConfigError(f"{source}: {where} must have {length} items, got {len(value)}")
+    items = value if isinstance(value, tuple) else (value,)
+    for item in items:
+        if not isinstance(item, (int, float)) or isinstance(item, bool):
+            continue
+        for key, ok, word in (
+            ("ge", lambda a, b: a >= b, "≥"),
+            ("le", lambda a, b: a <= b, "≤"),
+            ("gt", lambda a, b: a > b, ">"),
+            ("lt", lambda a, b: a < b, "<"),
+        ):
+            bound = meta.get(key)
+            if bound is not None and not ok(item, bound):
+                raise ConfigError(f"{source}: {where} must be {word} {bound}, got {value!r}")
+
+
+def build(cls: type[T], table: Mapping[str, Any], *, source: str = "<config>", prefix: str = "") -> T:
+    """Make the settings dataclass ``cls`` from a TOML table, validating every key.
+
+    ``source`` names the file in messages; ``prefix`` is the dotted path of ``table`` in it.
+    """
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{source}: {prefix or 'the file'} must be a table, got {_describe(table)}")
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        where = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        allowed = ", ".join(sorted(fields))
+        raise ConfigError(f"{source}: unknown key {where}; allowed here: {allowed}")
+    kwargs = {}
+    for name, f in fields.items():
+        where = f"{prefix}.{name}" if prefix else name
+        if name not in table:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{source}: missing key {where}")
+            continue
+        value = _coerce(table[name], hints[name], where, source)
+        _check_range(value, f.metadata, where, source)
+        kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{source}: {prefix + ': ' if prefix else ''}{exc}") from None
+
+
+def check(obj: Any, *, source: str = "<settings>") -> None:
+    """Validate the ranges of an already-built settings object (for keyword construction)."""
+    for f in dataclasses.fields(obj):
+        _check_range(getattr(obj, f.name), f.metadata, f.name, source)
+
+
+def as_table(obj: Any) -> dict[str, Any]:
+    """The settings as a plain TOML-like table (tuples as lists), the inverse of :func:`build`."""
+
+    def conv(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple):
+            return [conv(x) for x in v]
+        return v
+
+    return conv(obj)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Parse ``section.key=value`` (value in TOML syntax, bare words taken as strings)."""
+    import tomllib
+
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    key, raw = text.split("=", 1)
+    path = [p for p in key.strip().split(".") if p]
+    if not path:
+        raise ConfigError(f"--set {text!r}: the key is empty")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def apply_overrides(table: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Return a copy of a raw TOML table with ``--set`` overrides applied (validated later)."""
+    import copy
+
+    out = copy.deepcopy(table)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = out
+        for part in path[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {text!r}: {part} is not a table")
+            node = child
+        node[path[-1]] = value
+    return out
