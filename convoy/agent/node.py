@@ -1,0 +1,294 @@
+"""The agent's Zenoh node: membership, the chain, state at 10 Hz, camera in, command out.
+
+The node is a loop over events read from Zenoh channels (never work inside Zenoh callbacks):
+liveliness changes re-build the roster and re-link to the robot ahead; the predecessor's state
+feeds the pipeline's feed-forward; the newest camera frame goes through the pipeline (detector →
+tracker → servo, :mod:`convoy.agent.core`, which knows nothing of Zenoh). Every 1/10 s the node
+publishes its state and its command. Malformed messages are counted per kind, logged once per
+kind, and dropped. The liveliness token is declared before the detector is loaded, so a robot
+joins the chain at once and its perception warms up in the background.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from convoy import types
+from convoy.config import RobotConfig
+from convoy.membership import Member, Roster
+from convoy.transport import NetworkOptions, open_session
+from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, WireError, decode, encode, keys
+
+log = logging.getLogger("convoy.agent")
+
+STATE_PERIOD_S = 0.1
+POLL_S = 0.002
+
+
+@dataclass(frozen=True)
+class AheadState:
+    """What the robot ahead says of itself (feed-forward for the servo)."""
+
+    robot: str
+    speed: float
+    turn_rate: float
+    mode: str
+    stamp: float
+
+
+class Pipeline(Protocol):
+    """What the node needs of the agent core (see :class:`convoy.agent.core.AgentCore`)."""
+
+    mode: str
+
+    def set_context(self, has_predecessor: bool, ahead_state: Any) -> None: ...
+
+    def step_encoded(self, data: bytes, stamp: float, now: float) -> Any: ...
+
+    def tick(self, now: float) -> types.Command: ...
+
+
+@dataclass
+class Counters:
+    """Messages received and rejected, per kind; each rejected kind is logged once."""
+
+    received: dict[str, int] = field(default_factory=dict)
+    invalid: dict[str, int] = field(default_factory=dict)
+    _logged: set[str] = field(default_factory=set)
+
+    def ok(self, kind: str) -> None:
+        self.received[kind] = self.received.get(kind, 0) + 1
+
+    def bad(self, kind: str, exc: Exception) -> None:
+        self.invalid[kind] = self.invalid.get(kind, 0) + 1
+        if kind not in self._logged:
+            self._logged.add(kind)
+            log.warning("dropping invalid %s message (%s); further ones are counted, not logged", kind, exc)
+
+    @property
+    def invalid_total(self) -> int:
+        return sum(self.invalid.values())
+
+
+class AgentNode:
+    """One robot's agent on the network. ``run()`` returns when ``stop`` is set.
+
+    ``pipeline_factory`` builds the perception-and-control pipeline (it may take seconds: model
+    loading); it runs in a background thread after the node has joined the fleet. ``None`` runs the
+    node with membership and state only (every command zero).
+    """
+
+    def __init__(
+        self,
+        robot: RobotConfig,
+        network: NetworkOptions,
+        pipeline_factory: Callable[[], Pipeline] | None = None,
+        *,
+        wall_clock: Callable[[], float] = time.time,
+        mono_clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.robot = robot
+        self.network = network
+        self.fleet = network.fleet
+        self._factory = pipeline_factory
+        self._pipeline: Pipeline | None = None
+        self._pipeline_error: str | None = None
+        self._wall = wall_clock
+        self._mono = mono_clock
+        self.stop = threading.Event()
+        self.roster = Roster()
+        self.predecessor: Member | None = None
+        self.counters = Counters()
+        self.ahead: AheadState | None = None
+        self.command = types.Command.zero()
+        self._seq = 0
+        self.relinks = 0
+
+    # ----------------------------------------------------------------- decisions (pure)
+    @property
+    def mode(self) -> str:
+        if self.predecessor is None:
+            return "leading" if self.robot.role == "leader" else "orphaned"
+        if self._pipeline is None:
+            return "stopped"
+        return self._pipeline.mode
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    def state_message(self) -> State:
+        c = self.command
+        return State(
+            sender=self.robot.id,
+            seq=self._next_seq(),
+            t=self._wall(),
+            rank=self.robot.rank,
+            role=self.robot.role,
+            mode=self.mode,
+            predecessor=self.predecessor.robot if self.predecessor else None,
+            command=c.as_tuple(),
+            speed=c.forward,
+            turn_rate=c.yaw_rate,
+            target_visible=self.mode == "following",
+            invalid_rx=self.counters.invalid_total,
+            health={"relinks": float(self.relinks), "perception_ready": float(self._pipeline is not None)},
+        )
+
+    # ----------------------------------------------------------------- the loop
+    def _load_pipeline(self) -> None:
+        try:
+            self._pipeline = self._factory() if self._factory else None
+        except Exception as exc:  # a broken model must not take membership down with it
+            self._pipeline_error = f"{type(exc).__name__}: {exc}"
+            log.error("%s: perception failed to start: %s", self.robot.id, self._pipeline_error)
+
+    def run(self) -> int:
+        import zenoh
+
+        fleet, me = self.fleet, self.robot.id
+        with open_session(self.network) as session:
+            token = session.liveliness().declare_token(keys.alive(fleet, self.robot.rank, me))
+            alive_sub = session.liveliness().declare_subscriber(
+                keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True
+            )
+            enc = zenoh.Encoding("application/msgpack")
+            state_pub = session.declare_publisher(keys.robot_topic(fleet, me, "state"), encoding=enc)
+            cmd_pub = session.declare_publisher(
+                keys.robot_topic(fleet, me, "cmd"), encoding=enc, priority=zenoh.Priority.INTERACTIVE_HIGH
+            )
+            tele_pub = session.declare_publisher(keys.robot_topic(fleet, me, "telemetry"), encoding=enc)
+            camera_sub = session.declare_subscriber(
+                keys.robot_topic(fleet, me, "camera"), zenoh.handlers.RingChannel(2)
+            )
+            pred_sub = None
+            if self._factory is not None:
+                threading.Thread(target=self._load_pipeline, name=f"{me}-perception", daemon=True).start()
+            next_state = self._mono()
+            try:
+                while not self.stop.is_set():
+                    now = self._mono()
+                    if self._drain_liveliness(alive_sub):
+                        pred_sub = self._relink(session, pred_sub)
+                    if pred_sub is not None:
+                        self._drain_ahead(pred_sub)
+                    pipe = self._pipeline
+                    if pipe is not None:
+                        pipe.set_context(self.predecessor is not None, self.ahead)
+                    frame = camera_sub.try_recv()
+                    if frame is not None and pipe is not None:
+                        self._on_frame(pipe, frame.payload.to_bytes(), now, tele_pub)
+                    elif frame is not None:
+                        self._validate_frame(frame.payload.to_bytes())
+                    if now >= next_state:
+                        if pipe is not None:
+                            self.command = pipe.tick(now)
+                        cmd_pub.put(encode(CommandMsg(sender=me, seq=self._seq + 1, t=self._wall(),
+                                                      command=self.command.as_tuple(), mode=self.mode)))
+                        state_pub.put(encode(self.state_message()))
+                        # Skip missed ticks rather than bursting to catch up after a stall.
+                        next_state = max(next_state + STATE_PERIOD_S, now)
+                    time.sleep(POLL_S)
+            finally:
+                for entity in (pred_sub, camera_sub, tele_pub, cmd_pub, state_pub, alive_sub, token):
+                    if entity is not None:
+                        entity.undeclare()
+        return 0
+
+    def _drain_liveliness(self, sub: Any) -> bool:
+        import zenoh
+
+        changed = False
+        while (sample := sub.try_recv()) is not None:
+            parsed = keys.parse_alive(self.fleet, str(sample.key_expr))
+            if parsed is None:
+                continue
+            rank, robot = parsed
+            if sample.kind == zenoh.SampleKind.PUT:
+                changed |= self.roster.join(rank, robot)
+            else:
+                changed |= self.roster.leave(rank, robot)
+        return changed
+
+    def _relink(self, session: Any, pred_sub: Any) -> Any:
+        import zenoh
+
+        new = self.roster.predecessor(self.robot.rank, self.robot.id)
+        if new == self.predecessor:
+            return pred_sub
+        log.info("%s: following %s (was %s)", self.robot.id, new.robot if new else None,
+                 self.predecessor.robot if self.predecessor else None)
+        self.relinks += 1
+        self.predecessor = new
+        self.ahead = None
+        if pred_sub is not None:
+            pred_sub.undeclare()
+        if new is None:
+            return None
+        return session.declare_subscriber(keys.robot_topic(self.fleet, new.robot, "state"), zenoh.handlers.RingChannel(8))
+
+    def _drain_ahead(self, sub: Any) -> None:
+        while (sample := sub.try_recv()) is not None:
+            try:
+                msg = decode(sample.payload.to_bytes(), expect=State)
+            except WireError as exc:
+                self.counters.bad("state", exc)
+                continue
+            if self.predecessor is None or msg.sender != self.predecessor.robot:
+                self.counters.bad("state", WireError(f"sender {msg.sender!r} is not the robot ahead"))
+                continue
+            self.counters.ok("state")
+            self.ahead = AheadState(msg.sender, msg.speed, msg.turn_rate, msg.mode, msg.t)
+
+    def _validate_frame(self, data: bytes) -> CameraFrame | None:
+        try:
+            msg = decode(data, expect=CameraFrame)
+        except WireError as exc:
+            self.counters.bad("camera", exc)
+            return None
+        self.counters.ok("camera")
+        return msg
+
+    def _on_frame(self, pipe: Pipeline, data: bytes, now: float, tele_pub: Any) -> None:
+        msg = self._validate_frame(data)
+        if msg is None:
+            return
+        result = pipe.step_encoded(msg.data, msg.t, now)
+        self.command = result.command
+        tele_pub.put(encode(telemetry_message(self.robot.id, self._next_seq(), self._wall(), msg.t, result)))
+
+
+def telemetry_message(robot: str, seq: int, t: float, frame_stamp: float, result: Any) -> Telemetry:
+    """The wire form of one pipeline step (``StepResult.telemetry`` holds plain values)."""
+    tel = result.telemetry
+    det = tel.get("detection")
+    trk = tel.get("track")
+    return Telemetry(
+        sender=robot,
+        seq=seq,
+        t=t,
+        mode=result.mode,
+        frame_stamp=frame_stamp,
+        detection=tuple(det[k] for k in ("cx", "cy", "w", "h", "confidence")) if det else None,
+        track=tuple(trk[k] for k in ("cx", "cy", "w", "h", "stale_s", "sigma")) if trk else None,
+        errors=tuple(tel.get("errors", (0.0, 0.0, 0.0))),
+        command=result.command.as_tuple(),
+        timings_ms={k: float(v) for k, v in list(tel.get("timings_ms", {}).items())[:16]},
+        counters={k: int(v) for k, v in list(tel.get("counters", {}).items())[:16]},
+    )
+
+
+def install_signal_handlers(stop: threading.Event) -> None:
+    """SIGINT and SIGTERM set ``stop``: the loop ends, every entity is undeclared, the session closed."""
+
+    def handler(signum: int, _frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)

@@ -1,0 +1,42 @@
+"""``convoy agent --config robots/aqua-N.toml``: run one robot's agent (the same on every robot)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from convoy.transport.session import add_network_arguments
+
+HELP = "run one robot's agent: membership, the chain, perception and control"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, required=True, help="the robot's TOML (robots/aqua-N.toml)")
+    p.add_argument("--topology", type=Path, help="the convoy's topology: fleet name and, for the leader, its mission")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a config value")
+    p.add_argument("--perception", choices=("auto", "off"), default="auto",
+                   help="off: membership and state only, every command zero (no model is loaded)")
+    p.add_argument("--log-level", default="WARNING")
+    add_network_arguments(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from convoy.agent.node import AgentNode, install_signal_handlers
+    from convoy.config import load_robot, load_topology
+    from convoy.transport.session import options_from_args
+
+    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    robot = load_robot(args.config, args.set)
+    topology = load_topology(args.topology) if args.topology else None
+    opts = options_from_args(args, fleet=topology.fleet if topology else None)
+    factory = None
+    if args.perception == "auto":
+        from convoy.agent.factory import pipeline_factory
+
+        factory = pipeline_factory(robot, args.config, topology)
+    node = AgentNode(robot, opts, factory)
+    install_signal_handlers(node.stop)
+    return node.run()

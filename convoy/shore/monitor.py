@@ -1,0 +1,125 @@
+"""The shore station's picture of a fleet, built from what it hears (pure, clock passed in).
+
+It listens to liveliness (who is alive, at which rank), state (mode, predecessor, 10 Hz) and
+telemetry. ``snapshot(now)`` gives the table the dashboard shows and ``--once --format json``
+prints: per robot its rank, predecessor, mode, age of the last state, message rate and invalid
+messages, and the chain from head to tail as the robots' own predecessor links describe it.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from convoy.wire import State, Telemetry, WireError, decode
+
+RATE_WINDOW_S = 2.0
+
+
+@dataclass
+class RobotView:
+    id: str
+    rank: int | None = None
+    alive: bool = False
+    role: str | None = None
+    predecessor: str | None = None
+    mode: str | None = None
+    last_state: float | None = None
+    arrivals: deque = field(default_factory=lambda: deque(maxlen=256))
+    invalid: int = 0
+    invalid_reported: int = 0
+    telemetry: Telemetry | None = None
+    last_seq: int | None = None
+    lost: int = 0
+    received: int = 0
+
+    def rate(self, now: float) -> float:
+        recent = [t for t in self.arrivals if now - t <= RATE_WINDOW_S]
+        return len(recent) / RATE_WINDOW_S
+
+
+class FleetMonitor:
+    """Feed it samples with :meth:`on_alive` and :meth:`on_sample`; read :meth:`snapshot`."""
+
+    def __init__(self, fleet: str) -> None:
+        self.fleet = fleet
+        self.robots: dict[str, RobotView] = {}
+        self.invalid_unattributed = 0
+
+    def _robot(self, robot: str) -> RobotView:
+        view = self.robots.get(robot)
+        if view is None:
+            view = self.robots[robot] = RobotView(robot)
+        return view
+
+    def on_alive(self, rank: int, robot: str, alive: bool) -> None:
+        view = self._robot(robot)
+        view.alive = alive
+        view.rank = rank
+
+    def on_sample(self, robot: str, topic: str, payload: bytes, now: float) -> None:
+        view = self._robot(robot)
+        if topic == "state":
+            try:
+                msg = decode(payload, expect=State)
+            except WireError:
+                view.invalid += 1
+                return
+            if msg.sender != robot:
+                view.invalid += 1
+                return
+            if view.last_seq is not None and msg.seq > view.last_seq + 1:
+                view.lost += msg.seq - view.last_seq - 1
+            view.last_seq = msg.seq if view.last_seq is None else max(view.last_seq, msg.seq)
+            view.received += 1
+            view.rank = msg.rank if view.rank is None else view.rank
+            view.role, view.mode, view.predecessor = msg.role, msg.mode, msg.predecessor
+            view.invalid_reported = msg.invalid_rx
+            view.last_state = now
+            view.arrivals.append(now)
+        elif topic == "telemetry":
+            try:
+                view.telemetry = decode(payload, expect=Telemetry)  # type: ignore[assignment]
+            except WireError:
+                view.invalid += 1
+
+    def alive_robots(self) -> list[RobotView]:
+        return sorted((v for v in self.robots.values() if v.alive), key=lambda v: (v.rank or 0, v.id))
+
+    def chain(self) -> list[str]:
+        """Ids from head to tail following the robots' own predecessor links (alive robots only).
+
+        The head is the alive robot of lowest rank that follows nobody; the chain then goes to the
+        robot that follows the last one, until none does.
+        """
+        alive = {v.id: v for v in self.alive_robots() if v.mode is not None}
+        heads = [v for v in alive.values() if v.predecessor is None]
+        if not heads:
+            return []
+        head = min(heads, key=lambda v: (v.rank or 0, v.id))
+        out, seen = [head.id], {head.id}
+        while True:
+            nxt = sorted((v for v in alive.values() if v.predecessor == out[-1] and v.id not in seen),
+                         key=lambda v: (v.rank or 0, v.id))
+            if not nxt:
+                return out
+            out.append(nxt[0].id)
+            seen.add(nxt[0].id)
+
+    def snapshot(self, now: float) -> dict[str, Any]:
+        robots = []
+        for v in self.alive_robots():
+            robots.append(
+                {
+                    "id": v.id,
+                    "rank": v.rank,
+                    "predecessor": v.predecessor,
+                    "mode": v.mode,
+                    "age_s": round(now - v.last_state, 3) if v.last_state is not None else None,
+                    "rate_hz": round(v.rate(now), 1),
+                    "invalid": v.invalid,
+                    "invalid_rx": v.invalid_reported,
+                }
+            )
+        return {"fleet": self.fleet, "robots": robots, "chain": self.chain()}

@@ -1,0 +1,96 @@
+"""The shore station's Zenoh side: subscriptions feeding a :class:`FleetMonitor`, and the dashboard."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+from typing import Any
+
+from convoy.shore.monitor import FleetMonitor
+from convoy.transport import NetworkOptions, open_session
+from convoy.wire import keys
+
+
+class ShoreStation:
+    """Opens a session, listens to liveliness, states and telemetry of one fleet. A context manager."""
+
+    def __init__(self, opts: NetworkOptions) -> None:
+        self.opts = opts
+        self.monitor = FleetMonitor(opts.fleet)
+        self._session: Any = None
+        self._entities: list[Any] = []
+
+    def __enter__(self) -> ShoreStation:
+        import zenoh
+
+        fleet = self.opts.fleet
+        self._session = open_session(self.opts).__enter__()
+        s = self._session
+        self._alive = s.liveliness().declare_subscriber(keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True)
+        self._states = s.declare_subscriber(keys.all_robots(fleet, "state"), zenoh.handlers.FifoChannel(65536))
+        self._tele = s.declare_subscriber(keys.all_robots(fleet, "telemetry"), zenoh.handlers.RingChannel(256))
+        self._entities = [self._alive, self._states, self._tele]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for e in self._entities:
+            e.undeclare()
+        self._session.__exit__(*exc)
+
+    def poll(self) -> None:
+        """Move everything received so far into the monitor (call from the main loop)."""
+        import zenoh
+
+        now = time.monotonic()
+        while (sample := self._alive.try_recv()) is not None:
+            parsed = keys.parse_alive(self.opts.fleet, str(sample.key_expr))
+            if parsed:
+                self.monitor.on_alive(parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT)
+        for sub in (self._states, self._tele):
+            while (sample := sub.try_recv()) is not None:
+                parsed = keys.parse_robot_topic(self.opts.fleet, str(sample.key_expr))
+                if parsed is None:
+                    self.monitor.invalid_unattributed += 1
+                    continue
+                self.monitor.on_sample(parsed[0], parsed[1], sample.payload.to_bytes(), now)
+
+    def dashboard(self, refresh: float, fmt: str = "table") -> int:
+        """Live terminal table until SIGINT/SIGTERM (``fmt=json``: one JSON line per refresh)."""
+        stop = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        if fmt == "json":
+            while not stop.is_set():
+                self.poll()
+                print(json.dumps(self.monitor.snapshot(time.monotonic())), flush=True)
+                stop.wait(refresh)
+            return 0
+        from rich.live import Live
+
+        with Live(self.render(), refresh_per_second=max(1, int(1 / refresh)), screen=False) as live:
+            while not stop.is_set():
+                self.poll()
+                live.update(self.render())
+                stop.wait(refresh)
+        return 0
+
+    def render(self) -> Any:
+        from rich.table import Table
+
+        snap = self.monitor.snapshot(time.monotonic())
+        table = Table(title=f"convoy fleet {snap['fleet']} — chain: {' ← '.join(snap['chain']) or '(none)'}")
+        for col in ("robot", "rank", "predecessor", "mode", "age s", "rate Hz", "invalid", "target"):
+            table.add_column(col, justify="right" if col in ("rank", "age s", "rate Hz", "invalid") else "left")
+        for r in snap["robots"]:
+            view = self.monitor.robots[r["id"]]
+            tel = view.telemetry
+            target = "-"
+            if tel is not None and tel.track is not None:
+                target = f"box {tel.track[2]:.2f}×{tel.track[3]:.2f} stale {tel.track[4]:.1f}s"
+            age = "-" if r["age_s"] is None else f"{r['age_s']:.2f}"
+            style = "red" if r["age_s"] is None or r["age_s"] > 1.0 else None
+            table.add_row(r["id"], str(r["rank"]), r["predecessor"] or "-", r["mode"] or "-", age,
+                          f"{r['rate_hz']:.1f}", str(r["invalid"] + r["invalid_rx"]), target, style=style)
+        return table

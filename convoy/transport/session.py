@@ -1,0 +1,190 @@
+"""Zenoh sessions for the network shapes of DESIGN §4, and the flags every networked command shares.
+
+Every networked subcommand takes ``--fleet NAME``, ``--connect ENDPOINT`` (repeatable), ``--listen
+ENDPOINT``, ``--mode peer|client|router``, ``--zenoh-config FILE`` and ``--cfg KEY:JSON5`` (repeatable,
+applied last). With no network flags a session is a loopback peer that finds the others of its fleet
+by multicast scouting on a port derived from the fleet name, so processes on one machine need no
+other set-up and two fleets never meet. Always: link lease 1 s (a frozen robot is noticed within
+about a second), fast connect retry (100 → 500 ms), shared memory off (a killed process leaks its
+segments), and sessions closed on every path (``with open_session(...)``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import zlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from convoy.settings import ConfigError
+from convoy.wire.keys import check_name
+
+if TYPE_CHECKING:  # zenoh is imported lazily so that `convoy --help` stays instant
+    import zenoh
+
+MODES = ("peer", "client", "router")
+
+
+@dataclass(frozen=True)
+class NetworkOptions:
+    """Where a session listens, whom it connects to and in which Zenoh mode."""
+
+    fleet: str
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    mode: str | None = None
+    zenoh_config: Path | None = None
+    cfg: tuple[str, ...] = field(default=())
+    lease_ms: int = 1000
+
+    @property
+    def is_default(self) -> bool:
+        return not (self.connect or self.listen or self.mode or self.zenoh_config)
+
+
+def multicast_port(fleet: str) -> int:
+    """The UDP port of a fleet's multicast scouting: stable, and different for different fleets."""
+    return 20000 + zlib.crc32(fleet.encode()) % 20000
+
+
+def add_network_arguments(parser: argparse.ArgumentParser, fleet_required: bool = False) -> None:
+    g = parser.add_argument_group("network")
+    g.add_argument("--fleet", required=fleet_required, help="convoy (fleet) name; keys are convoy/<fleet>/...")
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7501")
+    g.add_argument("--mode", choices=MODES, help="Zenoh session mode (default peer)")
+    g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a Zenoh JSON5 config file, flags applied on top")
+    g.add_argument("--cfg", action="append", default=[], metavar="KEY:JSON5", help="any Zenoh config key (repeatable)")
+
+
+def options_from_args(args: argparse.Namespace, fleet: str | None = None) -> NetworkOptions:
+    name = args.fleet or fleet
+    if not name:
+        raise ConfigError("--fleet: a fleet name is required")
+    try:
+        check_name("fleet", name)
+    except ValueError as exc:
+        raise ConfigError(f"--fleet: {exc}") from None
+    if args.zenoh_config is not None and not args.zenoh_config.is_file():
+        raise ConfigError(f"--zenoh-config: {args.zenoh_config}: no such file")
+    for item in args.cfg:
+        if ":" not in item:
+            raise ConfigError(f"--cfg {item!r}: expected KEY:JSON5 value, e.g. transport/link/tx/lease:2000")
+    return NetworkOptions(
+        fleet=name,
+        connect=tuple(args.connect),
+        listen=tuple(args.listen),
+        mode=args.mode,
+        zenoh_config=args.zenoh_config,
+        cfg=tuple(args.cfg),
+    )
+
+
+def as_flags(opts: NetworkOptions) -> list[str]:
+    """The command-line flags that reproduce ``opts`` (the launcher passes them to child processes)."""
+    out = ["--fleet", opts.fleet]
+    for e in opts.connect:
+        out += ["--connect", e]
+    for e in opts.listen:
+        out += ["--listen", e]
+    if opts.mode:
+        out += ["--mode", opts.mode]
+    if opts.zenoh_config:
+        out += ["--zenoh-config", str(opts.zenoh_config)]
+    for c in opts.cfg:
+        out += ["--cfg", c]
+    return out
+
+
+def zenoh_config(opts: NetworkOptions) -> zenoh.Config:
+    """Build the Zenoh config of a session from the options (validated; errors are ConfigError)."""
+    import zenoh
+
+    try:
+        conf = zenoh.Config.from_file(str(opts.zenoh_config)) if opts.zenoh_config else zenoh.Config()
+    except Exception as exc:
+        raise ConfigError(f"--zenoh-config {opts.zenoh_config}: {exc}") from None
+
+    def put(key: str, value: object) -> None:
+        try:
+            conf.insert_json5(key, json.dumps(value))
+        except Exception as exc:
+            raise ConfigError(f"zenoh config {key} = {value!r}: {exc}") from None
+
+    mode = opts.mode or "peer"
+    put("mode", mode)
+    if opts.is_default:
+        # Same host, no set-up: loopback listener on a free port, per-fleet multicast scouting, gossip.
+        put("listen/endpoints", ["tcp/127.0.0.1:0"])
+        put("scouting/multicast/enabled", True)
+        put("scouting/multicast/address", f"224.0.0.224:{multicast_port(opts.fleet)}")
+        put("scouting/multicast/interface", "lo")
+        put("scouting/gossip/enabled", True)
+    else:
+        if opts.listen:
+            put("listen/endpoints", list(opts.listen))
+        if opts.connect:
+            put("connect/endpoints", list(opts.connect))
+        if not opts.zenoh_config:
+            put("scouting/multicast/enabled", False)
+            # Routers in a mesh must reach only the links they were given; peers form a clique by gossip.
+            put("scouting/gossip/enabled", mode == "peer")
+    if mode == "client":
+        put("connect/timeout_ms", -1)
+        put("connect/exit_on_failure", False)
+    put("connect/retry", {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2})
+    put("transport/link/tx/lease", opts.lease_ms)
+    put("transport/link/tx/keep_alive", 4)
+    put("transport/shared_memory/enabled", False)
+    for item in opts.cfg:
+        key, _, value = item.partition(":")
+        try:
+            conf.insert_json5(key, value)
+        except Exception as exc:
+            raise ConfigError(f"--cfg {item!r}: {exc}") from None
+    return conf
+
+
+def open_session(opts: NetworkOptions) -> zenoh.Session:
+    """Open a Zenoh session (use it as a context manager so it is always closed).
+
+    A listen port already in use or an unusable endpoint is a ConfigError naming it.
+    """
+    import zenoh
+
+    zenoh.init_log_from_env_or("error")
+    conf = zenoh_config(opts)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        where = ", ".join(opts.listen or opts.connect) or "the default loopback peer"
+        raise ConfigError(f"cannot open a Zenoh session on {where}: {exc}") from None
+
+
+def robot_network(shape: str, fleet: str, index: int, *, host: str, base_port: int, hub: str, lease_ms: int) -> NetworkOptions:
+    """The options of robot number ``index`` (0 = head) of a convoy in the given network shape."""
+    opts = NetworkOptions(fleet=fleet, lease_ms=lease_ms)
+    if shape == "local":
+        return opts
+    if shape == "mesh":
+        connect = (f"tcp/{host}:{base_port + index - 1}",) if index > 0 else ()
+        return replace(opts, mode="router", listen=(f"tcp/{host}:{base_port + index}",), connect=connect)
+    if shape == "hub":
+        return replace(opts, mode="client", connect=(hub,))
+    raise ConfigError(f"network.shape must be local, mesh or hub, got {shape!r}")
+
+
+def shore_network(shape: str, fleet: str, *, host: str, base_port: int, hub: str, lease_ms: int) -> NetworkOptions:
+    """Where the shore station links: any peer (local), the head robot only (mesh), the hub (hub)."""
+    opts = NetworkOptions(fleet=fleet, lease_ms=lease_ms)
+    if shape == "local":
+        return opts
+    if shape == "mesh":
+        return replace(opts, mode="client", connect=(f"tcp/{host}:{base_port}",))
+    if shape == "hub":
+        return replace(opts, mode="client", connect=(hub,))
+    raise ConfigError(f"network.shape must be local, mesh or hub, got {shape!r}")
+
+

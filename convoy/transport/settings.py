@@ -1,0 +1,26 @@
+"""Network settings of a topology (``[network]``): which of the shapes of DESIGN §4 it uses."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from convoy.settings import setting
+
+
+@dataclass(frozen=True)
+class NetworkSettings:
+    """How the sessions of a convoy find each other.
+
+    - ``local``: every process a peer on this host; multicast scouting on loopback on a port derived
+      from the fleet name (so two fleets never meet), gossip on. No ports to configure.
+    - ``mesh``: every robot's session is a Zenoh router that listens on ``base_port + index`` and
+      connects only to the robot ahead (index - 1), like acoustic or tethered links that reach only the
+      next robot; data and liveliness hop along the chain. The shore connects to the head.
+    - ``hub``: a router at ``hub_endpoint`` (``convoy router`` or zenohd) with robots as clients.
+    """
+
+    shape: str = setting("local", choices=("local", "mesh", "hub"))
+    host: str = setting("127.0.0.1", doc="address robots listen on in the mesh and hub shapes")
+    base_port: int = setting(7600, ge=1024, le=65000, doc="first port of the mesh chain")
+    hub_endpoint: str = setting("tcp/127.0.0.1:7447", doc="the hub router's endpoint")
+    lease_ms: int = setting(1000, ge=100, le=60000, doc="link lease: a frozen peer is noticed after about this long")

@@ -1,0 +1,79 @@
+"""Key expressions of the wire contract (DESIGN §3), built and parsed in one place.
+
+``convoy/<fleet>/alive/<rank>/<robot>`` (liveliness), ``convoy/<fleet>/robot/<robot>/<topic>`` with topic
+in state, telemetry, camera, cmd, and ``convoy/<fleet>/sim/truth``. Fleet and robot names are one key
+chunk each: letters, digits, ``-`` and ``_``, at most 64 characters, so they can never inject
+wildcards or extra chunks.
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "convoy"
+TOPICS = ("state", "telemetry", "camera", "cmd")
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+
+
+def check_name(kind: str, name: str) -> str:
+    """Return ``name`` if it is a valid fleet or robot name, else raise ValueError saying why."""
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ValueError(
+            f"{kind} name must be 1–64 letters, digits, '-' or '_' (starting with a letter or digit), got {name!r}"
+        )
+    return name
+
+
+def fleet_prefix(fleet: str) -> str:
+    return f"{ROOT}/{check_name('fleet', fleet)}"
+
+
+def alive(fleet: str, rank: int, robot: str) -> str:
+    if not isinstance(rank, int) or rank < 0:
+        raise ValueError(f"rank must be an integer ≥ 0, got {rank!r}")
+    return f"{fleet_prefix(fleet)}/alive/{rank}/{check_name('robot', robot)}"
+
+
+def alive_all(fleet: str) -> str:
+    return f"{fleet_prefix(fleet)}/alive/*/*"
+
+
+def parse_alive(fleet: str, key: str) -> tuple[int, str] | None:
+    """(rank, robot) of a liveliness key of this fleet, or None if the key is not one."""
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[:3] != [ROOT, fleet, "alive"]:
+        return None
+    rank, robot = parts[3], parts[4]
+    if not rank.isdigit() or len(rank) > 6 or not _NAME.match(robot):
+        return None
+    return int(rank), robot
+
+
+def robot_topic(fleet: str, robot: str, topic: str) -> str:
+    if topic not in TOPICS:
+        raise ValueError(f"topic must be one of {', '.join(TOPICS)}, got {topic!r}")
+    return f"{fleet_prefix(fleet)}/robot/{check_name('robot', robot)}/{topic}"
+
+
+def all_robots(fleet: str, topic: str) -> str:
+    if topic not in TOPICS:
+        raise ValueError(f"topic must be one of {', '.join(TOPICS)}, got {topic!r}")
+    return f"{fleet_prefix(fleet)}/robot/*/{topic}"
+
+
+def parse_robot_topic(fleet: str, key: str) -> tuple[str, str] | None:
+    """(robot, topic) of a per-robot key of this fleet, or None."""
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[:3] != [ROOT, fleet, "robot"] or parts[4] not in TOPICS:
+        return None
+    if not _NAME.match(parts[3]):
+        return None
+    return parts[3], parts[4]
+
+
+def truth(fleet: str) -> str:
+    return f"{fleet_prefix(fleet)}/sim/truth"
+
+
+def everything(fleet: str) -> str:
+    return f"{fleet_prefix(fleet)}/**"

@@ -1,0 +1,324 @@
+"""Messages of the wire contract as frozen dataclasses with a strict msgpack codec.
+
+Every payload is a msgpack map with the header ``v`` (schema version), ``kind``, ``sender``, ``seq``
+and ``t`` (sender's clock, seconds), then the kind's own fields. Only msgpack's portable types are
+used (maps, arrays, str, bin, int, float, bool, nil), so a decoder in any language reads every
+message. :func:`decode` validates every field (type, range, finiteness, sizes) and raises
+:class:`WireError` — and only that — for anything malformed: random bytes, truncated payloads,
+unknown kinds, missing or extra fields, NaN, huge arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
+
+import msgpack
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD = 8 * 1024 * 1024
+"""Largest payload accepted (a raw 1280×720 frame fits)."""
+
+
+class WireError(ValueError):
+    """A payload is not a valid message; the text says which field and why."""
+
+
+Check = Callable[[Any, str], Any]
+
+
+def _fail(path: str, what: str, value: Any) -> WireError:
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return WireError(f"{path}: {what}, got {text}")
+
+
+def num(lo: float = -1e9, hi: float = 1e9) -> Check:
+    """A finite number in [lo, hi] (ints accepted, returned as float)."""
+
+    def check(v: Any, path: str) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise _fail(path, "must be a number", v)
+        if not math.isfinite(v) or not lo <= v <= hi:
+            raise _fail(path, f"must be finite and in [{lo}, {hi}]", v)
+        return float(v)
+
+    return check
+
+
+def integer(lo: int = 0, hi: int = 2**63 - 1) -> Check:
+    def check(v: Any, path: str) -> int:
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise _fail(path, f"must be an integer in [{lo}, {hi}]", v)
+        return v
+
+    return check
+
+
+def text(max_len: int = 64, pattern: str | None = None) -> Check:
+    rx = re.compile(pattern) if pattern else None
+
+    def check(v: Any, path: str) -> str:
+        if not isinstance(v, str) or len(v) > max_len or (rx is not None and not rx.match(v)):
+            raise _fail(path, f"must be a string of at most {max_len} characters" + (f" matching {pattern}" if rx else ""), v)
+        return v
+
+    return check
+
+
+def choice(*allowed: str) -> Check:
+    def check(v: Any, path: str) -> str:
+        if v not in allowed:
+            raise _fail(path, f"must be one of {', '.join(allowed)}", v)
+        return v
+
+    return check
+
+
+def flag(v: Any, path: str) -> bool:
+    if not isinstance(v, bool):
+        raise _fail(path, "must be true or false", v)
+    return v
+
+
+def blob(max_len: int) -> Check:
+    def check(v: Any, path: str) -> bytes:
+        if not isinstance(v, (bytes, bytearray)) or len(v) > max_len:
+            raise _fail(path, f"must be binary of at most {max_len} bytes", type(v).__name__)
+        return bytes(v)
+
+    return check
+
+
+def optional(inner: Check) -> Check:
+    def check(v: Any, path: str) -> Any:
+        return None if v is None else inner(v, path)
+
+    return check
+
+
+def array(inner: Check, max_len: int, exact: int | None = None) -> Check:
+    def check(v: Any, path: str) -> tuple:
+        if not isinstance(v, (list, tuple)) or len(v) > max_len or (exact is not None and len(v) != exact):
+            size = f"exactly {exact}" if exact is not None else f"at most {max_len}"
+            raise _fail(path, f"must be an array of {size} items", v)
+        return tuple(inner(x, f"{path}[{i}]") for i, x in enumerate(v))
+
+    return check
+
+
+def mapping(key: Check, value: Check, max_len: int) -> Check:
+    def check(v: Any, path: str) -> dict:
+        if not isinstance(v, dict) or len(v) > max_len:
+            raise _fail(path, f"must be a map of at most {max_len} entries", v)
+        return {key(k, f"{path} key"): value(x, f"{path}.{k}") for k, x in v.items()}
+
+    return check
+
+
+def struct(spec: Mapping[str, Check]) -> Check:
+    """A map with exactly the keys of ``spec``."""
+
+    def check(v: Any, path: str) -> dict:
+        if not isinstance(v, dict):
+            raise _fail(path, "must be a map", v)
+        extra = set(v) - set(spec)
+        if extra:
+            raise _fail(path, f"has unknown field {sorted(map(str, extra))[0]!r}", sorted(map(str, extra)))
+        missing = [k for k in spec if k not in v]
+        if missing:
+            raise WireError(f"{path}: missing field {missing[0]!r}")
+        return {k: c(v[k], f"{path}.{k}") for k, c in spec.items()}
+
+    return check
+
+
+NAME = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+ROBOT = text(64, NAME)
+MODE = choice("leading", "following", "searching", "stopped", "orphaned", "starting")
+UNIT = num(-1.0, 2.0)  # normalised image coordinates, a little slack for boxes past the edge
+BOX = array(UNIT, 4, exact=4)
+COMMAND = array(num(-100.0, 100.0), 5, exact=5)
+POSE = array(num(-1e6, 1e6), 6, exact=6)
+
+
+@dataclass(frozen=True)
+class Message:
+    """Header fields every message carries."""
+
+    KIND: ClassVar[str] = ""
+    SPEC: ClassVar[dict[str, Check]] = {}
+
+    sender: str
+    seq: int
+    t: float
+
+    def body(self) -> dict[str, Any]:
+        out = {}
+        for f in fields(self):
+            if f.name in ("sender", "seq", "t"):
+                continue
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+@dataclass(frozen=True)
+class State(Message):
+    """``robot/<id>/state`` at 10 Hz: who I am, whom I follow, what I do, how I am."""
+
+    KIND: ClassVar[str] = "state"
+
+    rank: int = 0
+    role: str = "follower"
+    mode: str = "starting"
+    predecessor: str | None = None
+    command: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    speed: float = 0.0
+    turn_rate: float = 0.0
+    target_visible: bool = False
+    invalid_rx: int = 0
+    health: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Telemetry(Message):
+    """``robot/<id>/telemetry`` per perception step: detection, track, servo errors, command, timings."""
+
+    KIND: ClassVar[str] = "telemetry"
+
+    mode: str = "starting"
+    frame_stamp: float = 0.0
+    detection: tuple[float, ...] | None = None  # (cx, cy, w, h, confidence)
+    track: tuple[float, ...] | None = None  # (cx, cy, w, h, stale_s, sigma)
+    errors: tuple[float, ...] = (0.0, 0.0, 0.0)
+    command: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    counters: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CameraFrame(Message):
+    """``robot/<id>/camera``: one encoded frame and the time it was taken (``t`` is the stamp)."""
+
+    KIND: ClassVar[str] = "camera"
+
+    encoding: str = "jpeg"
+    width: int = 0
+    height: int = 0
+    data: bytes = b""
+
+
+@dataclass(frozen=True)
+class CommandMsg(Message):
+    """``robot/<id>/cmd``: the 5-DOF command (yaw, pitch, roll rates rad/s; forward, vertical m/s)."""
+
+    KIND: ClassVar[str] = "cmd"
+
+    command: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    mode: str = "stopped"
+
+
+@dataclass(frozen=True)
+class Truth(Message):
+    """``sim/truth`` (world only; agents never read it): poses and ground-truth boxes."""
+
+    KIND: ClassVar[str] = "truth"
+
+    poses: dict[str, tuple[float, ...]] = field(default_factory=dict)  # id -> (x, y, z, roll, pitch, yaw)
+    boxes: tuple[dict[str, Any], ...] = ()  # {observer, target, box, visible}
+
+
+_HEALTH = mapping(text(32, NAME), num(-1e12, 1e12), 16)
+State.SPEC = {
+    "rank": integer(0, 999_999),
+    "role": choice("leader", "follower"),
+    "mode": MODE,
+    "predecessor": optional(ROBOT),
+    "command": COMMAND,
+    "speed": num(-100, 100),
+    "turn_rate": num(-100, 100),
+    "target_visible": flag,
+    "invalid_rx": integer(0),
+    "health": _HEALTH,
+}
+Telemetry.SPEC = {
+    "mode": MODE,
+    "frame_stamp": num(-1e12, 1e12),
+    "detection": optional(array(num(-1.0, 2.0), 5, exact=5)),
+    "track": optional(array(num(-1e3, 1e3), 6, exact=6)),
+    "errors": array(num(-1e3, 1e3), 3, exact=3),
+    "command": COMMAND,
+    "timings_ms": mapping(text(32, NAME), num(0, 1e7), 16),
+    "counters": mapping(text(32, NAME), integer(0), 16),
+}
+CameraFrame.SPEC = {
+    "encoding": choice("jpeg", "bgr8"),
+    "width": integer(1, 8192),
+    "height": integer(1, 8192),
+    "data": blob(MAX_PAYLOAD),
+}
+CommandMsg.SPEC = {"command": COMMAND, "mode": MODE}
+Truth.SPEC = {
+    "poses": mapping(ROBOT, POSE, 256),
+    "boxes": array(
+        struct({"observer": ROBOT, "target": ROBOT, "box": BOX, "visible": num(0.0, 1.0), "range": num(0.0, 1e4)}),
+        4096,
+    ),
+}
+
+KINDS: dict[str, type[Message]] = {cls.KIND: cls for cls in (State, Telemetry, CameraFrame, CommandMsg, Truth)}
+_HEADER = {"v": integer(0, 1000), "kind": text(16), "sender": ROBOT, "seq": integer(0), "t": num(-1e12, 1e12)}
+
+
+def encode(msg: Message) -> bytes:
+    """msgpack bytes of a message (validated first, so a bad message never leaves the process)."""
+    payload = {"v": SCHEMA_VERSION, "kind": msg.KIND, "sender": msg.sender, "seq": msg.seq, "t": msg.t, **msg.body()}
+    data = msgpack.packb(payload, use_bin_type=True)
+    decode(data, expect=type(msg))
+    return data
+
+
+def decode(data: bytes | bytearray | memoryview, expect: type[Message] | None = None) -> Message:
+    """Parse and validate a payload; raise :class:`WireError` for anything invalid.
+
+    ``expect`` restricts the accepted kind (a state key carrying a command is an error).
+    """
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise WireError(f"payload must be bytes, got {type(data).__name__}")
+    if len(data) > MAX_PAYLOAD:
+        raise WireError(f"payload is {len(data)} bytes, more than the {MAX_PAYLOAD} allowed")
+    try:
+        obj = msgpack.unpackb(
+            bytes(data),
+            raw=False,
+            strict_map_key=True,
+            use_list=True,
+            max_str_len=1 << 16,
+            max_bin_len=MAX_PAYLOAD,
+            max_array_len=1 << 14,
+            max_map_len=1 << 12,
+            max_ext_len=0,
+        )
+    except Exception as exc:  # msgpack raises many types (ExtraData, FormatError, ValueError, ...)
+        raise WireError(f"payload is not msgpack: {type(exc).__name__}") from None
+    if not isinstance(obj, dict):
+        raise WireError(f"payload must be a msgpack map, got {type(obj).__name__}")
+    header = {k: obj.get(k) for k in _HEADER}
+    for k, check in _HEADER.items():
+        if k not in obj:
+            raise WireError(f"missing header field {k!r}")
+        header[k] = check(obj[k], k)
+    if header["v"] != SCHEMA_VERSION:
+        raise WireError(f"v: schema version {header['v']} is not supported (this node speaks {SCHEMA_VERSION})")
+    cls = KINDS.get(header["kind"])
+    if cls is None:
+        raise WireError(f"kind: unknown message kind {header['kind']!r}; known: {', '.join(KINDS)}")
+    if expect is not None and cls is not expect:
+        raise WireError(f"kind: expected {expect.KIND!r}, got {cls.KIND!r}")
+    body = struct(cls.SPEC)({k: v for k, v in obj.items() if k not in _HEADER}, cls.KIND)
+    return cls(sender=header["sender"], seq=header["seq"], t=header["t"], **body)
