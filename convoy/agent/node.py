@@ -109,6 +109,7 @@ class AgentNode:
         self.command = types.Command.zero()
         self._seq = 0
         self.relinks = 0
+        self.links = 0
 
     # ----------------------------------------------------------------- decisions (pure)
     @property
@@ -138,7 +139,11 @@ class AgentNode:
             turn_rate=c.yaw_rate,
             target_visible=self.mode == "following",
             invalid_rx=self.counters.invalid_total,
-            health={"relinks": float(self.relinks), "perception_ready": float(self._pipeline is not None)},
+            health={
+                "relinks": float(self.relinks),
+                "links": float(self.links),
+                "perception_ready": float(self._pipeline is not None),
+            },
         )
 
     # ----------------------------------------------------------------- the loop
@@ -170,7 +175,7 @@ class AgentNode:
             pred_sub = None
             if self._factory is not None:
                 threading.Thread(target=self._load_pipeline, name=f"{me}-perception", daemon=True).start()
-            next_state = self._mono()
+            next_state = next_links = self._mono()
             try:
                 while not self.stop.is_set():
                     now = self._mono()
@@ -186,6 +191,10 @@ class AgentNode:
                         self._on_frame(pipe, frame.payload.to_bytes(), now, tele_pub)
                     elif frame is not None:
                         self._validate_frame(frame.payload.to_bytes())
+                    if now >= next_links:
+                        # Direct Zenoh links of this session (the mesh shape's neighbours), once a second.
+                        self.links = len(list(session.info.peers_zid())) + len(list(session.info.routers_zid()))
+                        next_links = now + 1.0
                     if now >= next_state:
                         if pipe is not None:
                             self.command = pipe.tick(now)

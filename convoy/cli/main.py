@@ -18,6 +18,7 @@ COMMANDS = (
     "agent",
     "shore",
     "launch",
+    "router",
     "world",
     "render",
     "sim",

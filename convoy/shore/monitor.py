@@ -30,13 +30,16 @@ class RobotView:
     invalid: int = 0
     invalid_reported: int = 0
     telemetry: Telemetry | None = None
+    state: State | None = None
     last_seq: int | None = None
     lost: int = 0
     received: int = 0
 
     def rate(self, now: float) -> float:
         recent = [t for t in self.arrivals if now - t <= RATE_WINDOW_S]
-        return len(recent) / RATE_WINDOW_S
+        if len(recent) < 2:
+            return 0.0
+        return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
 
 
 class FleetMonitor:
@@ -77,6 +80,7 @@ class FleetMonitor:
             view.role, view.mode, view.predecessor = msg.role, msg.mode, msg.predecessor
             view.invalid_reported = msg.invalid_rx
             view.last_state = now
+            view.state = msg
             view.arrivals.append(now)
         elif topic == "telemetry":
             try:

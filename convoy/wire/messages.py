@@ -275,12 +275,15 @@ KINDS: dict[str, type[Message]] = {cls.KIND: cls for cls in (State, Telemetry, C
 _HEADER = {"v": integer(0, 1000), "kind": text(16), "sender": ROBOT, "seq": integer(0), "t": num(-1e12, 1e12)}
 
 
-def encode(msg: Message) -> bytes:
-    """msgpack bytes of a message (validated first, so a bad message never leaves the process)."""
+def _pack(msg: Message) -> bytes:
     payload = {"v": SCHEMA_VERSION, "kind": msg.KIND, "sender": msg.sender, "seq": msg.seq, "t": msg.t, **msg.body()}
-    data = msgpack.packb(payload, use_bin_type=True)
-    decode(data, expect=type(msg))
-    return data
+    return msgpack.packb(payload, use_bin_type=True)
+
+
+def encode(msg: Message) -> bytes:
+    """msgpack bytes of a message, validated (a bad message never leaves the process) and canonical:
+    numeric fields are always floats, so every decoder sees one type per field."""
+    return _pack(decode(_pack(msg), expect=type(msg)))
 
 
 def decode(data: bytes | bytearray | memoryview, expect: type[Message] | None = None) -> Message:

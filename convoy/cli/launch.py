@@ -1,0 +1,143 @@
+"""``convoy launch topology/X.toml``: start every process of a convoy on this machine.
+
+One process per robot (``convoy agent``), plus the hub router for the hub shape, the world when
+the topology has a ``[simulation]`` section and a shore dashboard when it says ``shore = true``.
+Each child's output is prefixed with its name; Ctrl-C (or SIGTERM, or ``--duration``) stops them
+all with SIGINT, then SIGKILL after a grace period; any child that dies on its own is reported
+with its exit code. The exit code is 0 if every child exited cleanly, else 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "start every process of a topology (agents, world, router), prefixing their output"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("topology", type=Path)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override topology or robot values")
+    p.add_argument("--fleet", help="fleet name (default: the topology's)")
+    p.add_argument("--duration", type=float, default=0.0, help="stop everything after this many seconds (0: until Ctrl-C)")
+    p.add_argument("--perception", choices=("auto", "off"), default="auto", help="passed to every agent")
+    p.add_argument("--no-world", action="store_true", help="do not start the simulated world")
+    p.add_argument("--shore", action="store_true", help="also start a shore dashboard")
+    p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT and SIGKILL at shutdown")
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    proc: subprocess.Popen | None = None
+    reported: bool = False
+
+
+def plan(args: argparse.Namespace) -> list[Child]:
+    """The processes to start, in order (router, world, agents, shore)."""
+    from convoy.config import load_topology
+    from convoy.transport import as_flags, robot_network, shore_network
+
+    topo = load_topology(args.topology, args.set)
+    fleet = args.fleet or topo.fleet
+    net = topo.network
+    common = dict(host=net.host, base_port=net.base_port, hub=net.hub_endpoint, lease_ms=net.lease_ms)
+    exe = [sys.executable, "-m", "convoy.cli.main"]
+    sets = [a for s in args.set for a in ("--set", s)]
+    children = []
+    if net.shape == "hub":
+        endpoint = net.hub_endpoint
+        children.append(Child("router", exe + ["router", "--listen", endpoint]))
+    if topo.simulation is not None and not args.no_world:
+        world_flags = ["--fleet", fleet]
+        if net.shape == "mesh":
+            # The simulated ocean stands in for each robot's own hardware driver: it reaches every robot.
+            world_flags += ["--mode", "client"]
+            for i in range(len(topo.robots)):
+                world_flags += ["--connect", f"tcp/{net.host}:{net.base_port + i}"]
+        elif net.shape == "hub":
+            world_flags += ["--mode", "client", "--connect", net.hub_endpoint]
+        children.append(Child("world", exe + ["world", "--topology", str(args.topology)] + sets + world_flags))
+    for i, (robot, path) in enumerate(zip(topo.robots, topo.robot_files)):
+        opts = robot_network(net.shape, fleet, i, **common)
+        robot_sets = []
+        for s in args.set:
+            key, _, value = s.partition("=")
+            head, _, rest = key.partition(".")
+            if head in (robot.id, "robots") and rest:
+                robot_sets += ["--set", f"{rest}={value}"]
+        argv = exe + ["agent", "--config", str(path), "--topology", str(args.topology), "--perception", args.perception]
+        children.append(Child(robot.id, argv + robot_sets + as_flags(opts)))
+    if args.shore or topo.shore:
+        opts = shore_network(net.shape, fleet, **common)
+        children.append(Child("shore", exe + ["shore"] + as_flags(opts)))
+    return children
+
+
+def _pump(child: Child, width: int) -> None:
+    assert child.proc is not None and child.proc.stdout is not None
+    prefix = f"[{child.name:<{width}}] "
+    for line in child.proc.stdout:
+        sys.stdout.write(prefix + line.decode(errors="replace"))
+        sys.stdout.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    children = plan(args)
+    width = max(len(c.name) for c in children)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    pumps = []
+    for c in children:
+        c.proc = subprocess.Popen(c.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
+                                  start_new_session=True)
+        t = threading.Thread(target=_pump, args=(c, width), daemon=True)
+        t.start()
+        pumps.append(t)
+        print(f"[launch] started {c.name} (pid {c.proc.pid})", flush=True)
+    t0 = time.monotonic()
+    failed = False
+    while not stop.is_set():
+        for c in children:
+            rc = c.proc.poll() if c.proc else None
+            if rc is not None and not c.reported:
+                c.reported = True
+                failed |= rc != 0
+                print(f"[launch] {c.name} exited on its own with code {rc}", flush=True)
+        if all(c.reported for c in children):
+            break
+        if args.duration and time.monotonic() - t0 >= args.duration:
+            break
+        stop.wait(0.1)
+    for c in children:
+        if c.proc and c.proc.poll() is None:
+            c.proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + args.grace
+    for c in children:
+        if c.proc is None:
+            continue
+        try:
+            rc = c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.proc.kill()
+            rc = c.proc.wait()
+            print(f"[launch] {c.name} did not stop within {args.grace} s; killed", flush=True)
+        if not c.reported:
+            c.reported = True
+            if rc != 0:
+                failed = True
+                print(f"[launch] {c.name} exited with code {rc}", flush=True)
+    for t in pumps:
+        t.join(timeout=1.0)
+    print(f"[launch] all {len(children)} processes stopped" + (" (some failed)" if failed else ""), flush=True)
+    return 1 if failed else 0

@@ -1,0 +1,117 @@
+"""Shared fixtures: fresh fleet names, free ports, and real `convoy` processes under timeouts."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / "shared"
+
+
+def convoy_argv(*args: str) -> list[str]:
+    return [sys.executable, "-m", "convoy.cli.main", *args]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def free_port_block(n: int) -> int:
+    """A base port such that base..base+n-1 are all free right now."""
+    for _ in range(200):
+        base = free_port()
+        if base + n >= 65000:
+            continue
+        ok = True
+        for p in range(base, base + n):
+            with socket.socket() as s:
+                try:
+                    s.bind(("127.0.0.1", p))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return base
+    raise RuntimeError("no block of free ports")
+
+
+class Processes:
+    """Starts `convoy` subprocesses and guarantees they are all gone at teardown."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.tmp = tmp
+
+    def start(self, name: str, *args: str, env: dict | None = None) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "wb")
+        proc = subprocess.Popen(convoy_argv(*args), cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                                env={**os.environ, **(env or {})})
+        self.procs[name] = proc
+        return proc
+
+    def log(self, name: str) -> str:
+        return (self.tmp / f"{name}.log").read_text(errors="replace")
+
+    def stop(self, name: str, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
+        proc = self.procs[name]
+        if proc.poll() is None:
+            proc.send_signal(sig)
+        try:
+            return proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+            raise AssertionError(f"{name} did not exit within {timeout} s of signal {sig}") from None
+
+    def close(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                try:
+                    os.kill(proc.pid, signal.SIGCONT)
+                except ProcessLookupError:
+                    pass
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 8
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+
+
+@pytest.fixture
+def procs(tmp_path: Path) -> Iterator[Processes]:
+    p = Processes(tmp_path)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+@pytest.fixture
+def fleet() -> str:
+    return f"t{uuid.uuid4().hex[:10]}"
+
+
+def run_convoy(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run(convoy_argv(*args), cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def shore_once(fleet: str, *extra: str, timeout: float = 30.0) -> dict:
+    out = run_convoy("shore", "--fleet", fleet, "--once", "--format", "json", *extra, timeout=timeout)
+    assert out.returncode in (0, 1), out.stderr
+    return json.loads(out.stdout)

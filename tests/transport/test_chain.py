@@ -1,0 +1,117 @@
+"""The self-forming chain with real agent processes on loopback (DESIGN §3–4, issue 2)."""
+
+from __future__ import annotations
+
+import random
+import signal
+import time
+from collections.abc import Callable
+
+import pytest
+
+from convoy.shore.station import ShoreStation
+from convoy.transport import NetworkOptions
+from tests.conftest import ROOT, Processes, shore_once
+
+pytestmark = pytest.mark.zenoh
+
+ROBOTS = [f"aqua-{i}" for i in range(5)]
+FULL = ROBOTS
+
+
+def start_agent(procs: Processes, fleet: str, robot: str, *net: str) -> None:
+    procs.start(robot, "agent", "--config", str(ROOT / "robots" / f"{robot}.toml"), "--fleet", fleet,
+                "--perception", "off", *net)
+
+
+def wait_for(station: ShoreStation, pred: Callable[[dict], bool], timeout: float) -> tuple[float, dict]:
+    t0 = time.monotonic()
+    snap: dict = {}
+    while time.monotonic() - t0 < timeout:
+        station.poll()
+        snap = station.monitor.snapshot(time.monotonic())
+        if pred(snap):
+            return time.monotonic() - t0, snap
+        time.sleep(0.01)
+    raise AssertionError(f"not reached within {timeout} s; last snapshot: {snap}")
+
+
+def pred_of(snap: dict, robot: str) -> str | None:
+    for r in snap["robots"]:
+        if r["id"] == robot:
+            return r["predecessor"]
+    return "absent"
+
+
+def test_five_agents_in_random_order_form_the_chain(procs: Processes, fleet: str) -> None:
+    order = ROBOTS[:]
+    random.Random(fleet).shuffle(order)
+    for robot in order:
+        start_agent(procs, fleet, robot)
+        time.sleep(random.uniform(0.05, 0.3))
+    last_start = time.monotonic()
+    snap = shore_once(fleet, "--expect", "5", "--timeout", "3")
+    took = time.monotonic() - last_start
+    assert snap["chain"] == FULL, (order, snap)
+    assert took <= 3.0 + 1.0, f"chain took {took:.2f} s after the last start (includes shore start-up)"
+    assert snap["elapsed_s"] <= 3.0
+    modes = {r["id"]: r["mode"] for r in snap["robots"]}
+    assert modes["aqua-0"] == "leading"
+    preds = {r["id"]: r["predecessor"] for r in snap["robots"]}
+    assert preds == {"aqua-0": None, "aqua-1": "aqua-0", "aqua-2": "aqua-1", "aqua-3": "aqua-2", "aqua-4": "aqua-3"}
+    for robot in ROBOTS:
+        assert procs.stop(robot, signal.SIGTERM) == 0, procs.log(robot)
+
+
+def test_relink_after_kill_freeze_and_restart(procs: Processes, fleet: str) -> None:
+    for robot in ROBOTS:
+        start_agent(procs, fleet, robot)
+    with ShoreStation(NetworkOptions(fleet=fleet)) as station:
+        wait_for(station, lambda s: s["chain"] == FULL, 10.0)
+
+        procs.procs["aqua-2"].kill()
+        t_kill, snap = wait_for(station, lambda s: pred_of(s, "aqua-3") == "aqua-1", 5.0)
+        assert t_kill <= 2.0, f"SIGKILL: aqua-3 re-linked after {t_kill:.2f} s"
+        assert snap["chain"] == ["aqua-0", "aqua-1", "aqua-3", "aqua-4"]
+
+        start_agent(procs, fleet, "aqua-2")
+        t_back, _ = wait_for(station, lambda s: s["chain"] == FULL, 5.0)
+        assert t_back <= 2.0 + 1.0, f"restart: chain whole again after {t_back:.2f} s (incl. process start)"
+
+        proc = procs.procs["aqua-2"]
+        proc.send_signal(signal.SIGSTOP)
+        try:
+            t_stop, _ = wait_for(station, lambda s: pred_of(s, "aqua-3") == "aqua-1", 6.0)
+        finally:
+            proc.send_signal(signal.SIGCONT)
+        assert t_stop <= 2.5, f"SIGSTOP: aqua-3 re-linked after {t_stop:.2f} s"
+        t_cont, _ = wait_for(station, lambda s: s["chain"] == FULL, 5.0)
+        assert t_cont <= 2.0, f"SIGCONT: chain whole again after {t_cont:.2f} s"
+    for robot in ROBOTS:
+        assert procs.stop(robot) == 0, procs.log(robot)
+
+
+def test_orphaned_follower_holds_still(procs: Processes, fleet: str) -> None:
+    start_agent(procs, fleet, "aqua-3")
+    with ShoreStation(NetworkOptions(fleet=fleet)) as station:
+        _, snap = wait_for(station, lambda s: any(r["mode"] for r in s["robots"]), 5.0)
+        assert snap["robots"][0]["mode"] == "orphaned"
+        assert snap["robots"][0]["predecessor"] is None
+
+
+def test_two_fleets_never_see_each_other(procs: Processes, fleet: str) -> None:
+    other = fleet + "b"
+    for robot in ROBOTS[:3]:
+        start_agent(procs, fleet, robot)
+        procs.start(robot + "-b", "agent", "--config", str(ROOT / "robots" / f"{robot}.toml"), "--fleet", other,
+                    "--perception", "off")
+    a = shore_once(fleet, "--expect", "3", "--timeout", "5")
+    b = shore_once(other, "--expect", "3", "--timeout", "5")
+    assert a["chain"] == b["chain"] == ROBOTS[:3]
+    assert len(a["robots"]) == len(b["robots"]) == 3
+    # Stop fleet B entirely: fleet A is untouched and B's shore sees nobody.
+    for robot in ROBOTS[:3]:
+        assert procs.stop(robot + "-b") == 0
+    time.sleep(0.3)
+    assert shore_once(other, "--wait", "1.0")["robots"] == []
+    assert shore_once(fleet, "--expect", "3", "--timeout", "5")["chain"] == ROBOTS[:3]

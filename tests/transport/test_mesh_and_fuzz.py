@@ -1,0 +1,147 @@
+"""The mesh shape (neighbour links only) and fuzzed payloads on a fleet's keys (issue 2)."""
+
+from __future__ import annotations
+
+import random
+import time
+
+import msgpack
+import pytest
+
+from convoy.shore.station import ShoreStation
+from convoy.transport import NetworkOptions, open_session
+from convoy.wire import State, encode, keys
+from tests.conftest import ROOT, Processes, free_port_block, shore_once
+from tests.transport.test_chain import ROBOTS, start_agent, wait_for
+
+pytestmark = pytest.mark.zenoh
+
+
+def test_mesh_neighbours_only_and_shore_on_the_head_sees_all(procs: Processes, fleet: str) -> None:
+    base = free_port_block(5)
+    for i, robot in enumerate(ROBOTS):
+        net = ["--mode", "router", "--listen", f"tcp/127.0.0.1:{base + i}"]
+        if i:
+            net += ["--connect", f"tcp/127.0.0.1:{base + i - 1}"]
+        start_agent(procs, fleet, robot, *net)
+    shore = NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{base}",))
+    with ShoreStation(shore) as station:
+        _, snap = wait_for(station, lambda s: s["chain"] == ROBOTS, 15.0)
+        # Links are sampled once a second; wait for a fresh report from every robot.
+        time.sleep(1.5)
+        station.poll()
+        links = {r: station.monitor.robots[r].state.health["links"] for r in ROBOTS}
+    # Router-to-router links (the shore is a client and not counted): the ends have one neighbour,
+    # the middle robots two, and nobody has a link to a robot that is not its neighbour.
+    assert links == {"aqua-0": 1, "aqua-1": 2, "aqua-2": 2, "aqua-3": 2, "aqua-4": 1}, links
+    assert [r["id"] for r in snap["robots"]] == ROBOTS
+    # The CLI shore, linked to aqua-0 only, sees the whole chain too.
+    out = shore_once(fleet, "--mode", "client", "--connect", f"tcp/127.0.0.1:{base}", "--expect", "5", "--timeout", "8")
+    assert out["chain"] == ROBOTS
+    for robot in ROBOTS:
+        assert procs.stop(robot) == 0, procs.log(robot)
+
+
+def _fuzz_payloads(n: int, rng: random.Random) -> list[bytes]:
+    valid = encode(State(sender="aqua-1", seq=1, t=1.0, rank=1, mode="following", predecessor="aqua-0"))
+    out = []
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            out.append(rng.randbytes(rng.randint(0, 300)))
+        elif kind == 1:
+            b = bytearray(valid)
+            for _ in range(rng.randint(1, 8)):
+                b[rng.randrange(len(b))] = rng.randrange(256)
+            out.append(bytes(b))
+        elif kind == 2:
+            obj = msgpack.unpackb(valid)
+            key = rng.choice(list(obj))
+            obj[key] = rng.choice([None, float("nan"), -1, "x" * 100, [1] * 50, {"a": 1}, 1e300, True])
+            out.append(msgpack.packb(obj))
+        else:
+            out.append(valid[: rng.randrange(len(valid))])
+    return out
+
+
+def test_ten_thousand_fuzzed_payloads_leave_the_chain_unchanged(procs: Processes, fleet: str) -> None:
+    for robot in ROBOTS:
+        start_agent(procs, fleet, robot)
+    with ShoreStation(NetworkOptions(fleet=fleet)) as station:
+        wait_for(station, lambda s: s["chain"] == ROBOTS, 10.0)
+        rng = random.Random(7)
+        payloads = _fuzz_payloads(10_000, rng)
+        with open_session(NetworkOptions(fleet=fleet)) as s:
+            time.sleep(0.5)  # let the fuzzer's session join the peers before it publishes
+            targets = [keys.robot_topic(fleet, r, t) for r in ROBOTS for t in ("state", "camera")]
+            pubs = {k: s.declare_publisher(k) for k in targets}
+            for i, p in enumerate(payloads):
+                pubs[targets[i % len(targets)]].put(p)
+                if i % 500 == 0:
+                    time.sleep(0.01)
+            time.sleep(1.0)
+            for p in pubs.values():
+                p.undeclare()
+        time.sleep(0.5)
+        station.poll()
+        snap = station.monitor.snapshot(time.monotonic())
+        assert snap["chain"] == ROBOTS, snap
+        invalid = {r["id"]: r["invalid_rx"] for r in snap["robots"]}
+        # Every agent subscribes to its own camera key and (but the head) to its predecessor's state.
+        assert all(v > 0 for v in invalid.values()), invalid
+        assert sum(invalid.values()) > 1000, invalid
+        assert station.monitor.robots["aqua-1"].invalid > 0  # the shore counted and dropped them too
+    for robot in ROBOTS:
+        assert procs.procs[robot].poll() is None, procs.log(robot)
+        assert procs.stop(robot) == 0, procs.log(robot)
+    assert "dropping invalid" in procs.log("aqua-1")
+
+
+@pytest.mark.parametrize(
+    "content, expected",
+    [
+        (None, "no such file"),
+        ('id = "aqua-1"\nrank = "one"\n', "rank must be an integer, got 'one'"),
+        ('id = "aqua-1"\nrank = 1\nwheels = 4\n', "unknown key wheels"),
+        ('id = "aqua-1"\nrank = 1\n[servo]\ndesired_area = 3.0\n', "servo.desired_area must be ≤ 1, got 3.0"),
+        ('id = "aqua 1"\nrank = 1\n', "robot name must be"),
+        ('id = "aqua-1"\nrank = 1\nrole = "captain"\n', "role must be one of 'leader', 'follower', got 'captain'"),
+        ("id = \n", "not valid TOML"),
+    ],
+    ids=["missing", "wrong-type", "unknown-key", "out-of-range", "bad-id", "bad-choice", "bad-toml"],
+)
+def test_bad_robot_config_exits_2_with_one_line(tmp_path, content: str | None, expected: str) -> None:
+    from tests.conftest import run_convoy
+
+    path = tmp_path / "robot.toml"
+    if content is not None:
+        path.write_text(content)
+    out = run_convoy("agent", "--config", str(path), "--fleet", "x", "--perception", "off", timeout=30)
+    assert out.returncode == 2, out
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, out.stderr
+    assert str(path) in lines[0] and expected in lines[0], lines[0]
+
+
+def test_rank_clash_in_a_topology_exits_2(tmp_path) -> None:
+    from tests.conftest import run_convoy
+
+    robots = tmp_path / "robots"
+    topo = tmp_path / "topology"
+    robots.mkdir()
+    topo.mkdir()
+    (robots / "a.toml").write_text('id = "a"\nrank = 0\nrole = "leader"\n')
+    (robots / "b.toml").write_text('id = "b"\nrank = 0\n')
+    (topo / "t.toml").write_text('name = "t"\nrobots = ["a", "b"]\n')
+    out = run_convoy("launch", str(topo / "t.toml"), "--perception", "off", timeout=30)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "b.toml: rank 0 clashes with robot a" in lines[0], out.stderr
+
+
+def test_set_override_reaches_the_config(tmp_path) -> None:
+    from tests.conftest import run_convoy
+
+    out = run_convoy("agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--set", "servo.rate_hz=-1",
+                     "--fleet", "x", "--perception", "off", timeout=30)
+    assert out.returncode == 2 and "servo.rate_hz must be > 0, got -1" in out.stderr

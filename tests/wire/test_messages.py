@@ -1,0 +1,144 @@
+"""The wire codec: round trips, strict validation, and fuzzing that never crashes the decoder."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, Truth, WireError, decode, encode, keys
+
+VALID = [
+    State(sender="aqua-1", seq=1, t=12.5, rank=1, mode="following", predecessor="aqua-0", command=(0.1, 0, 0, 0.4, 0)),
+    Telemetry(sender="aqua-2", seq=9, t=3.0, mode="searching", detection=(0.5, 0.5, 0.2, 0.1, 0.9),
+              track=(0.5, 0.5, 0.2, 0.1, 0.3, 0.01), timings_ms={"detect": 2.5}, counters={"corrupt_frames": 1}),
+    CameraFrame(sender="aqua-3", seq=4, t=1.0, encoding="jpeg", width=320, height=240, data=b"\xff\xd8" + b"x" * 100),
+    CommandMsg(sender="aqua-1", seq=2, t=0.5, command=(0.2, 0.0, 0.0, 0.5, -0.1), mode="following"),
+    Truth(sender="world", seq=1, t=0.0, poses={"aqua-0": (0, 0, -5, 0, 0, 0)},
+          boxes=({"observer": "aqua-1", "target": "aqua-0", "box": [0.5, 0.5, 0.3, 0.2], "visible": 1.0, "range": 1.8},)),
+]
+
+
+@pytest.mark.parametrize("msg", VALID, ids=lambda m: m.KIND)
+def test_round_trip(msg) -> None:
+    back = decode(encode(msg))
+    assert type(back) is type(msg)
+    assert back.sender == msg.sender and back.seq == msg.seq and back.t == msg.t
+    assert encode(back) == encode(msg)
+
+
+def test_payload_is_plain_msgpack_any_language_can_read() -> None:
+    obj = msgpack.unpackb(encode(VALID[0]), raw=False)
+    assert obj["v"] == 1 and obj["kind"] == "state" and obj["sender"] == "aqua-1" and obj["seq"] == 1
+    assert obj["predecessor"] == "aqua-0" and obj["command"] == [0.1, 0, 0, 0.4, 0]
+
+
+def _mutate(field: str, value) -> bytes:
+    obj = msgpack.unpackb(encode(VALID[0]), raw=False)
+    obj[field] = value
+    return msgpack.packb(obj)
+
+
+@pytest.mark.parametrize(
+    "payload, message",
+    [
+        (b"", "not msgpack"),
+        (b"\x93\x01\x02\x03", "must be a msgpack map"),
+        (_mutate("v", 99), "schema version 99"),
+        (_mutate("kind", "teleport"), "unknown message kind"),
+        (_mutate("speed", math.nan), "speed: must be finite"),
+        (_mutate("speed", math.inf), "speed: must be finite"),
+        (_mutate("rank", -1), "rank: must be an integer"),
+        (_mutate("mode", "dancing"), "mode: must be one of"),
+        (_mutate("command", [0, 0, 0]), "command: must be an array of exactly 5"),
+        (_mutate("predecessor", "a/b"), "predecessor: must be a string"),
+        (_mutate("sender", "*"), "sender: must be a string"),
+        (_mutate("extra", 1), "unknown field 'extra'"),
+        (_mutate("health", {f"k{i}": 1.0 for i in range(40)}), "at most 16 entries"),
+    ],
+)
+def test_invalid_payloads_raise_one_error_type_naming_the_field(payload: bytes, message: str) -> None:
+    with pytest.raises(WireError, match=message.replace("(", r"\(")):
+        decode(payload)
+
+
+def test_expected_kind_is_enforced() -> None:
+    with pytest.raises(WireError, match="expected 'state', got 'cmd'"):
+        decode(encode(VALID[3]), expect=State)
+
+
+def test_encode_refuses_invalid_messages() -> None:
+    with pytest.raises(WireError):
+        encode(State(sender="aqua-1", seq=1, t=0.0, speed=math.nan))
+
+
+@settings(max_examples=2000, deadline=None)
+@given(st.binary(max_size=512))
+def test_random_bytes_never_crash_the_decoder(data: bytes) -> None:
+    try:
+        decode(data)
+    except WireError:
+        pass
+
+
+_json_like = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=20) | st.binary(max_size=20),
+    lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=8), children, max_size=5),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(st.sampled_from(VALID), st.data())
+def test_mutated_valid_messages_never_crash_the_decoder(msg, data) -> None:
+    obj = msgpack.unpackb(encode(msg), raw=False)
+    key = data.draw(st.sampled_from(sorted(obj)))
+    obj[key] = data.draw(_json_like)
+    if data.draw(st.booleans()):
+        del obj[data.draw(st.sampled_from(sorted(obj)))]
+    try:
+        back = decode(msgpack.packb(obj, use_bin_type=True))
+    except WireError:
+        return
+    # Whatever the decoder accepts re-encodes: it is a valid message.
+    encode(back)
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.sampled_from(VALID), st.data())
+def test_bit_flips_never_crash_the_decoder(msg, data) -> None:
+    raw = bytearray(encode(msg))
+    for _ in range(data.draw(st.integers(1, 6))):
+        raw[data.draw(st.integers(0, len(raw) - 1))] ^= 1 << data.draw(st.integers(0, 7))
+    try:
+        decode(bytes(raw))
+    except WireError:
+        pass
+
+
+@pytest.mark.parametrize(
+    "build, expected",
+    [
+        (lambda: keys.alive("f1", 3, "aqua-3"), "convoy/f1/alive/3/aqua-3"),
+        (lambda: keys.robot_topic("f1", "aqua-3", "state"), "convoy/f1/robot/aqua-3/state"),
+        (lambda: keys.all_robots("f1", "telemetry"), "convoy/f1/robot/*/telemetry"),
+        (lambda: keys.truth("f1"), "convoy/f1/sim/truth"),
+    ],
+)
+def test_keys(build, expected: str) -> None:
+    assert build() == expected
+
+
+@pytest.mark.parametrize("name", ["", "a/b", "*", "**", "a b", "x" * 65, "-lead"])
+def test_names_that_would_break_key_expressions_are_refused(name: str) -> None:
+    with pytest.raises(ValueError, match="name must be"):
+        keys.alive("f1", 0, name)
+
+
+def test_parse_alive() -> None:
+    assert keys.parse_alive("f1", "convoy/f1/alive/3/aqua-3") == (3, "aqua-3")
+    assert keys.parse_alive("f1", "convoy/f2/alive/3/aqua-3") is None
+    assert keys.parse_alive("f1", "convoy/f1/alive/x/aqua-3") is None
