@@ -107,7 +107,7 @@ class AgentNode:
         self.counters = Counters()
         self.ahead: AheadState | None = None
         self.command = types.Command.zero()
-        self._seq = 0
+        self._seq: dict[str, int] = {}
         self.relinks = 0
         self.links = 0
 
@@ -120,15 +120,16 @@ class AgentNode:
             return "stopped"
         return self._pipeline.mode
 
-    def _next_seq(self) -> int:
-        self._seq += 1
-        return self._seq
+    def _next_seq(self, topic: str) -> int:
+        """Sequence numbers count per topic, so a receiver can tell lost messages from interleaving."""
+        self._seq[topic] = self._seq.get(topic, 0) + 1
+        return self._seq[topic]
 
     def state_message(self) -> State:
         c = self.command
         return State(
             sender=self.robot.id,
-            seq=self._next_seq(),
+            seq=self._next_seq("state"),
             t=self._wall(),
             rank=self.robot.rank,
             role=self.robot.role,
@@ -198,7 +199,7 @@ class AgentNode:
                     if now >= next_state:
                         if pipe is not None:
                             self.command = pipe.tick(now)
-                        cmd_pub.put(encode(CommandMsg(sender=me, seq=self._seq + 1, t=self._wall(),
+                        cmd_pub.put(encode(CommandMsg(sender=me, seq=self._next_seq("cmd"), t=self._wall(),
                                                       command=self.command.as_tuple(), mode=self.mode)))
                         state_pub.put(encode(self.state_message()))
                         # Skip missed ticks rather than bursting to catch up after a stall.
@@ -231,7 +232,7 @@ class AgentNode:
         new = self.roster.predecessor(self.robot.rank, self.robot.id)
         if new == self.predecessor:
             return pred_sub
-        log.info("%s: following %s (was %s)", self.robot.id, new.robot if new else None,
+        log.info("%s: now following %s (was %s)", self.robot.id, new.robot if new else None,
                  self.predecessor.robot if self.predecessor else None)
         self.relinks += 1
         self.predecessor = new
@@ -270,7 +271,7 @@ class AgentNode:
             return
         result = pipe.step_encoded(msg.data, msg.t, now)
         self.command = result.command
-        tele_pub.put(encode(telemetry_message(self.robot.id, self._next_seq(), self._wall(), msg.t, result)))
+        tele_pub.put(encode(telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(), msg.t, result)))
 
 
 def telemetry_message(robot: str, seq: int, t: float, frame_stamp: float, result: Any) -> Telemetry:

@@ -31,6 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-world", action="store_true", help="do not start the simulated world")
     p.add_argument("--shore", action="store_true", help="also start a shore dashboard")
     p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT and SIGKILL at shutdown")
+    p.add_argument("--log-level", default="INFO", help="passed to every agent")
 
 
 @dataclass
@@ -74,7 +75,8 @@ def plan(args: argparse.Namespace) -> list[Child]:
             head, _, rest = key.partition(".")
             if head in (robot.id, "robots") and rest:
                 robot_sets += ["--set", f"{rest}={value}"]
-        argv = exe + ["agent", "--config", str(path), "--topology", str(args.topology), "--perception", args.perception]
+        argv = exe + ["agent", "--config", str(path), "--topology", str(args.topology), "--perception", args.perception,
+                "--log-level", args.log_level]
         children.append(Child(robot.id, argv + robot_sets + as_flags(opts)))
     if args.shore or topo.shore:
         opts = shore_network(net.shape, fleet, **common)

@@ -1,0 +1,104 @@
+"""Transport: state hop latency between processes and shore loss for N robots at 10 Hz.
+
+Starts ``--robots`` real ``convoy agent`` processes (perception off) in a fresh fleet on loopback,
+and an observer session in this process that subscribes to every robot's state the way the shore
+does. Each state carries its sender's wall-clock stamp; the observer stamps arrival in its Zenoh
+callback (one host, one clock), so ``state_hop_*`` is the one-way latency from an agent process's
+``put`` to another process's receipt, serialisation and validation included. ``shore_loss_ratio``
+counts sequence gaps over the whole run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robots", type=int, default=20)
+    p.add_argument("--seconds", type=float, default=10.0, help="measurement window after the fleet is up")
+
+
+def _percentile(values: list[float], q: float) -> float:
+    if not values:
+        return float("nan")
+    s = sorted(values)
+    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
+
+
+def run(args: argparse.Namespace) -> dict:
+    import zenoh
+
+    from convoy.transport import NetworkOptions, open_session
+    from convoy.wire import State, decode, keys
+
+    fleet = f"bench{uuid.uuid4().hex[:8]}"
+    lock = threading.Lock()
+    hops: list[float] = []
+    seqs: dict[str, list[int]] = {}
+    measuring = threading.Event()
+
+    def on_state(sample: zenoh.Sample) -> None:
+        arrival = time.time()
+        msg = decode(sample.payload.to_bytes(), expect=State)
+        if measuring.is_set():
+            with lock:
+                hops.append((arrival - msg.t) * 1000.0)
+                seqs.setdefault(msg.sender, []).append(msg.seq)
+
+    procs = []
+    with tempfile.TemporaryDirectory() as tmp, open_session(NetworkOptions(fleet=fleet)) as session:
+        sub = session.declare_subscriber(keys.all_robots(fleet, "state"), on_state)
+        try:
+            for i in range(args.robots):
+                cfg = Path(tmp) / f"r{i}.toml"
+                cfg.write_text(f'id = "r{i}"\nrank = {i}\nrole = "{"leader" if i == 0 else "follower"}"\n')
+                procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "convoy.cli.main", "agent", "--config", str(cfg), "--fleet", fleet,
+                     "--perception", "off"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                    env=dict(os.environ)))
+            # Wait until every robot is heard, then measure a clean window.
+            deadline = time.monotonic() + 60
+            measuring.set()
+            while time.monotonic() < deadline:
+                with lock:
+                    if len(seqs) == args.robots:
+                        break
+                time.sleep(0.1)
+            time.sleep(1.0)
+            with lock:
+                hops.clear()
+                seqs.clear()
+            time.sleep(args.seconds)
+            measuring.clear()
+        finally:
+            sub.undeclare()
+            for p in procs:
+                p.send_signal(signal.SIGINT)
+            for p in procs:
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    received = sum(len(v) for v in seqs.values())
+    expected = sum(max(v) - min(v) + 1 for v in seqs.values() if v)
+    return {
+        "robots": args.robots,
+        "robots_heard": len(seqs),
+        "seconds": args.seconds,
+        "states_received": received,
+        "state_rate_hz_per_robot": round(received / max(1, len(seqs)) / args.seconds, 2),
+        "state_hop_p50_ms": round(_percentile(hops, 50), 3),
+        "state_hop_p99_ms": round(_percentile(hops, 99), 3),
+        "state_hop_max_ms": round(max(hops), 3) if hops else None,
+        "shore_loss_ratio": round(1 - received / expected, 6) if expected else None,
+        "cpu_count": os.cpu_count(),
+    }
