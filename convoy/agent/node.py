@@ -241,7 +241,8 @@ class AgentNode:
             pred_sub.undeclare()
         if new is None:
             return None
-        return session.declare_subscriber(keys.robot_topic(self.fleet, new.robot, "state"), zenoh.handlers.RingChannel(8))
+        # A FIFO, not a ring: every message is looked at, so every malformed one is counted.
+        return session.declare_subscriber(keys.robot_topic(self.fleet, new.robot, "state"), zenoh.handlers.FifoChannel(1024))
 
     def _drain_ahead(self, sub: Any) -> None:
         while (sample := sub.try_recv()) is not None:

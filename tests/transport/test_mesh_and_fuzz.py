@@ -75,9 +75,12 @@ def test_ten_thousand_fuzzed_payloads_leave_the_chain_unchanged(procs: Processes
             time.sleep(0.5)  # let the fuzzer's session join the peers before it publishes
             targets = [keys.robot_topic(fleet, r, t) for r in ROBOTS for t in ("state", "camera")]
             pubs = {k: s.declare_publisher(k) for k in targets}
+            sent: dict[str, int] = {}
             for i, p in enumerate(payloads):
-                pubs[targets[i % len(targets)]].put(p)
-                if i % 500 == 0:
+                key = targets[i % len(targets)]
+                pubs[key].put(p)
+                sent[key] = sent.get(key, 0) + 1
+                if i % 100 == 0:
                     time.sleep(0.01)
             time.sleep(1.0)
             for p in pubs.values():
@@ -87,9 +90,12 @@ def test_ten_thousand_fuzzed_payloads_leave_the_chain_unchanged(procs: Processes
         snap = station.monitor.snapshot(time.monotonic())
         assert snap["chain"] == ROBOTS, snap
         invalid = {r["id"]: r["invalid_rx"] for r in snap["robots"]}
-        # Every agent subscribes to its own camera key and (but the head) to its predecessor's state.
+        # Every agent reads its own camera key (newest frame only: a ring, so it sees some of them) and,
+        # but the head, every message on its predecessor's state key (a FIFO: each one is counted).
         assert all(v > 0 for v in invalid.values()), invalid
-        assert sum(invalid.values()) > 1000, invalid
+        for k in range(1, 5):
+            on_pred = sent[keys.robot_topic(fleet, f"aqua-{k - 1}", "state")]
+            assert invalid[f"aqua-{k}"] >= 0.9 * on_pred, (k, on_pred, invalid)
         assert station.monitor.robots["aqua-1"].invalid > 0  # the shore counted and dropped them too
     for robot in ROBOTS:
         assert procs.procs[robot].poll() is None, procs.log(robot)
