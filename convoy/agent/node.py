@@ -21,6 +21,7 @@ from typing import Any, Protocol
 
 from convoy import types
 from convoy.config import RobotConfig
+from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
 from convoy.transport import NetworkOptions, open_session
 from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, WireError, decode, encode, keys
@@ -29,17 +30,6 @@ log = logging.getLogger("convoy.agent")
 
 STATE_PERIOD_S = 0.1
 POLL_S = 0.002
-
-
-@dataclass(frozen=True)
-class AheadState:
-    """What the robot ahead says of itself (feed-forward for the servo)."""
-
-    robot: str
-    speed: float
-    turn_rate: float
-    mode: str
-    stamp: float
 
 
 class Pipeline(Protocol):
@@ -110,6 +100,7 @@ class AgentNode:
         self._seq: dict[str, int] = {}
         self.relinks = 0
         self.links = 0
+        self.target_visible = False
 
     # ----------------------------------------------------------------- decisions (pure)
     @property
@@ -138,7 +129,7 @@ class AgentNode:
             command=c.as_tuple(),
             speed=c.forward,
             turn_rate=c.yaw_rate,
-            target_visible=self.mode == "following",
+            target_visible=self.target_visible,
             invalid_rx=self.counters.invalid_total,
             health={
                 "relinks": float(self.relinks),
@@ -199,8 +190,17 @@ class AgentNode:
                     if now >= next_state:
                         if pipe is not None:
                             self.command = pipe.tick(now)
-                        cmd_pub.put(encode(CommandMsg(sender=me, seq=self._next_seq("cmd"), t=self._wall(),
-                                                      command=self.command.as_tuple(), mode=self.mode)))
+                        cmd_pub.put(
+                            encode(
+                                CommandMsg(
+                                    sender=me,
+                                    seq=self._next_seq("cmd"),
+                                    t=self._wall(),
+                                    command=self.command.as_tuple(),
+                                    mode=self.mode,
+                                )
+                            )
+                        )
                         state_pub.put(encode(self.state_message()))
                         # Skip missed ticks rather than bursting to catch up after a stall.
                         next_state = max(next_state + STATE_PERIOD_S, now)
@@ -232,8 +232,12 @@ class AgentNode:
         new = self.roster.predecessor(self.robot.rank, self.robot.id)
         if new == self.predecessor:
             return pred_sub
-        log.info("%s: now following %s (was %s)", self.robot.id, new.robot if new else None,
-                 self.predecessor.robot if self.predecessor else None)
+        log.info(
+            "%s: now following %s (was %s)",
+            self.robot.id,
+            new.robot if new else None,
+            self.predecessor.robot if self.predecessor else None,
+        )
         self.relinks += 1
         self.predecessor = new
         self.ahead = None
@@ -242,7 +246,9 @@ class AgentNode:
         if new is None:
             return None
         # A FIFO, not a ring: every message is looked at, so every malformed one is counted.
-        return session.declare_subscriber(keys.robot_topic(self.fleet, new.robot, "state"), zenoh.handlers.FifoChannel(1024))
+        return session.declare_subscriber(
+            keys.robot_topic(self.fleet, new.robot, "state"), zenoh.handlers.FifoChannel(1024)
+        )
 
     def _drain_ahead(self, sub: Any) -> None:
         while (sample := sub.try_recv()) is not None:
@@ -255,7 +261,9 @@ class AgentNode:
                 self.counters.bad("state", WireError(f"sender {msg.sender!r} is not the robot ahead"))
                 continue
             self.counters.ok("state")
-            self.ahead = AheadState(msg.sender, msg.speed, msg.turn_rate, msg.mode, msg.t)
+            # Stamp it on this node's monotonic clock (the message carries the sender's wall clock).
+            stamp = self._mono() - max(0.0, self._wall() - msg.t)
+            self.ahead = AheadState(forward=msg.speed, yaw_rate=msg.turn_rate, vertical=msg.command[4], stamp=stamp)
 
     def _validate_frame(self, data: bytes) -> CameraFrame | None:
         try:
@@ -270,28 +278,36 @@ class AgentNode:
         msg = self._validate_frame(data)
         if msg is None:
             return
-        result = pipe.step_encoded(msg.data, msg.t, now)
+        # The frame's stamp is the sender's wall clock; the pipeline runs on this node's monotonic
+        # clock, so carry the frame's age over rather than mixing clocks.
+        stamp = now - max(0.0, self._wall() - msg.t)
+        result = pipe.step_encoded(msg.data, stamp, now)
         self.command = result.command
-        tele_pub.put(encode(telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(), msg.t, result)))
+        self.target_visible = result.telemetry.get("track") is not None
+        tele_pub.put(encode(telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(), msg.t, result,
+                                               getattr(pipe, "counters", {}))))
 
 
-def telemetry_message(robot: str, seq: int, t: float, frame_stamp: float, result: Any) -> Telemetry:
+def telemetry_message(
+    robot: str, seq: int, t: float, frame_stamp: float, result: Any, counters: dict[str, int]
+) -> Telemetry:
     """The wire form of one pipeline step (``StepResult.telemetry`` holds plain values)."""
     tel = result.telemetry
     det = tel.get("detection")
     trk = tel.get("track")
+    counters = {k: v for k, v in counters.items() if v}
     return Telemetry(
         sender=robot,
         seq=seq,
         t=t,
         mode=result.mode,
         frame_stamp=frame_stamp,
-        detection=tuple(det[k] for k in ("cx", "cy", "w", "h", "confidence")) if det else None,
-        track=tuple(trk[k] for k in ("cx", "cy", "w", "h", "stale_s", "sigma")) if trk else None,
+        detection=(*det["box"], det["confidence"]) if det else None,
+        track=(*trk["box"], trk["stale_s"], trk["sigma"]) if trk else None,
         errors=tuple(tel.get("errors", (0.0, 0.0, 0.0))),
         command=result.command.as_tuple(),
         timings_ms={k: float(v) for k, v in list(tel.get("timings_ms", {}).items())[:16]},
-        counters={k: int(v) for k, v in list(tel.get("counters", {}).items())[:16]},
+        counters={k: int(v) for k, v in list(counters.items())[:16]},
     )
 
 

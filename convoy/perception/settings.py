@@ -9,18 +9,86 @@ from convoy.settings import setting
 
 @dataclass(frozen=True)
 class DetectorSettings:
-    """``[detector]``: the detector chosen by name from the registry, and its weights."""
+    """``[detector]``: the detector chosen by name from the registry, its weights and how it runs.
 
-    name: str = setting("reduced_yolo")
+    ``name`` is a key of :func:`convoy.perception.detector.available` (``reduced_yolo``,
+    ``tiny_yolov2``, ``vgg16a`` …). An empty ``weights`` means the shipped weights of that detector,
+    ``<robot dir>/weights/<name>.pt``; a relative path is taken relative to the robot TOML's directory.
+    ``backend = "onnx"`` runs the network with ONNX Runtime (exported from the ``.pt`` file on first
+    use when no ``.onnx`` file sits beside it); ``"torch"`` runs it in PyTorch. ``threads`` is the
+    number of intra-op threads: 1 by default so that inference never starves the tracker and servo.
+    """
+
+    name: str = setting("reduced_yolo", doc="detector registry name")
     weights: str = setting("", doc="path to weights; empty = the shipped weights for this detector")
-    backend: str = setting("onnx", choices=("torch", "onnx"))
-    threads: int = setting(1, ge=1, le=64)
-    confidence: float = setting(0.5, ge=0, le=1)
+    backend: str = setting("onnx", choices=("torch", "onnx"), doc="inference engine")
+    threads: int = setting(1, ge=1, le=64, doc="intra-op inference threads")
+    confidence: float = setting(0.5, ge=0, le=1, doc="detections below this confidence are dropped")
+    nms_iou: float = setting(0.45, gt=0, le=1, doc="boxes overlapping a stronger one by more than this IoU are dropped")
+    max_detections: int = setting(10, ge=1, le=1000, doc="at most this many boxes per frame, strongest first")
 
 
 @dataclass(frozen=True)
 class TrackerSettings:
-    """``[tracker]``: the Kalman box tracker."""
+    """``[tracker]``: the single-target Kalman box tracker (``convoy.perception.tracker``).
 
-    name: str = setting("kalman")
-    drop_after_s: float = setting(2.0, gt=0, le=60)
+    Units: boxes are normalised image coordinates, times are seconds. Position noise is given in box
+    widths/heights (so it scales with the box, as in BoT-SORT), size noise in log units (relative).
+    The noise defaults were tuned on the train split of the real diver trajectories (notes in
+    ``convoy bench tracker``): real box motion seen from a swimming robot is jerky, so velocities are
+    damped hard (``velocity_tau_s``) and measurements trusted.
+    """
+
+    name: str = setting("kalman", doc="tracker from the registry: kalman (filtered) or hold (last box, a baseline)")
+    drop_after_s: float = setting(
+        2.0, gt=0, le=60, doc="drop the track this long after the last accepted detection (the paper's 2 s)"
+    )
+    high_confidence: float = setting(
+        0.5, ge=0, le=1, doc="detections at or above this update the track if they pass the wide gate"
+    )
+    low_confidence: float = setting(
+        0.1, ge=0, le=1, doc="detections in [low, high) are used only inside the strict gate (ByteTrack's second pass)"
+    )
+    init_confidence: float = setting(0.5, ge=0, le=1, doc="the least confidence that starts a new track")
+    gate_chi2: float = setting(
+        9.4877, gt=0, doc="strict Mahalanobis gate (chi-square, 4 dof; 9.4877 = 95 %) for low-confidence detections"
+    )
+    wide_gate_chi2: float = setting(
+        18.467, gt=0, doc="gate for high-confidence detections (chi-square, 4 dof; 18.467 = 99.9 %)"
+    )
+    reacquire_after_s: float = setting(
+        0.2,
+        ge=0,
+        le=60,
+        doc="a confident detection outside the gate restarts the track once the track has had no update this long",
+    )
+    accel_std: float = setting(2.0, gt=0, doc="process noise: white acceleration of the centre, box sizes per s² (std)")
+    size_rate_std: float = setting(1.0, gt=0, doc="process noise: white change of log-size rate, per s² (std)")
+    velocity_tau_s: float = setting(
+        0.15, gt=0, doc="velocities decay towards zero with this time constant (damped constant-velocity model)"
+    )
+    meas_pos_std: float = setting(
+        0.03, gt=0, doc="measurement noise of the centre, in box sizes (std; BoT-SORT uses 1/20)"
+    )
+    meas_size_std: float = setting(0.03, gt=0, doc="measurement noise of log width and log height (std)")
+    init_velocity_std: float = setting(0.5, gt=0, doc="initial velocity uncertainty, box sizes per s (std)")
+    oru: bool = setting(
+        True, doc="OC-SORT observation-centric re-update: on re-acquisition replay a straight path through the gap"
+    )
+    oru_step_s: float = setting(0.1, gt=0, le=1, doc="time step of the virtual observations replayed by ORU")
+    ego_motion: bool = setting(True, doc="fold the follower's own yaw and pitch rates into the prediction")
+    hfov_deg: float = setting(
+        74.0, gt=10, lt=170, doc="camera horizontal field of view (used for ego-motion when no camera is given)"
+    )
+    aspect: float = setting(4 / 3, gt=0, doc="image width / height (used for ego-motion when no camera is given)")
+
+    def __post_init__(self) -> None:
+        if self.low_confidence > self.high_confidence:
+            raise ValueError(
+                f"tracker.low_confidence must be ≤ tracker.high_confidence ({self.high_confidence}), "
+                f"got {self.low_confidence}"
+            )
+        if self.gate_chi2 > self.wide_gate_chi2:
+            raise ValueError(
+                f"tracker.gate_chi2 must be ≤ tracker.wide_gate_chi2 ({self.wide_gate_chi2}), got {self.gate_chi2}"
+            )

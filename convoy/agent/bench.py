@@ -1,0 +1,112 @@
+"""Agent step latency: JPEG decode, detection, tracking and servo on rendered frames, one core.
+
+Renders ``--frames`` follower-camera frames of the robot ahead (the simulator's renderer, robot
+1.5–2.2 m ahead at varied bearings), encodes them as the world would (JPEG), then times
+``AgentCore.step_encoded`` over ``--steps`` steps cycling through them, after ``--warmup`` steps.
+The detector is the robot's (``robots/aqua-1.toml``: the shipped ReducedYOLO), forced to one thread;
+``--detector none`` measures the pipeline without it. Reports p50/p99 of the whole step and of
+each stage, in milliseconds (target: step p99 ≤ 8 ms).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", type=Path, default=ROOT / "robots" / "aqua-1.toml", help="robot TOML")
+    p.add_argument("--detector", default="", help="detector name override; 'none' skips detection")
+    p.add_argument("--frames", type=int, default=40)
+    p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--warmup", type=int, default=30)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a robot setting")
+
+
+def _frames(cfg, n: int) -> list[bytes]:
+    import numpy as np
+
+    from convoy.sim.geometry import Pose, camera_pose
+    from convoy.sim.renderer import Renderer, Target, encode_jpeg
+    from convoy.sim.water import Water
+
+    cam = cfg.camera
+    renderer = Renderer(cam, Water.of_type("II"), seed=1)
+    rng = np.random.default_rng(0)
+    out = []
+    for k in range(n):
+        d = rng.uniform(1.5, 2.2)
+        bearing = rng.uniform(-0.3, 0.3)
+        me = Pose(x=-d * math.cos(bearing), y=-d * math.sin(bearing), z=-6.0 + rng.uniform(-0.2, 0.2))
+        pose = camera_pose(me, cam.mount_offset, cam.mount_pitch_deg)
+        r = renderer.render(pose, [Target("ahead", Pose(x=0.0, z=-6.0), cfg.body)], k / cam.rate_hz, rng)
+        out.append(r.jpeg if r.jpeg is not None else encode_jpeg(r.image, cam.jpeg_quality))
+    return out
+
+
+def _pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    if not s:
+        return float("nan")
+    i = min(len(s) - 1, max(0, math.ceil(q / 100 * len(s)) - 1))
+    return round(s[i], 3)
+
+
+def run(args: argparse.Namespace) -> dict:
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from convoy.agent.core import AgentCore
+    from convoy.config import load_robot
+
+    overrides = list(args.set)
+    if args.detector and args.detector != "none":
+        overrides.append(f"detector.name={args.detector}")
+    overrides.append("detector.threads=1")
+    cfg = load_robot(args.robot, overrides)
+    detector = None
+    if args.detector != "none":
+        try:
+            import torch
+
+            torch.set_num_threads(1)
+        except ImportError:
+            pass
+        from convoy.perception.detector import WeightsError, create
+
+        try:
+            detector = create(cfg.detector, base_dir=args.robot.parent)
+        except WeightsError as exc:
+            raise SystemExit(f"convoy bench agent: {exc} (or measure the rest with --detector none)") from None
+    frames = _frames(cfg, args.frames)
+    core = AgentCore(cfg, detector)
+    core.set_context(True, None)
+    dt = 1.0 / cfg.camera.rate_hz
+    stages: dict[str, list[float]] = {"decode": [], "detect": [], "track": [], "servo": []}
+    steps: list[float] = []
+    for k in range(args.warmup + args.steps):
+        t = k * dt
+        t0 = time.perf_counter()
+        res = core.step_encoded(frames[k % len(frames)], t, t)
+        elapsed = (time.perf_counter() - t0) * 1e3
+        if k < args.warmup:
+            continue
+        steps.append(elapsed)
+        for name in stages:
+            stages[name].append(res.telemetry["timings_ms"].get(name, 0.0))
+    result = {
+        "detector": cfg.detector.name if detector is not None else "none",
+        "backend": cfg.detector.backend,
+        "image": f"{cfg.camera.width}x{cfg.camera.height}",
+        "steps": len(steps),
+        "step_p50_ms": _pct(steps, 50),
+        "step_p99_ms": _pct(steps, 99),
+    }
+    for name, vals in stages.items():
+        result[f"{name}_p50_ms"] = _pct(vals, 50)
+        result[f"{name}_p99_ms"] = _pct(vals, 99)
+    return result

@@ -1,0 +1,274 @@
+"""The agent's pure core: camera frame → detector → tracker → servo → command, with no I/O.
+
+:class:`AgentCore` knows nothing of Zenoh or of wall-clock time: the caller passes every frame with
+its timestamp and the current time, so the same core runs in the multi-process convoy
+(``convoy.agent.node``), in the single-process lockstep simulation (``convoy.agent.lockstep``) and
+over a recorded video. Per call it returns a :class:`StepResult`: the command, the mode and a
+telemetry map of plain values (msgpack-able) with the detection, the track, the servo errors, the
+command and the time each stage took.
+
+Modes (DESIGN §5): ``leading`` (leader role and no robot ahead: the mission's command),
+``following`` (a box drives the servo), ``searching`` (the servo's bounded search after a loss),
+``stopped`` (no box for ``servo.stop_after_s``: every command zero, as in the paper) and
+``orphaned`` (a follower with no robot ahead any more: zero command).
+
+Bad input never stops the core or produces a bad command: a JPEG that does not decode, a frame of
+the wrong size, a frame older than the last one, a detector that raises or returns non-finite
+boxes are counted in :attr:`AgentCore.counters` and treated as a frame without detections, so the
+tracker coasts and the servo holds on the prediction, then stops.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from convoy.control.servo import AheadState, ServoOutput, VisualServo
+from convoy.perception.tracker import BoxTracker, create_tracker, focal_from_fov
+from convoy.types import Command, Detection, Frame, Track
+
+__all__ = ["AgentCore", "AheadState", "StepResult", "COUNTERS"]
+
+COUNTERS = (
+    "frames",
+    "ticks",
+    "corrupt_frame",
+    "wrong_size",
+    "out_of_order",
+    "detector_error",
+    "detector_invalid",
+)
+"""The names in :attr:`AgentCore.counters`."""
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """What one step decided: the command for the body, the mode, and its telemetry (plain values)."""
+
+    command: Command
+    mode: str
+    telemetry: dict[str, Any] = field(default_factory=dict)
+
+
+def _box_list(b) -> list[float]:
+    return [float(b.cx), float(b.cy), float(b.w), float(b.h)]
+
+
+def _valid_detection(d: Any) -> bool:
+    if not isinstance(d, Detection):
+        return False
+    vals = (d.box.cx, d.box.cy, d.box.w, d.box.h, d.confidence)
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals) and 0 <= d.confidence <= 1
+
+
+class AgentCore:
+    """One robot's pipeline (see the module docstring).
+
+    ``robot_config`` is a :class:`convoy.config.RobotConfig` (or anything with ``id``, ``role``,
+    ``camera``, ``tracker`` and ``servo``). ``detector`` has ``detect(image, t) -> list[Detection]``
+    (None for a leader that never follows). ``tracker`` and ``servo`` default to the ones the
+    config names; ``mission`` has ``command(t) -> Command`` with ``t`` seconds since the core's first
+    call (the leader's script). ``clock`` measures stage durations for telemetry only.
+    """
+
+    def __init__(
+        self,
+        robot_config: Any,
+        detector: Any | None,
+        tracker: BoxTracker | None = None,
+        servo: VisualServo | None = None,
+        mission: Any | None = None,
+        *,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        self.config = robot_config
+        cam = robot_config.camera
+        self.detector = detector
+        if tracker is None:
+            focal = focal_from_fov(cam.hfov_deg, cam.width / cam.height)
+            tracker = create_tracker(robot_config.tracker, focal=focal)
+        self.tracker = tracker
+        self.servo = servo if servo is not None else VisualServo(robot_config.servo)
+        self.mission = mission
+        self.clock = clock
+        self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
+        self.frame_size = (int(cam.width), int(cam.height))
+        self.role = robot_config.role
+        self._has_predecessor = self.role != "leader"
+        self._ahead: AheadState | None = None
+        self._last_stamp: float | None = None
+        self._mission_t0: float | None = None
+        self.last_command = Command.zero()
+        self.mode = "leading" if self.role == "leader" else "stopped"
+        self.last_track: Track | None = None
+
+    # -- context ---------------------------------------------------------------------------------
+    def set_context(self, has_predecessor: bool, ahead_state: AheadState | None = None) -> None:
+        """Whether a robot is ahead (membership) and its latest reported state (for feed-forward).
+
+        Gaining a robot ahead after having none resets the tracker and the servo: it is a new target.
+        """
+        if has_predecessor and not self._has_predecessor:
+            self.tracker.reset()
+            self.servo.reset()
+            self._last_stamp = None
+        self._has_predecessor = bool(has_predecessor)
+        self._ahead = ahead_state
+
+    @property
+    def has_predecessor(self) -> bool:
+        return self._has_predecessor
+
+    # -- steps -----------------------------------------------------------------------------------
+    def step_encoded(self, data: bytes, stamp: float, now: float) -> StepResult:
+        """Decode an encoded frame (JPEG or PNG) with OpenCV and :meth:`step` it."""
+        import cv2
+
+        t0 = self.clock()
+        image = None
+        try:
+            buf = np.frombuffer(data, dtype=np.uint8)
+            image = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+        except (cv2.error, TypeError, ValueError):
+            image = None
+        decode_ms = (self.clock() - t0) * 1e3
+        if image is None or image.ndim != 3 or image.shape[2] != 3 or not math.isfinite(stamp):
+            self.counters["corrupt_frame"] += 1
+            return self._no_frame(now, "corrupt_frame", {"decode": decode_ms})
+        return self._step_image(image, float(stamp), now, {"decode": decode_ms})
+
+    def step(self, frame: Frame, now: float) -> StepResult:
+        """Process one decoded frame taken at ``frame.stamp``; the command at ``now``."""
+        return self._step_image(frame.image, frame.stamp, now, {"decode": 0.0})
+
+    def tick(self, now: float) -> Command:
+        """The command at ``now`` when no frame arrived (the 10 Hz command): the tracker's prediction."""
+        self.counters["ticks"] += 1
+        return self._no_frame(now, None, {}).command
+
+    def tick_result(self, now: float) -> StepResult:
+        """As :meth:`tick`, with the mode and telemetry."""
+        self.counters["ticks"] += 1
+        return self._no_frame(now, None, {})
+
+    # -- internals -------------------------------------------------------------------------------
+    def _check_now(self, now: float) -> None:
+        if not math.isfinite(now):
+            raise ValueError(f"agent time must be finite, got {now!r}")
+
+    def _special_mode(self, now: float) -> StepResult | None:
+        """Leading or orphaned: the command does not come from vision."""
+        if self._has_predecessor:
+            return None
+        if self.role == "leader":
+            if self._mission_t0 is None:
+                self._mission_t0 = now
+            cmd = self.mission.command(now - self._mission_t0) if self.mission is not None else Command.zero()
+            if not isinstance(cmd, Command):
+                cmd = Command.zero()
+            return self._result(cmd, "leading", {"command": list(cmd.as_tuple())})
+        self.tracker.reset()
+        self.servo.reset()
+        self.last_track = None
+        return self._result(Command.zero(), "orphaned", {"command": [0.0] * 5})
+
+    def _step_image(self, image: np.ndarray, stamp: float, now: float, timings: dict[str, float]) -> StepResult:
+        self._check_now(now)
+        self.counters["frames"] += 1
+        special = self._special_mode(now)
+        if special is not None:
+            return special
+        w, h = self.frame_size
+        if not isinstance(image, np.ndarray) or image.shape[:2] != (h, w) or image.dtype != np.uint8:
+            self.counters["wrong_size"] += 1
+            return self._no_frame(now, "wrong_size", timings)
+        if self._last_stamp is not None and stamp < self._last_stamp:
+            self.counters["out_of_order"] += 1
+            return self._no_frame(now, "out_of_order", timings)
+        self._last_stamp = stamp
+
+        t0 = self.clock()
+        dets: list[Detection] = []
+        issue = None
+        if self.detector is not None:
+            try:
+                raw = self.detector.detect(image, stamp)
+                dets = [d for d in raw if _valid_detection(d)]
+                if len(dets) != len(raw):
+                    self.counters["detector_invalid"] += 1
+                    issue = "detector_invalid"
+            except Exception as exc:  # a failing detector must not stop the robot's loop
+                self.counters["detector_error"] += 1
+                issue = f"detector_error: {type(exc).__name__}"
+                dets = []
+        t1 = self.clock()
+        rates = (self.last_command.yaw_rate, self.last_command.pitch_rate)
+        track = self.tracker.update(dets, stamp, own_rates=rates)
+        if track is not None and now > stamp:
+            track = self.tracker.predict(now)  # the box at the time of the command (latency)
+        t2 = self.clock()
+        out = self.servo.command(track, now, self._ahead)
+        t3 = self.clock()
+        timings = dict(timings, detect=(t1 - t0) * 1e3, track=(t2 - t1) * 1e3, servo=(t3 - t2) * 1e3)
+        best = max(dets, key=lambda d: d.confidence) if dets else None
+        return self._servo_result(out, track, best, len(dets), timings, issue, stamp)
+
+    def _no_frame(self, now: float, issue: str | None, timings: dict[str, float]) -> StepResult:
+        self._check_now(now)
+        special = self._special_mode(now)
+        if special is not None:
+            return special
+        t0 = self.clock()
+        track = self.tracker.predict(now)
+        t1 = self.clock()
+        out = self.servo.command(track, now, self._ahead)
+        t2 = self.clock()
+        timings = dict(timings, track=(t1 - t0) * 1e3, servo=(t2 - t1) * 1e3)
+        return self._servo_result(out, track, None, 0, timings, issue, None)
+
+    def _servo_result(
+        self,
+        out: ServoOutput,
+        track: Track | None,
+        best: Detection | None,
+        n: int,
+        timings: dict[str, float],
+        issue: str | None,
+        stamp: float | None,
+    ) -> StepResult:
+        self.last_track = track
+        telemetry: dict[str, Any] = {
+            "stamp": stamp,
+            "detections": n,
+            "detection": None if best is None else {"box": _box_list(best.box), "confidence": float(best.confidence)},
+            "track": None
+            if track is None
+            else {
+                "id": int(track.track_id),
+                "box": _box_list(track.box),
+                "stale_s": float(track.stale_s),
+                "sigma": float(track.sigma),
+                "confidence": float(track.confidence),
+            },
+            "errors": [float(e) for e in out.errors],
+            "saturated": [bool(s) for s in out.saturated],
+            "command": list(out.command.as_tuple()),
+            "timings_ms": {k: round(float(v), 4) for k, v in timings.items()},
+        }
+        if issue is not None:
+            telemetry["issue"] = issue
+        return self._result(out.command, out.mode, telemetry)
+
+    def _result(self, cmd: Command, mode: str, telemetry: dict[str, Any]) -> StepResult:
+        if not all(math.isfinite(v) for v in cmd.as_tuple()):  # unreachable by construction; belt and braces
+            cmd = Command.zero()
+        self.last_command = cmd
+        self.mode = mode
+        telemetry.setdefault("command", list(cmd.as_tuple()))
+        telemetry["mode"] = mode
+        return StepResult(cmd, mode, telemetry)

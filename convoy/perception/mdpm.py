@@ -1,0 +1,210 @@
+"""MDPM: the mixed-domain periodic-motion tracker (Islam & Sattar, ICRA 2017), the paper's §IV-D.
+
+A model-free detector of something that flaps at a known frequency. Reimplemented from the
+published description (the paper's §IV-D and ``notes/paper-code.md`` §7), not from IRVLab's code:
+
+1. **Grid.** Each frame is resized to ``work_size`` and cut into square cells of ``cell_px``; a
+   cell's observation is the mean of a per-pixel map in [0, 1]: the grayscale intensity
+   (``mask = "gray"``) or an HSV in-range colour mask (``mask = "hsv"``, the original's flipper
+   colours), after a 3×3 box blur.
+2. **Volume.** The last ``window`` observations of every cell, with their timestamps.
+3. **HMM pruning.** ``sequences`` candidate motion directions (paths of cells over time) start at the
+   cells with the strongest evidence (for gray, the deviation from the window mean; for hsv, the
+   mask fraction). Each frame, every path moves greedily to the cell maximising the transition
+   likelihood (isotropic Gaussian around its last cell, ``transition_sigma`` cells) times the
+   emission likelihood (1 − ε for the ``top_cells`` strongest cells now, ε otherwise); with
+   probability ``replace_prob`` a new state is replaced by a current top cell, so paths keep
+   exploring.
+4. **Frequency validation.** Once the window is full, each path's signal (its cells' observations
+   over the window) is transformed by a DFT (mean removed, optional Hann window); the mean
+   amplitude over the bins in ``band_hz`` — with the bin frequencies from the frames' real
+   timestamps, or ``fps`` if they are degenerate — must reach ``min_amplitude`` (in the map's units:
+   0.1 = a 10 % swing, the original's threshold of 200 raw units at T = 15).
+5. **Box.** The last cells of the accepted paths are clustered greedily (``cluster_px``, running
+   mean); the largest cluster gives the box (its cells' extent plus ``margin_px``). None accepted →
+   no detection.
+
+The paper found the Aqua's flipper signature weak and irregular (its Table III: IoU 0.25, recall
+0.26, but a low localisation failure rate and the highest FPS); this implementation is the
+baseline, fps-parameterised so it works at any camera rate.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from convoy.settings import setting
+from convoy.types import Box, Detection
+
+
+@dataclass(frozen=True)
+class MDPMSettings:
+    """Parameters of :class:`MDPMDetector` (defaults: the original's, with the paper's 1–3 Hz band)."""
+
+    fps: float = setting(15.0, gt=0, le=240, doc="frame rate assumed when the timestamps do not give one")
+    window: int = setting(15, ge=4, le=256, doc="frames in the temporal window T")
+    work_width: int = setting(640, ge=32, le=4096, doc="frames are resized to this width")
+    work_height: int = setting(480, ge=32, le=4096, doc="frames are resized to this height")
+    cell_px: int = setting(30, ge=4, le=512, doc="square cell size at the working resolution")
+    sequences: int = setting(10, ge=1, le=200, doc="motion directions kept by the HMM pruning (K)")
+    top_cells: int = setting(20, ge=1, le=10000, doc="cells with high emission likelihood each frame")
+    emission_eps: float = setting(0.2, gt=0, lt=0.5, doc="emission: 1 − ε for top cells, ε for the rest")
+    transition_sigma: float = setting(2.0, gt=0, le=100, doc="std of the Gaussian transition, in cells")
+    replace_prob: float = setting(0.5, ge=0, le=1, doc="probability a new state is replaced by a top cell")
+    band_hz: tuple[float, ...] = setting((1.0, 3.0), length=2, ge=0, doc="frequency band of the gait, Hz")
+    min_amplitude: float = setting(0.1, gt=0, le=1, doc="least mean band amplitude (map units) to accept")
+    hann: bool = setting(False, doc="taper the window before the DFT")
+    mask: str = setting("gray", choices=("gray", "hsv"), doc="per-pixel map: grayscale or an HSV colour mask")
+    hsv_low: tuple[int, ...] = setting((20, 90, 150), length=3, ge=0, le=255, doc="HSV lower bound (yellow)")
+    hsv_high: tuple[int, ...] = setting((50, 150, 220), length=3, ge=0, le=255, doc="HSV upper bound")
+    cluster_px: float = setting(100.0, gt=0, doc="greedy clustering distance, working pixels")
+    margin_px: float = setting(15.0, ge=0, doc="margin added around the cluster's cells, working pixels")
+    seed: int = setting(0, ge=0, doc="seed of the state replacement")
+
+    def __post_init__(self) -> None:
+        lo, hi = self.band_hz
+        if not lo < hi:
+            raise ValueError(f"mdpm.band_hz must be (low, high) with low < high, got {self.band_hz}")
+
+
+class MDPMDetector:
+    """Detector-like: ``detect(image, t) -> list[Detection]`` over a stream of frames (stateful)."""
+
+    def __init__(self, settings: MDPMSettings | None = None) -> None:
+        self.settings = settings if settings is not None else MDPMSettings()
+        s = self.settings
+        self.nx = s.work_width // s.cell_px
+        self.ny = s.work_height // s.cell_px
+        if self.nx < 1 or self.ny < 1:
+            raise ValueError(f"mdpm.cell_px ({s.cell_px}) must fit in the working size {s.work_width}×{s.work_height}")
+        gy, gx = np.mgrid[0 : self.ny, 0 : self.nx]
+        self._gx = gx.ravel().astype(float)
+        self._gy = gy.ravel().astype(float)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the window and the motion directions."""
+        self._obs: deque[np.ndarray] = deque(maxlen=self.settings.window)
+        self._times: deque[float] = deque(maxlen=self.settings.window)
+        self._paths: list[deque[int]] = []
+        self._rng = np.random.default_rng(self.settings.seed)
+        self.last_scores: np.ndarray = np.zeros(0)
+
+    # -- stages ---------------------------------------------------------------------------------
+    def observe(self, image: np.ndarray) -> np.ndarray:
+        """Per-cell observation in [0, 1], flattened (cell id = y·nx + x)."""
+        import cv2
+
+        s = self.settings
+        if image.ndim != 3 or image.shape[2] != 3:
+            raise ValueError(f"MDPM needs an H×W×3 BGR image, got shape {image.shape}")
+        img = cv2.resize(image, (s.work_width, s.work_height), interpolation=cv2.INTER_AREA)
+        img = cv2.blur(img, (3, 3))
+        if s.mask == "hsv":
+            hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+            m = cv2.inRange(hsv, np.array(s.hsv_low, np.uint8), np.array(s.hsv_high, np.uint8))
+        else:
+            m = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        m = m[: self.ny * s.cell_px, : self.nx * s.cell_px].astype(np.float32) / 255.0
+        cells = m.reshape(self.ny, s.cell_px, self.nx, s.cell_px).mean(axis=(1, 3))
+        return cells.ravel()
+
+    def _evidence(self) -> np.ndarray:
+        cur = self._obs[-1]
+        if self.settings.mask == "hsv":
+            return cur
+        return np.abs(cur - np.mean(np.stack(self._obs), axis=0))
+
+    def _prune(self) -> None:
+        """Advance every motion direction one frame (greedy HMM step), starting them if needed."""
+        s = self.settings
+        ev = self._evidence()
+        order = np.argsort(-ev, kind="stable")
+        top_k = order[: s.sequences]
+        if not self._paths:
+            self._paths = [deque([int(c)], maxlen=s.window) for c in top_k]
+            return
+        emission = np.full(ev.shape, s.emission_eps)
+        emission[order[: s.top_cells]] = 1.0 - s.emission_eps
+        log_em = np.log(emission)
+        inv2s2 = 1.0 / (2.0 * s.transition_sigma**2)
+        for i, path in enumerate(self._paths):
+            prev = path[-1]
+            d2 = (self._gx - self._gx[prev]) ** 2 + (self._gy - self._gy[prev]) ** 2
+            nxt = int(np.argmax(log_em - d2 * inv2s2))
+            if self._rng.random() < s.replace_prob:
+                nxt = int(top_k[i % len(top_k)])
+            path.append(nxt)
+
+    def band_bins(self) -> tuple[np.ndarray, float]:
+        """DFT bin indices inside ``band_hz`` for the current window, and the frame interval used."""
+        s = self.settings
+        n = len(self._times)
+        dt = (self._times[-1] - self._times[0]) / (n - 1) if n > 1 else 0.0
+        if not (dt > 0 and math.isfinite(dt)):
+            dt = 1.0 / s.fps
+        freqs = np.fft.rfftfreq(s.window, d=dt)
+        lo, hi = s.band_hz
+        eps = 1e-6 * (freqs[1] if len(freqs) > 1 else 1.0)
+        bins = np.nonzero((freqs >= lo - eps) & (freqs <= hi + eps) & (freqs > 0))[0]
+        return bins, dt
+
+    def scores(self) -> np.ndarray:
+        """Mean band amplitude of each motion direction's signal over the full window."""
+        s = self.settings
+        vol = np.stack(self._obs)  # T × cells
+        bins, _ = self.band_bins()
+        out = np.zeros(len(self._paths))
+        if len(bins) == 0:
+            return out
+        win = np.hanning(s.window) if s.hann else np.ones(s.window)
+        for i, path in enumerate(self._paths):
+            cells = list(path)
+            cells = [cells[0]] * (s.window - len(cells)) + cells  # a young path: pad with its start
+            sig = vol[np.arange(s.window), cells]
+            spec = np.abs(np.fft.rfft((sig - sig.mean()) * win))
+            out[i] = float(np.mean(spec[bins]) * 2.0 / win.sum())
+        return out
+
+    def _box(self, cells: list[int]) -> Box:
+        s = self.settings
+        corners = [(self._gx[c] * s.cell_px, self._gy[c] * s.cell_px) for c in cells]
+        clusters: list[tuple[list[tuple[float, float]], list[float]]] = []
+        for x, y in corners:
+            for members, centre in clusters:
+                if math.hypot(x - centre[0], y - centre[1]) <= s.cluster_px:
+                    members.append((x, y))
+                    centre[0] += (x - centre[0]) / len(members)
+                    centre[1] += (y - centre[1]) / len(members)
+                    break
+            else:
+                clusters.append(([(x, y)], [x, y]))
+        members = max(clusters, key=lambda c: len(c[0]))[0]
+        xs, ys = [p[0] for p in members], [p[1] for p in members]
+        x0, y0 = min(xs) - s.margin_px, min(ys) - s.margin_px
+        x1, y1 = max(xs) + s.cell_px + s.margin_px, max(ys) + s.cell_px + s.margin_px
+        w, h = float(s.work_width), float(s.work_height)
+        return Box.from_xyxy(float(x0) / w, float(y0) / h, float(x1) / w, float(y1) / h).clipped()
+
+    # -- interface --------------------------------------------------------------------------------
+    def detect(self, image: np.ndarray, t: float) -> list[Detection]:
+        """Add a frame taken at ``t``; the robot's box once the window holds a periodic signal."""
+        if self._times and t <= self._times[-1]:
+            raise ValueError(f"MDPM frames must come in time order: got t={t} after t={self._times[-1]}")
+        self._obs.append(self.observe(image))
+        self._times.append(float(t))
+        self._prune()
+        if len(self._obs) < self.settings.window:
+            return []
+        sc = self.scores()
+        self.last_scores = sc
+        ok = np.nonzero(sc >= self.settings.min_amplitude)[0]
+        if len(ok) == 0:
+            return []
+        box = self._box([self._paths[i][-1] for i in ok])
+        conf = min(1.0, float(np.mean(sc[ok])) / (2.0 * self.settings.min_amplitude))
+        return [Detection(box, conf)]

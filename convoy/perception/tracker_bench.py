@@ -1,0 +1,186 @@
+"""Box tracker on real diver trajectories with dropouts, noise and inserted gaps (mean IoU in gaps).
+
+The trajectories (``../shared/data/diver-trajectories``, 320×240 px boxes of divers filmed from an
+underwater robot, IRVLab, MIT licence) are real target motion as a robot's camera saw it. Each
+target's boxes become detections with noise added (centre ``noise`` box sizes, log size ``noise``),
+30 % of them dropped at random, and gaps of 0.2–2 s (no detection at all) inserted between visible
+stretches of 1–3 s. Every tracker named in ``--trackers`` sees the same detections; its output box
+is scored against the true box by IoU. The figures: mean IoU during the inserted gaps, by gap
+length, for each tracker (``kalman`` against ``hold``, which keeps the last detection), the mean
+IoU over all annotated frames, and the longest time any tracker reported a box after its last
+detection (the contract is ≤ ``drop_after_s``; a 3 s blackout ends each target to check it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import random
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from convoy.perception.settings import TrackerSettings
+from convoy.settings import apply_overrides, build
+from convoy.types import Box, Detection
+
+IMAGE_SIZE = (320, 240)
+GAP_BINS = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
+DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "diver-trajectories"
+
+
+def load_trajectories(path: Path) -> dict[int, dict[int, Box]]:
+    """One trajectory file: ``{target_id: {frame: Box}}``, boxes normalised by 320×240."""
+    out: dict[int, dict[int, Box]] = defaultdict(dict)
+    W, H = IMAGE_SIZE
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != 6:
+            raise ValueError(f"{path}:{lineno}: expected 'frame id xmin ymin xmax ymax', got {line!r}")
+        frame, tid = int(parts[0]), int(parts[1])
+        x0, y0, x1, y1 = (float(v) for v in parts[2:])
+        box = Box.from_xyxy(x0 / W, y0 / H, x1 / W, y1 / H)
+        if box.w > 0 and box.h > 0:
+            out[tid][frame] = box
+    return dict(out)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """How detections are made from the true boxes."""
+
+    fps: float = 30.0
+    drop: float = 0.3
+    noise: float = 0.03
+    visible_s: tuple[float, float] = (1.0, 3.0)
+    gap_s: tuple[float, float] = (0.2, 2.0)
+    warmup_s: float = 1.0
+    tail_blackout_s: float = 3.0
+
+
+def _schedule(frames: Sequence[int], sc: Scenario, rng: random.Random) -> dict[int, float]:
+    """Frames inside inserted gaps, mapped to the length (s) of their gap."""
+    start, end = frames[0], frames[-1]
+    out: dict[int, float] = {}
+    f = start + int(sc.warmup_s * sc.fps)
+    while f < end:
+        f += int(rng.uniform(*sc.visible_s) * sc.fps)
+        length = rng.uniform(*sc.gap_s)
+        n = max(1, int(round(length * sc.fps)))
+        for k in range(f, min(f + n, end + 1)):
+            out[k] = n / sc.fps
+        f += n
+    return out
+
+
+def _noisy(box: Box, sc: Scenario, rng: random.Random) -> Box:
+    return Box(
+        box.cx + rng.gauss(0, sc.noise) * box.w,
+        box.cy + rng.gauss(0, sc.noise) * box.h,
+        box.w * math.exp(rng.gauss(0, sc.noise)),
+        box.h * math.exp(rng.gauss(0, sc.noise)),
+    )
+
+
+def evaluate(
+    paths: Iterable[Path],
+    trackers: dict[str, TrackerSettings],
+    scenario: Scenario = Scenario(),
+    seeds: Sequence[int] = (0, 1, 2),
+) -> dict:
+    """Run every tracker over every target of every file; the figures described in the module doc."""
+    from convoy.perception.tracker import create_tracker
+
+    gap_iou: dict[str, dict[tuple[float, float], list[float]]] = {n: defaultdict(list) for n in trackers}
+    all_iou: dict[str, list[float]] = {n: [] for n in trackers}
+    drop_iou: dict[str, list[float]] = {n: [] for n in trackers}
+    max_after: dict[str, float] = dict.fromkeys(trackers, 0.0)
+    targets = 0
+    for path in sorted(paths):
+        for tid, boxes in sorted(load_trajectories(path).items()):
+            frames = sorted(boxes)
+            if len(frames) < scenario.fps * 2:
+                continue
+            for seed in seeds:
+                targets += 1
+                rng = random.Random(f"{path.name}/{tid}/{seed}")
+                gaps = _schedule(frames, scenario, rng)
+                dets: dict[int, list[Detection]] = {}
+                dropped: set[int] = set()
+                for f in range(frames[0], frames[-1] + 1):
+                    box = boxes.get(f)
+                    if box is None or f in gaps:
+                        continue
+                    if rng.random() < scenario.drop:
+                        dropped.add(f)
+                        continue
+                    dets[f] = [Detection(_noisy(box, scenario, rng).clipped(), 0.9)]
+                tail = int(scenario.tail_blackout_s * scenario.fps)
+                for name, ts in trackers.items():
+                    tr = create_tracker(ts)
+                    last_det_t = None
+                    for f in range(frames[0], frames[-1] + 1 + tail):
+                        t = f / scenario.fps
+                        d = dets.get(f, [])
+                        track = tr.update(d, t)
+                        if d:
+                            last_det_t = t
+                        if track is not None and last_det_t is not None:
+                            max_after[name] = max(max_after[name], t - last_det_t)
+                        truth = boxes.get(f)
+                        if truth is None or f > frames[-1]:
+                            continue
+                        iou = track.box.clipped().iou(truth) if track is not None else 0.0
+                        all_iou[name].append(iou)
+                        if f in gaps:
+                            for lo, hi in GAP_BINS:
+                                if lo <= gaps[f] < hi or (hi == GAP_BINS[-1][1] and gaps[f] == hi):
+                                    gap_iou[name][(lo, hi)].append(iou)
+                        elif f in dropped:
+                            drop_iou[name].append(iou)
+
+    def mean(v: list[float]) -> float:
+        return round(sum(v) / len(v), 4) if v else float("nan")
+
+    rows = []
+    for lo, hi in GAP_BINS:
+        row: dict = {"gap_s": f"{lo}-{hi}", "frames": len(gap_iou[next(iter(trackers))][(lo, hi)])}
+        for name in trackers:
+            row[name] = mean(gap_iou[name][(lo, hi)])
+        rows.append(row)
+    return {
+        "targets_x_seeds": targets,
+        "fps": scenario.fps,
+        "gap_iou": rows,
+        "gap_iou_all": {n: mean([v for b in gap_iou[n].values() for v in b]) for n in trackers},
+        "dropped_frame_iou": {n: mean(drop_iou[n]) for n in trackers},
+        "all_frame_iou": {n: mean(all_iou[n]) for n in trackers},
+        "max_box_after_last_detection_s": {n: round(max_after[n], 4) for n in trackers},
+    }
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=Path, default=DEFAULT_DATA, help="the diver-trajectories folder")
+    p.add_argument("--split", choices=("valid", "train"), default="valid")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate assumed for the files (unstated by the source)")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--drop", type=float, default=0.3, help="fraction of detections dropped at random")
+    p.add_argument("--noise", type=float, default=0.03, help="detection noise, in box sizes (centre) and log size")
+    p.add_argument("--trackers", default="kalman,hold", help="comma-separated tracker names")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a tracker setting")
+
+
+def run(args: argparse.Namespace) -> dict:
+    folder = args.data / args.split
+    paths = sorted(folder.glob("*.txt"))
+    if not paths:
+        raise SystemExit(f"convoy bench tracker: no trajectory files in {folder} (pass --data)")
+    base = build(TrackerSettings, apply_overrides({}, args.set), source="--set")
+    trackers = {name: replace(base, name=name) for name in args.trackers.split(",") if name}
+    sc = Scenario(fps=args.fps, drop=args.drop, noise=args.noise)
+    result = evaluate(paths, trackers, sc, seeds=range(args.seeds))
+    result["split"] = args.split
+    return result

@@ -1,0 +1,140 @@
+"""The world process: the simulated ocean on the network, speaking only the hardware keys.
+
+``convoy world --topology T`` steps a :class:`convoy.sim.world.World` in real time (or ``--rate``
+times faster), renders each robot's camera at its frame rate and publishes the JPEG on
+``robot/<id>/camera``, applies the newest command from each ``robot/<id>/cmd``, and publishes
+poses and ground-truth boxes on ``sim/truth`` (which agents never read). Invalid commands are
+counted and dropped; a robot whose agent is silent coasts to a stop (the body's command timeout).
+The clock is injected, so the same loop runs in tests with a fake clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from convoy.config import Topology
+from convoy.transport import NetworkOptions, open_session
+from convoy.types import Command
+from convoy.wire import CameraFrame, CommandMsg, Truth, WireError, decode, encode, keys
+
+log = logging.getLogger("convoy.world")
+SENDER = "world"
+
+
+class WorldNode:
+    """Runs the world of a topology on the network until ``stop`` is set."""
+
+    def __init__(
+        self,
+        topology: Topology,
+        network: NetworkOptions,
+        *,
+        rate: float = 1.0,
+        seed: int | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
+        from convoy.sim.world import RobotSpec, World
+
+        if topology.simulation is None:
+            from convoy.settings import ConfigError
+
+            raise ConfigError(f"{topology.source}: has no [simulation] section, so there is no world to run")
+        if not rate > 0:
+            from convoy.settings import ConfigError
+
+            raise ConfigError(f"--rate must be > 0, got {rate}")
+        self.topology = topology
+        self.network = network
+        self.rate = rate
+        self._clock = clock
+        self._wall = wall_clock
+        specs = [RobotSpec(r.id, r.rank, r.role, r.body, r.camera) for r in topology.robots]
+        self.world = World(topology.simulation, specs, seed=seed)
+        self.stop = threading.Event()
+        self.invalid_commands = 0
+        self.commands_applied = 0
+        self.frames_published = 0
+        self._seq: dict[str, int] = {}
+        self._logged_invalid = False
+
+    def _next(self, topic: str) -> int:
+        self._seq[topic] = self._seq.get(topic, 0) + 1
+        return self._seq[topic]
+
+    def _read_commands(self, sub: Any) -> dict[str, Command]:
+        fresh: dict[str, Command] = {}
+        ids = {r.id for r in self.topology.robots}
+        while (sample := sub.try_recv()) is not None:
+            parsed = keys.parse_robot_topic(self.network.fleet, str(sample.key_expr))
+            try:
+                msg = decode(sample.payload.to_bytes(), expect=CommandMsg)
+                if parsed is None or parsed[0] not in ids or msg.sender != parsed[0]:
+                    raise WireError(f"command on {sample.key_expr} from {msg.sender!r} is not that robot's")
+                fresh[parsed[0]] = Command(*msg.command)
+            except (WireError, ValueError) as exc:
+                self.invalid_commands += 1
+                if not self._logged_invalid:
+                    self._logged_invalid = True
+                    log.warning("dropping invalid command (%s); further ones are counted, not logged", exc)
+        self.commands_applied += len(fresh)
+        return fresh
+
+    def run(self) -> int:
+        import zenoh
+
+        from convoy.sim.world import encode_jpeg
+
+        fleet = self.network.fleet
+        robots = self.topology.robots
+        physics_dt = 1.0 / self.topology.simulation.physics_hz
+        with open_session(self.network) as session:
+            enc_cam = zenoh.Encoding("application/msgpack")
+            cams = {r.id: session.declare_publisher(keys.robot_topic(fleet, r.id, "camera"), encoding=enc_cam)
+                    for r in robots}
+            truth_pub = session.declare_publisher(keys.truth(fleet), encoding=enc_cam)
+            cmd_sub = session.declare_subscriber(keys.all_robots(fleet, "cmd"), zenoh.handlers.FifoChannel(4096))
+            next_frame = {r.id: 0.0 for r in robots}
+            start = self._clock()
+            try:
+                while not self.stop.is_set():
+                    target = (self._clock() - start) * self.rate
+                    if self.world.time + physics_dt > target:
+                        time.sleep(min(0.002, (self.world.time + physics_dt - target) / self.rate))
+                        continue
+                    self.world.step(self._read_commands(cmd_sub), physics_dt)
+                    boxes = []
+                    # One stamp per step: a frame and the truth rendered with it carry the same t,
+                    # so the shore can match an agent's telemetry (frame_stamp) with the truth.
+                    stamp = self._wall()
+                    for r in robots:
+                        if self.world.time + 1e-9 < next_frame[r.id]:
+                            continue
+                        next_frame[r.id] += 1.0 / r.camera.rate_hz
+                        view = self.world.render(r.id)
+                        data = view.jpeg if getattr(view, "jpeg", None) else encode_jpeg(view.image, r.camera.jpeg_quality)
+                        frame = CameraFrame(sender=SENDER, seq=self._next(r.id), t=stamp, encoding="jpeg",
+                                            width=r.camera.width, height=r.camera.height, data=data)
+                        cams[r.id].put(encode(frame))
+                        self.frames_published += 1
+                        for target_id, tr in view.truth.items():
+                            boxes.append({"observer": r.id, "target": target_id,
+                                          "box": [tr.box.cx, tr.box.cy, tr.box.w, tr.box.h],
+                                          "visible": float(tr.visible_fraction), "range": float(tr.range_m)})
+                    if boxes or self._seq.get("truth", 0) == 0:
+                        poses = {}
+                        for r in robots:
+                            p = self.world.pose(r.id)
+                            poses[r.id] = (p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
+                        truth_pub.put(encode(Truth(sender=SENDER, seq=self._next("truth"), t=stamp,
+                                                   poses=poses, boxes=tuple(boxes))))
+            finally:
+                for e in (cmd_sub, truth_pub, *cams.values()):
+                    e.undeclare()
+        log.info("world stopped at t=%.1f s: %d frames, %d commands, %d invalid", self.world.time,
+                 self.frames_published, self.commands_applied, self.invalid_commands)
+        return 0

@@ -1,0 +1,193 @@
+"""The agent core: modes, the pipeline, and bad input that must never make a bad command."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import msgpack
+import numpy as np
+import pytest
+
+from convoy.agent.core import AgentCore, AheadState
+from convoy.config import RobotConfig
+from convoy.types import Box, Command, Detection, Frame
+
+
+class ScriptedDetector:
+    """Returns a box at a fixed place (or whatever ``fn(t)`` gives) for every image."""
+
+    def __init__(self, fn=None) -> None:
+        self.fn = fn or (lambda t: [Detection(Box(0.7, 0.5, 0.2, 0.1), 0.9)])
+        self.calls = 0
+
+    def detect(self, image: np.ndarray, t: float) -> list[Detection]:
+        self.calls += 1
+        return self.fn(t)
+
+
+class RaisingDetector:
+    def detect(self, image: np.ndarray, t: float) -> list[Detection]:
+        raise RuntimeError("onnxruntime failed")
+
+
+def nan_detection() -> Detection:
+    """A Detection whose box holds NaN, made the way a buggy detector could (bypassing validation)."""
+    box = object.__new__(Box)
+    for k, v in zip(("cx", "cy", "w", "h"), (float("nan"), 0.5, 0.2, 0.1)):
+        object.__setattr__(box, k, v)
+    d = object.__new__(Detection)
+    object.__setattr__(d, "box", box)
+    object.__setattr__(d, "confidence", 0.9)
+    return d
+
+
+class Script:
+    def __init__(self, cmd: Command) -> None:
+        self.cmd = cmd
+        self.times: list[float] = []
+
+    def command(self, t: float) -> Command:
+        self.times.append(t)
+        return self.cmd
+
+
+def follower(detector) -> AgentCore:
+    return AgentCore(RobotConfig(id="aqua-1", rank=1, role="follower"), detector)
+
+
+def frame(t: float, w: int = 320, h: int = 240) -> Frame:
+    return Frame(np.full((h, w, 3), 60, np.uint8), t)
+
+
+def jpeg(t: float = 0.0) -> bytes:
+    ok, buf = cv2.imencode(".jpg", frame(t).image)
+    assert ok
+    return buf.tobytes()
+
+
+def test_follower_turns_towards_the_box_and_reports_plain_telemetry() -> None:
+    core = follower(ScriptedDetector())
+    res = None
+    for k in range(10):
+        res = core.step(frame(k / 15), k / 15)
+    assert res.mode == "following"
+    assert res.command.yaw_rate < 0  # box right of centre → turn right
+    tel = res.telemetry
+    assert tel["detection"]["box"] == pytest.approx([0.7, 0.5, 0.2, 0.1])
+    assert tel["track"]["stale_s"] == 0.0
+    assert set(tel["timings_ms"]) >= {"decode", "detect", "track", "servo"}
+    assert msgpack.unpackb(msgpack.packb(tel)) == tel
+
+
+def test_leader_without_predecessor_runs_the_mission_from_its_first_call() -> None:
+    mission = Script(Command(yaw_rate=0.1, forward=0.6))
+    core = AgentCore(RobotConfig(id="aqua-0", rank=0, role="leader"), None, mission=mission)
+    assert core.tick(100.0) == mission.cmd
+    res = core.step(frame(100.5), 100.5)
+    assert res.mode == "leading" and res.command == mission.cmd
+    assert mission.times == [0.0, 0.5]
+
+
+def test_follower_without_predecessor_is_orphaned_and_still() -> None:
+    core = follower(ScriptedDetector())
+    core.step(frame(0.0), 0.0)
+    core.set_context(False, None)
+    res = core.step(frame(0.1), 0.1)
+    assert res.mode == "orphaned" and res.command.is_zero()
+    core.set_context(True, None)
+    assert core.step(frame(0.2), 0.2).mode == "following"
+
+
+def test_without_frames_the_command_holds_then_stops_after_two_seconds() -> None:
+    core = follower(ScriptedDetector())
+    for k in range(10):
+        core.step(frame(k / 15), k / 15)
+    last = 9 / 15
+    assert not core.tick(last + 0.5).is_zero()
+    assert core.tick(last + 2.05).is_zero()
+    assert core.mode == "stopped"
+
+
+def test_feed_forward_reaches_the_servo() -> None:
+    from dataclasses import replace
+
+    from convoy.control.settings import FeedForwardSettings, ServoSettings
+
+    servo = replace(ServoSettings(), feedforward=FeedForwardSettings(enabled=True, ramp_s=0.0))
+    cfg = RobotConfig(id="aqua-1", rank=1, role="follower", servo=servo)
+    box = [Detection(Box(0.5, 0.5, 0.245, 0.245), 0.9)]  # the desired area: no area error
+    plain = AgentCore(cfg, ScriptedDetector(lambda t: box))
+    ff = AgentCore(cfg, ScriptedDetector(lambda t: box))
+    ff.set_context(True, AheadState(forward=0.5, yaw_rate=0.0, vertical=0.0, stamp=0.0))
+    assert ff.step(frame(0.0), 0.0).command.forward > plain.step(frame(0.0), 0.0).command.forward
+
+
+@pytest.mark.parametrize(
+    ("make_core", "feed", "counter"),
+    [
+        (
+            lambda: follower(ScriptedDetector()),
+            lambda c, t: c.step_encoded(b"\xff\xd8 not a jpeg", t, t),
+            "corrupt_frame",
+        ),
+        (lambda: follower(ScriptedDetector()), lambda c, t: c.step_encoded(b"", t, t), "corrupt_frame"),
+        (lambda: follower(ScriptedDetector()), lambda c, t: c.step(frame(t, 640, 480), t), "wrong_size"),
+        (lambda: follower(RaisingDetector()), lambda c, t: c.step(frame(t), t), "detector_error"),
+        (
+            lambda: follower(ScriptedDetector(lambda t: [nan_detection()])),
+            lambda c, t: c.step(frame(t), t),
+            "detector_invalid",
+        ),
+        (
+            lambda: follower(ScriptedDetector(lambda t: ["garbage", None])),
+            lambda c, t: c.step(frame(t), t),
+            "detector_invalid",
+        ),
+    ],
+)
+def test_bad_input_is_counted_and_the_command_holds_then_stops(make_core, feed, counter: str) -> None:
+    core = make_core()
+    good = follower(ScriptedDetector())
+    # A good start where the detector can see (not for the broken detectors: they never see).
+    if counter in ("corrupt_frame", "wrong_size"):
+        for k in range(10):
+            core.step(frame(k / 15), k / 15)
+    t0 = 10 / 15
+    results = [feed(core, t0 + k / 15) for k in range(60)]
+    assert core.counters[counter] == 60
+    for r in results:
+        assert all(math.isfinite(v) for v in r.command.as_tuple())
+        assert abs(r.command.yaw_rate) <= core.servo.settings.yaw.max_output
+        assert 0 <= r.command.forward <= core.servo.settings.forward.max_output
+        assert r.telemetry.get("issue", "").startswith(counter)
+    # Holds on the prediction at first (if it had a box), and is stopped 2 s after the last box.
+    assert results[-1].command.is_zero() and results[-1].mode == "stopped"
+    if counter in ("corrupt_frame", "wrong_size"):
+        assert not results[0].command.is_zero()
+    # The core keeps working once good frames come again.
+    t1 = t0 + 5.0
+    for k in range(5):
+        res = good.step(frame(t1 + k / 15), t1 + k / 15)
+    assert res.mode == "following"
+
+
+def test_good_jpeg_decodes_and_runs_the_pipeline() -> None:
+    det = ScriptedDetector()
+    core = follower(det)
+    res = core.step_encoded(jpeg(), 0.0, 0.01)
+    assert det.calls == 1 and res.mode == "following" and "issue" not in res.telemetry
+    assert res.telemetry["timings_ms"]["decode"] >= 0
+
+
+def test_out_of_order_frames_are_dropped() -> None:
+    det = ScriptedDetector()
+    core = follower(det)
+    core.step(frame(1.0), 1.0)
+    res = core.step(frame(0.5), 1.1)
+    assert core.counters["out_of_order"] == 1 and det.calls == 1 and res.telemetry["issue"] == "out_of_order"
+
+
+def test_non_finite_now_is_rejected() -> None:
+    with pytest.raises(ValueError, match="finite"):
+        follower(ScriptedDetector()).tick(float("inf"))

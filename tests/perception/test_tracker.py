@@ -1,0 +1,193 @@
+"""The single-target box trackers: contract behaviours, over every registered tracker where shared."""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from convoy.perception.settings import TrackerSettings
+from convoy.perception.tracker import TRACKERS, KalmanBoxTracker, create_tracker, focal_from_fov
+from convoy.settings import ConfigError, build
+from convoy.types import Box, Detection
+
+SHARED = Path(__file__).resolve().parents[3] / "shared"
+
+
+def det(cx: float, cy: float = 0.5, w: float = 0.2, h: float = 0.1, conf: float = 0.9) -> Detection:
+    return Detection(Box(cx, cy, w, h), conf)
+
+
+@pytest.mark.parametrize("name", sorted(TRACKERS))
+def test_no_box_after_drop_after_s(name: str) -> None:
+    s = TrackerSettings(name=name, drop_after_s=2.0)
+    tr = create_tracker(s)
+    for k in range(15):
+        assert tr.update([det(0.3 + 0.01 * k)], k / 15) is not None
+    last = 14 / 15
+    t = last
+    while t < last + 4.0:
+        t += 1 / 15
+        track = tr.update([], t)
+        pred = tr.predict(t)
+        if t - last > 2.0:
+            assert track is None and pred is None, (
+                f"{name} still reports a box {t - last:.2f} s after the last detection"
+            )
+        else:
+            assert track is not None and math.isclose(track.stale_s, t - last, abs_tol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(TRACKERS))
+def test_time_going_backwards_raises(name: str) -> None:
+    tr = create_tracker(TrackerSettings(name=name))
+    tr.update([det(0.5)], 1.0)
+    with pytest.raises(ValueError, match="backwards"):
+        tr.update([det(0.5)], 0.5)
+
+
+@pytest.mark.parametrize("name", sorted(TRACKERS))
+def test_low_confidence_alone_does_not_start_a_track(name: str) -> None:
+    tr = create_tracker(TrackerSettings(name=name))
+    assert tr.update([det(0.5, conf=0.3)], 0.0) is None
+    assert tr.update([det(0.5, conf=0.6)], 0.1) is not None
+
+
+def test_unknown_tracker_name_is_rejected_with_the_allowed_names() -> None:
+    with pytest.raises(ValueError, match="tracker.name must be one of hold, kalman"):
+        create_tracker(TrackerSettings(name="sort"))
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ({"low_confidence": 0.7, "high_confidence": 0.5}, "low_confidence must be ≤"),
+        ({"drop_after_s": 0}, "drop_after_s must be > 0"),
+        ({"gate_chi2": 30.0}, "gate_chi2 must be ≤"),
+        ({"bogus": 1}, "unknown key"),
+    ],
+)
+def test_settings_validation(table: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        build(TrackerSettings, table, source="robots/x.toml", prefix="tracker")
+
+
+def test_constant_velocity_is_predicted_through_a_dropout_with_growing_sigma() -> None:
+    tr = KalmanBoxTracker(TrackerSettings(velocity_tau_s=30.0, accel_std=0.5))
+    v = 0.1  # image widths per second
+    for k in range(45):
+        t = k / 15
+        tr.update([det(0.2 + v * t)], t)
+    t_last = 44 / 15
+    sigmas = []
+    for k in range(1, 10):
+        t = t_last + k / 15
+        track = tr.update([], t)
+        assert track is not None
+        sigmas.append(track.sigma)
+        assert track.box.cx == pytest.approx(0.2 + v * t, abs=0.01)
+    assert all(b > a for a, b in zip(sigmas, sigmas[1:])), "uncertainty must grow while coasting"
+    track = tr.update([det(0.2 + v * (t_last + 10 / 15))], t_last + 10 / 15)
+    assert track.stale_s == 0 and track.sigma < sigmas[-1]
+
+
+def test_real_time_step_not_frame_count() -> None:
+    """The same motion sampled at 5 and at 30 Hz gives the same prediction one second on."""
+    preds = []
+    for rate in (5, 30):
+        tr = KalmanBoxTracker(TrackerSettings(velocity_tau_s=30.0))
+        for k in range(2 * rate + 1):
+            t = k / rate
+            tr.update([det(0.3 + 0.1 * t)], t)
+        preds.append(tr.predict(3.0).box.cx)
+    assert preds[0] == pytest.approx(preds[1], abs=0.01)
+    assert preds[0] == pytest.approx(0.6, abs=0.02)
+
+
+def test_low_confidence_detection_used_only_when_it_agrees() -> None:
+    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=10.0))
+    for k in range(10):
+        tr.update([det(0.5)], k / 10)
+    near = tr.update([det(0.505, conf=0.3)], 1.0)
+    assert near.stale_s == 0, "an agreeing low-confidence detection updates the track"
+    far = tr.update([det(0.9, conf=0.3)], 1.1)
+    assert far.stale_s > 0 and far.box.cx == pytest.approx(0.5, abs=0.01), "a disagreeing one is ignored"
+
+
+def test_confident_outlier_is_gated_then_reacquired() -> None:
+    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=0.3))
+    for k in range(10):
+        tr.update([det(0.3)], k / 10)
+    first_id = tr.predict(0.9).track_id
+    # A confident box far away: rejected while the track is fresh...
+    out = tr.update([det(0.8)], 1.0)
+    assert out.box.cx == pytest.approx(0.3, abs=0.01) and out.stale_s > 0
+    # ...accepted as a new track once the old one has gone reacquire_after_s without an update.
+    out = tr.update([det(0.8)], 1.25)
+    assert out.box.cx == pytest.approx(0.8) and out.track_id != first_id
+
+
+def test_the_gated_detection_is_preferred_over_a_more_confident_outlier() -> None:
+    tr = KalmanBoxTracker()
+    for k in range(10):
+        tr.update([det(0.3)], k / 10)
+    out = tr.update([det(0.9, conf=0.99), det(0.31, conf=0.6)], 1.0)
+    assert out.box.cx == pytest.approx(0.31, abs=0.01) and out.stale_s == 0
+
+
+@pytest.mark.parametrize(
+    ("yaw", "pitch", "dx_sign", "dy_sign"), [(0.3, 0.0, 1, 0), (-0.3, 0.0, -1, 0), (0.0, 0.3, 0, 1)]
+)
+def test_own_rates_move_the_prediction(yaw: float, pitch: float, dx_sign: int, dy_sign: int) -> None:
+    tr = KalmanBoxTracker(TrackerSettings(hfov_deg=90.0, aspect=1.0))
+    tr.update([det(0.5)], 0.0)
+    tr.update([], 0.1, own_rates=(yaw, pitch))
+    track = tr.predict(0.6)  # uses the last rates for the remaining 0.5 s
+    fx, fy = focal_from_fov(90.0, 1.0)
+    assert track.box.cx - 0.5 == pytest.approx(dx_sign * fx * abs(yaw) * 0.6, abs=1e-6)
+    assert track.box.cy - 0.5 == pytest.approx(dy_sign * fy * abs(pitch) * 0.6, abs=1e-6)
+
+
+def test_own_rates_ignored_when_ego_motion_off() -> None:
+    tr = KalmanBoxTracker(TrackerSettings(ego_motion=False))
+    tr.update([det(0.5)], 0.0)
+    assert tr.update([], 0.5, own_rates=(1.0, 1.0)).box.cx == pytest.approx(0.5)
+
+
+def test_covariance_stays_symmetric_positive_definite_over_a_noisy_run() -> None:
+    rng = random.Random(3)
+    tr = KalmanBoxTracker()
+    t = 0.0
+    for _ in range(600):
+        t += rng.choice((0.0, 0.01, 0.066, 0.3))
+        dets = [det(0.5 + rng.gauss(0, 0.05), 0.5, 0.2 * math.exp(rng.gauss(0, 0.2)))] if rng.random() < 0.7 else []
+        tr.update(dets, t, own_rates=(rng.uniform(-1, 1), rng.uniform(-1, 1)))
+        if tr._P is not None:
+            P = tr._P
+            assert np.allclose(P, P.T) and np.all(np.linalg.eigvalsh(P) > 0) and np.all(np.isfinite(tr._x))
+
+
+def test_reset_forgets_the_target() -> None:
+    tr = KalmanBoxTracker()
+    tr.update([det(0.5)], 0.0)
+    tr.reset()
+    assert tr.predict(0.1) is None and tr.update([], 0.2) is None
+
+
+@pytest.mark.skipif(not (SHARED / "data/diver-trajectories/valid").is_dir(), reason="shared data absent")
+def test_on_real_diver_trajectories_never_reports_a_box_past_drop_after_s() -> None:
+    from convoy.perception.tracker_bench import Scenario, evaluate
+
+    paths = sorted((SHARED / "data/diver-trajectories/valid").glob("pool_scuba_00*_A.txt"))[:2]
+    base = TrackerSettings()
+    result = evaluate(paths, {"kalman": base, "hold": replace(base, name="hold")}, Scenario(), seeds=(0,))
+    for name, after in result["max_box_after_last_detection_s"].items():
+        assert 1.9 <= after <= base.drop_after_s + 1e-9, (name, after)
+    for row in result["gap_iou"]:
+        assert row["frames"] > 0 and 0.0 < row["kalman"] <= 1.0
+    # During short gaps the filtered box still overlaps the truth well.
+    assert result["gap_iou"][0]["kalman"] > 0.5
