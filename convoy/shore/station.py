@@ -9,16 +9,20 @@ import time
 from typing import Any
 
 from convoy.shore.monitor import FleetMonitor
+from convoy.shore.recorder import ConvoyRecorder
 from convoy.transport import NetworkOptions, open_session
-from convoy.wire import keys
+from convoy.wire import Truth, WireError, decode, keys
 
 
 class ShoreStation:
     """Opens a session, listens to liveliness, states and telemetry of one fleet. A context manager."""
 
-    def __init__(self, opts: NetworkOptions) -> None:
+    def __init__(self, opts: NetworkOptions, recorder: ConvoyRecorder | None = None) -> None:
+        """``recorder``: also keep every telemetry message and the world's ``sim/truth`` (demo summary)."""
         self.opts = opts
         self.monitor = FleetMonitor(opts.fleet)
+        self.recorder = recorder
+        self._truth: Any = None
         self._session: Any = None
         self._entities: list[Any] = []
 
@@ -30,8 +34,12 @@ class ShoreStation:
         s = self._session
         self._alive = s.liveliness().declare_subscriber(keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True)
         self._states = s.declare_subscriber(keys.all_robots(fleet, "state"), zenoh.handlers.FifoChannel(65536))
-        self._tele = s.declare_subscriber(keys.all_robots(fleet, "telemetry"), zenoh.handlers.RingChannel(256))
+        tele_handler = zenoh.handlers.FifoChannel(65536) if self.recorder else zenoh.handlers.RingChannel(256)
+        self._tele = s.declare_subscriber(keys.all_robots(fleet, "telemetry"), tele_handler)
         self._entities = [self._alive, self._states, self._tele]
+        if self.recorder is not None:
+            self._truth = s.declare_subscriber(keys.truth(fleet), zenoh.handlers.FifoChannel(65536))
+            self._entities.append(self._truth)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -55,6 +63,16 @@ class ShoreStation:
                     self.monitor.invalid_unattributed += 1
                     continue
                 self.monitor.on_sample(parsed[0], parsed[1], sample.payload.to_bytes(), now)
+                if self.recorder is not None and parsed[1] == "telemetry":
+                    tel = self.monitor.robots[parsed[0]].telemetry
+                    if tel is not None and tel.sender == parsed[0]:
+                        self.recorder.on_telemetry(tel)
+        if self._truth is not None:
+            while (sample := self._truth.try_recv()) is not None:
+                try:
+                    self.recorder.on_truth(decode(sample.payload.to_bytes(), expect=Truth))
+                except WireError:
+                    self.monitor.invalid_unattributed += 1
 
     def dashboard(self, refresh: float, fmt: str = "table") -> int:
         """Live terminal table until SIGINT/SIGTERM (``fmt=json``: one JSON line per refresh)."""

@@ -107,7 +107,7 @@ class WorldNode:
                         time.sleep(min(0.002, (self.world.time + physics_dt - target) / self.rate))
                         continue
                     self.world.step(self._read_commands(cmd_sub), physics_dt)
-                    boxes = []
+                    boxes, observers = [], []
                     # One stamp per step: a frame and the truth rendered with it carry the same t,
                     # so the shore can match an agent's telemetry (frame_stamp) with the truth.
                     stamp = self._wall()
@@ -116,6 +116,7 @@ class WorldNode:
                             continue
                         next_frame[r.id] += 1.0 / r.camera.rate_hz
                         view = self.world.render(r.id)
+                        observers.append(r.id)
                         data = view.jpeg if getattr(view, "jpeg", None) else encode_jpeg(view.image, r.camera.jpeg_quality)
                         frame = CameraFrame(sender=SENDER, seq=self._next(r.id), t=stamp, encoding="jpeg",
                                             width=r.camera.width, height=r.camera.height, data=data)
@@ -125,13 +126,14 @@ class WorldNode:
                             boxes.append({"observer": r.id, "target": target_id,
                                           "box": [tr.box.cx, tr.box.cy, tr.box.w, tr.box.h],
                                           "visible": float(tr.visible_fraction), "range": float(tr.range_m)})
-                    if boxes or self._seq.get("truth", 0) == 0:
+                    if observers:
                         poses = {}
                         for r in robots:
                             p = self.world.pose(r.id)
                             poses[r.id] = (p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
                         truth_pub.put(encode(Truth(sender=SENDER, seq=self._next("truth"), t=stamp,
-                                                   poses=poses, boxes=tuple(boxes))))
+                                                   poses=poses, observers=tuple(observers),
+                                                   boxes=tuple(boxes))))
             finally:
                 for e in (cmd_sub, truth_pub, *cams.values()):
                     e.undeclare()

@@ -230,7 +230,8 @@ class Truth(Message):
     KIND: ClassVar[str] = "truth"
 
     poses: dict[str, tuple[float, ...]] = field(default_factory=dict)  # id -> (x, y, z, roll, pitch, yaw)
-    boxes: tuple[dict[str, Any], ...] = ()  # {observer, target, box, visible}
+    observers: tuple[str, ...] = ()  # the robots whose camera rendered a frame stamped t
+    boxes: tuple[dict[str, Any], ...] = ()  # {observer, target, box, visible, range}
 
 
 _HEALTH = mapping(text(32, NAME), num(-1e12, 1e12), 16)
@@ -265,6 +266,7 @@ CameraFrame.SPEC = {
 CommandMsg.SPEC = {"command": COMMAND, "mode": MODE}
 Truth.SPEC = {
     "poses": mapping(ROBOT, POSE, 256),
+    "observers": array(ROBOT, 256),
     "boxes": array(
         struct({"observer": ROBOT, "target": ROBOT, "box": BOX, "visible": num(0.0, 1.0), "range": num(0.0, 1e4)}),
         4096,

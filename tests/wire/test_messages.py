@@ -17,7 +17,7 @@ VALID = [
               track=(0.5, 0.5, 0.2, 0.1, 0.3, 0.01), timings_ms={"detect": 2.5}, counters={"corrupt_frames": 1}),
     CameraFrame(sender="aqua-3", seq=4, t=1.0, encoding="jpeg", width=320, height=240, data=b"\xff\xd8" + b"x" * 100),
     CommandMsg(sender="aqua-1", seq=2, t=0.5, command=(0.2, 0.0, 0.0, 0.5, -0.1), mode="following"),
-    Truth(sender="world", seq=1, t=0.0, poses={"aqua-0": (0, 0, -5, 0, 0, 0)},
+    Truth(sender="world", seq=1, t=0.0, poses={"aqua-0": (0, 0, -5, 0, 0, 0)}, observers=("aqua-1",),
           boxes=({"observer": "aqua-1", "target": "aqua-0", "box": [0.5, 0.5, 0.3, 0.2], "visible": 1.0, "range": 1.8},)),
 ]
 

@@ -1,0 +1,122 @@
+"""``convoy demo``: the world, three robots and the live shore dashboard on this machine.
+
+Runs the embedded default topology (``topology/demo.toml``: a leader and two followers in the
+simulated ocean) as real processes — one world and one agent per robot, exactly what ``convoy
+launch`` starts — in a fresh fleet, shows the shore dashboard until Ctrl-C or ``--duration``, stops
+everything and prints a summary per follower: the share of time the robot ahead was in its
+camera's view, the number and length of its tracks (the paper's: runs of true positives with at
+most 3 s of interruption) and the mean distance it kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+HELP = "run the demo: world + three robots + live shore dashboard, then a per-follower summary"
+DEFAULT_TOPOLOGY = Path(__file__).resolve().parents[2] / "topology" / "demo.toml"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--topology", type=Path, default=DEFAULT_TOPOLOGY, help="default: the embedded demo topology")
+    p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until Ctrl-C)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--perception", choices=("auto", "off"), default="auto")
+    p.add_argument("--format", choices=("table", "json"), default="table", help="summary format")
+    p.add_argument("--no-dashboard", action="store_true", help="no live table (for scripts and CI)")
+    p.add_argument("--warmup", type=float, default=3.0, help="seconds at the start left out of the summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    from convoy.cli.launch import plan
+    from convoy.config import load_topology
+    from convoy.shore.recorder import ConvoyRecorder
+    from convoy.shore.station import ShoreStation
+    from convoy.transport import shore_network
+
+    topo = load_topology(args.topology, args.set)
+    fleet = f"demo-{uuid.uuid4().hex[:8]}"
+    launch_args = argparse.Namespace(topology=args.topology, set=args.set, fleet=fleet, perception=args.perception,
+                                     no_world=False, shore=False, log_level="INFO")
+    children = plan(launch_args)
+    logdir = Path(tempfile.mkdtemp(prefix="convoy-demo-"))
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    procs = {}
+    for c in children:
+        log = open(logdir / f"{c.name}.log", "wb")
+        procs[c.name] = subprocess.Popen(c.argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    net = topo.network
+    opts = shore_network(net.shape, fleet, host=net.host, base_port=net.base_port, hub=net.hub_endpoint,
+                         lease_ms=net.lease_ms)
+    recorder = ConvoyRecorder([r.id for r in topo.robots])
+    died: dict[str, int] = {}
+    t0 = time.monotonic()
+    try:
+        with ShoreStation(opts, recorder) as station:
+            live = None
+            if not args.no_dashboard:
+                from rich.console import Group
+                from rich.live import Live
+                from rich.text import Text
+
+                live = Live(station.render(), refresh_per_second=4)
+                live.start()
+            try:
+                while not stop.is_set():
+                    station.poll()
+                    for name, p in procs.items():
+                        if name not in died and p.poll() is not None:
+                            died[name] = p.returncode
+                    if live is not None:
+                        footer = Text(f"demo fleet {fleet} · {time.monotonic() - t0:5.0f} s · logs in {logdir} · Ctrl-C to stop"
+                                      + (f" · exited: {died}" if died else ""))
+                        live.update(Group(station.render(), footer))
+                    if args.duration and time.monotonic() - t0 >= args.duration:
+                        break
+                    if len(died) == len(procs):
+                        break
+                    stop.wait(0.1)
+            finally:
+                if live is not None:
+                    live.stop()
+                station.poll()
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for name, p in procs.items():
+            try:
+                p.wait(timeout=8)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            if p.returncode not in (0, None) and name not in died:
+                died[name] = p.returncode
+    if recorder.truths:
+        start = min(t.t for t in recorder.truths) + args.warmup
+        recorder.truths = [t for t in recorder.truths if t.t >= start]
+    summary = {"fleet": fleet, "seconds": round(time.monotonic() - t0, 1), "followers": recorder.summary(),
+               "exited": died, "logs": str(logdir)}
+    if args.format == "json":
+        print(json.dumps(summary))
+    else:
+        print(f"\nconvoy demo: {summary['seconds']:.0f} s, fleet {fleet} (logs: {logdir})")
+        print(f"{'follower':<10}{'in view':>9}{'tracks':>8}{'mean track s':>14}{'longest s':>11}{'mean distance m':>17}")
+        for f in summary["followers"]:
+            dist = "-" if f["mean_distance_m"] is None else f"{f['mean_distance_m']:.2f}"
+            print(f"{f['id']:<10}{f['in_view'] * 100:>8.1f}%{f['tracks']:>8}{f['mean_track_s']:>14.1f}"
+                  f"{f['longest_track_s']:>11.1f}{dist:>17}")
+        bad = {k: v for k, v in died.items() if v not in (0, -2)}
+        if bad:
+            print(f"processes that failed: {bad} (see {logdir})", file=sys.stderr)
+    return 0 if not {k: v for k, v in died.items() if v not in (0, -2)} else 1
