@@ -135,6 +135,7 @@ class AgentNode:
                 "relinks": float(self.relinks),
                 "links": float(self.links),
                 "perception_ready": float(self._pipeline is not None),
+                "perception_failed": float(self._pipeline_error is not None),
             },
         )
 

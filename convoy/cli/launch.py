@@ -61,7 +61,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
         world_flags = ["--fleet", fleet]
         if net.shape == "mesh":
             # The simulated ocean stands in for each robot's own hardware driver: it reaches every robot.
-            world_flags += ["--mode", "client"]
+            world_flags += ["--mode", "peer"]
             for i in range(len(topo.robots)):
                 world_flags += ["--connect", f"tcp/{net.host}:{net.base_port + i}"]
         elif net.shape == "hub":

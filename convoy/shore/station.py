@@ -99,7 +99,7 @@ class ShoreStation:
 
         snap = self.monitor.snapshot(time.monotonic())
         table = Table(title=f"convoy fleet {snap['fleet']} — chain: {' ← '.join(snap['chain']) or '(none)'}")
-        for col in ("robot", "rank", "predecessor", "mode", "age s", "rate Hz", "invalid", "target"):
+        for col in ("robot", "rank", "predecessor", "mode", "perception", "age s", "rate Hz", "invalid", "target"):
             table.add_column(col, justify="right" if col in ("rank", "age s", "rate Hz", "invalid") else "left")
         for r in snap["robots"]:
             view = self.monitor.robots[r["id"]]
@@ -108,7 +108,10 @@ class ShoreStation:
             if tel is not None and tel.track is not None:
                 target = f"box {tel.track[2]:.2f}×{tel.track[3]:.2f} stale {tel.track[4]:.1f}s"
             age = "-" if r["age_s"] is None else f"{r['age_s']:.2f}"
+            health = view.state.health if view.state is not None else {}
+            perception = ("failed" if health.get("perception_failed") else
+                          "ready" if health.get("perception_ready") else "off/loading")
             style = "red" if r["age_s"] is None or r["age_s"] > 1.0 else None
-            table.add_row(r["id"], str(r["rank"]), r["predecessor"] or "-", r["mode"] or "-", age,
+            table.add_row(r["id"], str(r["rank"]), r["predecessor"] or "-", r["mode"] or "-", perception, age,
                           f"{r['rate_hz']:.1f}", str(r["invalid"] + r["invalid_rx"]), target, style=style)
         return table
