@@ -41,6 +41,8 @@ class Pipeline(Protocol):
 
     def step_encoded(self, data: bytes, stamp: float, now: float) -> Any: ...
 
+    def step(self, frame: types.Frame, now: float) -> Any: ...
+
     def tick(self, now: float) -> types.Command: ...
 
 
@@ -82,11 +84,13 @@ class AgentNode:
         *,
         wall_clock: Callable[[], float] = time.time,
         mono_clock: Callable[[], float] = time.monotonic,
+        camera: Any = None,
     ) -> None:
         self.robot = robot
         self.network = network
         self.fleet = network.fleet
         self._factory = pipeline_factory
+        self._camera = camera  # a LocalCamera (video file or device) instead of the camera key
         self._pipeline: Pipeline | None = None
         self._pipeline_error: str | None = None
         self._wall = wall_clock
@@ -179,6 +183,10 @@ class AgentNode:
                     pipe = self._pipeline
                     if pipe is not None:
                         pipe.set_context(self.predecessor is not None, self.ahead)
+                    if self._camera is not None:
+                        local = self._camera.latest()
+                        if local is not None and pipe is not None:
+                            self._on_local_frame(pipe, local, now, tele_pub)
                     frame = camera_sub.try_recv()
                     if frame is not None and pipe is not None:
                         self._on_frame(pipe, frame.payload.to_bytes(), now, tele_pub)
@@ -274,6 +282,19 @@ class AgentNode:
             return None
         self.counters.ok("camera")
         return msg
+
+    def _on_local_frame(self, pipe: Pipeline, local: tuple[Any, float], now: float, tele_pub: Any) -> None:
+        image, stamp = local
+        try:
+            frame = types.Frame(image, stamp)
+        except ValueError as exc:
+            self.counters.bad("camera", exc)
+            return
+        result = pipe.step(frame, now)
+        self.command = result.command
+        self.target_visible = result.telemetry.get("track") is not None
+        tele_pub.put(encode(telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(),
+                                              self._wall() - (now - stamp), result, getattr(pipe, "counters", {}))))
 
     def _on_frame(self, pipe: Pipeline, data: bytes, now: float, tele_pub: Any) -> None:
         msg = self._validate_frame(data)

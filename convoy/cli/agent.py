@@ -18,6 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a config value")
     p.add_argument("--perception", choices=("auto", "off"), default="auto",
                    help="off: membership and state only, every command zero (no model is loaded)")
+    p.add_argument("--camera", default="zenoh", metavar="SOURCE",
+                   help="zenoh (frames on robot/<id>/camera, default), video:PATH or device:N (OpenCV)")
     p.add_argument("--log-level", default="WARNING")
     add_network_arguments(p)
 
@@ -37,6 +39,16 @@ def run(args: argparse.Namespace) -> int:
         from convoy.agent.factory import pipeline_factory
 
         factory = pipeline_factory(robot, args.config, topology)
-    node = AgentNode(robot, opts, factory)
+    camera = None
+    from convoy.agent.camera import LocalCamera, parse_source
+
+    kind, arg = parse_source(args.camera)
+    if kind != "zenoh":
+        camera = LocalCamera(kind, arg)
+    node = AgentNode(robot, opts, factory, camera=camera)
     install_signal_handlers(node.stop)
-    return node.run()
+    try:
+        return node.run()
+    finally:
+        if camera is not None:
+            camera.close()

@@ -1,0 +1,362 @@
+"""Detectors: the interface the agent calls, a registry by name, and the paper's CNN detectors.
+
+A :class:`Detector` turns one camera image into boxes with confidences::
+
+    det = create(robot.detector, base_dir=robot.source.parent)   # DetectorSettings from the TOML
+    for d in det.detect(frame.image, frame.stamp):               # strongest first
+        d.box.cx, d.box.cy, d.box.w, d.box.h, d.confidence       # normalised to the input image
+
+Built in: ``reduced_yolo`` and ``tiny_yolov2`` (YOLOv2 region heads, paper Tables I/II) and the VGG16
+variants ``vgg16a``, ``vgg16b``, ``vgg16c``, ``vgg15``, ``vgg8`` (§IV-A-1). A new detector is one
+class decorated with :func:`register`. Importing this module is light (numpy); torch, ONNX Runtime
+and OpenCV are imported when a detector is created.
+
+Weights: ``settings.weights`` empty means the shipped ``weights/<name>.pt`` next to the robot TOML
+(``<base_dir>/weights/``, then the repository's ``robots/weights/``). The ONNX backend runs the
+``.onnx`` file beside it when that file was exported from exactly this ``.pt`` (checked by digest),
+and otherwise exports one on first use (beside the ``.pt`` when writable, else under
+``~/.cache/convoy/onnx/``). A path ending in ``.onnx`` is run as is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from convoy.perception.settings import DetectorSettings
+from convoy.settings import ConfigError
+from convoy.types import Box, Detection
+
+REPO_WEIGHTS = Path(__file__).resolve().parents[2] / "robots" / "weights"
+"""The repository's shipped weights (``robots/weights/``), the last place default weights are looked for."""
+
+EXTENSIONS = ("convoy.perception.rrolo_detector", "convoy.perception.baselines")
+"""Modules that register more detectors when imported (skipped when absent)."""
+
+
+class WeightsError(ValueError):
+    """A weights file is missing, unreadable, of another model, or does not fit the network; names the file."""
+
+
+class Detector(ABC):
+    """Finds the robot ahead in an image.
+
+    ``detect(image, t)`` takes an H×W×3 uint8 BGR image of any size and the time it was taken (s), and
+    returns the detections at or above the configured confidence, highest confidence first, with
+    boxes normalised to that image. A stateless detector ignores ``t``; a temporal one (RROLO) uses
+    it to know when its history is too old. ``reset()`` forgets any history.
+    """
+
+    name: str = ""
+    input_size: tuple[int, int] = (0, 0)
+    """(width, height) of the network input; images are resized to it."""
+
+    @abstractmethod
+    def detect(self, image: np.ndarray, t: float) -> list[Detection]: ...
+
+    def reset(self) -> None:
+        """Forget any state carried between frames (no-op for stateless detectors)."""
+        return None
+
+
+D = TypeVar("D", bound=type[Detector])
+
+_REGISTRY: dict[str, Callable[[DetectorSettings, Path], Detector]] = {}
+
+
+def register(name: str) -> Callable[[D], D]:
+    """Class decorator: make a detector creatable by ``name``; the class is built as ``cls(settings, base_dir)``."""
+
+    def deco(cls: D) -> D:
+        if name in _REGISTRY:
+            raise ValueError(f"detector {name!r} is already registered")
+        cls.name = name
+        _REGISTRY[name] = cls  # type: ignore[assignment]
+        return cls
+
+    return deco
+
+
+def _load_extensions() -> None:
+    import importlib
+
+    for mod in EXTENSIONS:
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+
+
+def available() -> list[str]:
+    """The names :func:`create` accepts, sorted."""
+    _load_extensions()
+    return sorted(_REGISTRY)
+
+
+def create(settings: DetectorSettings, base_dir: Path | str = ".") -> Detector:
+    """The detector ``settings.name`` with its weights resolved against ``base_dir`` (the robot TOML's folder).
+
+    Raises ``ConfigError`` for an unknown name (listing the known ones) and ``WeightsError`` for
+    weights that are missing or do not fit.
+    """
+    _load_extensions()
+    factory = _REGISTRY.get(settings.name)
+    if factory is None:
+        raise ConfigError(f"detector.name: unknown detector {settings.name!r}; known: {', '.join(sorted(_REGISTRY))}")
+    return factory(settings, Path(base_dir))
+
+
+def check_image(image: Any) -> np.ndarray:
+    """``image`` if it is a non-empty H×W×3 uint8 array, else ``ValueError`` saying what it got."""
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"detect: image must be an H×W×3 uint8 numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"detect: image must be an H×W×3 uint8 array, got shape {image.shape} dtype {image.dtype}")
+    if image.shape[0] == 0 or image.shape[1] == 0:
+        raise ValueError(f"detect: image must not be empty, got shape {image.shape}")
+    return image
+
+
+def check_time(t: float) -> float:
+    if not isinstance(t, (int, float)) or isinstance(t, bool) or not math.isfinite(t):
+        raise ValueError(f"detect: t must be a finite time in seconds, got {t!r}")
+    return float(t)
+
+
+def to_blob(images: Sequence[np.ndarray], size: tuple[int, int]) -> np.ndarray:
+    """BGR uint8 images → float32 NCHW RGB batch in [0, 1], each resized (bilinear, no letterbox) to ``size``.
+
+    The one preprocessing of every network here, in training and at inference.
+    """
+    import cv2
+
+    for img in images:
+        check_image(img)
+    return cv2.dnn.blobFromImages(list(images), 1.0 / 255.0, size, swapRB=True, crop=False)
+
+
+def default_weights_candidates(name: str, base_dir: Path) -> list[Path]:
+    """Where the default weights of detector ``name`` are looked for, in order."""
+    out = [base_dir / "weights" / f"{name}.pt", base_dir / "robots" / "weights" / f"{name}.pt", REPO_WEIGHTS / f"{name}.pt"]
+    seen: list[Path] = []
+    for p in out:
+        if p.resolve() not in [s.resolve() for s in seen]:
+            seen.append(p)
+    return seen
+
+
+def resolve_weights(settings: DetectorSettings, base_dir: Path) -> Path:
+    """The weights file the settings name (relative to ``base_dir``), or the shipped default; ``WeightsError`` if none."""
+    if settings.weights:
+        p = Path(settings.weights).expanduser()
+        p = p if p.is_absolute() else base_dir / p
+        if not p.is_file():
+            raise WeightsError(f"{p}: detector.weights file not found")
+        return p
+    candidates = default_weights_candidates(settings.name, base_dir)
+    for p in candidates:
+        if p.is_file():
+            return p
+    tried = ", ".join(str(p) for p in candidates)
+    raise WeightsError(
+        f"no weights for detector {settings.name!r}: looked in {tried}; train them (`convoy train --model "
+        f"{settings.name}`) or set detector.weights"
+    )
+
+
+def file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def onnx_metadata(path: Path) -> dict[str, str]:
+    """The ``convoy.*`` metadata of an ONNX file ({} when unreadable)."""
+    try:
+        import onnx
+
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception:  # unreadable: the caller re-exports or reports
+        return {}
+    return {p.key: p.value for p in model.metadata_props}
+
+
+def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) -> Path:
+    """Export the ``.pt`` weights at ``pt_path`` to ONNX (tagged with the model name and the ``.pt``'s digest).
+
+    Without ``onnx_path``: beside the ``.pt`` if that folder is writable, else in ``~/.cache/convoy/onnx``.
+    """
+    import onnx
+
+    from convoy.perception.backends import export_onnx
+    from convoy.perception.models import spec
+    from convoy.perception.models.weights import load_model
+
+    model, _ = load_model(pt_path, expected=model_name)
+    digest = file_digest(pt_path)
+    if onnx_path is None:
+        onnx_path = pt_path.with_suffix(".onnx")
+        if not os.access(onnx_path.parent, os.W_OK):
+            onnx_path = Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"
+    export_onnx(model, spec(model_name).input_size, onnx_path)
+    proto = onnx.load(str(onnx_path))
+    for key, value in (("convoy.model", model_name), ("convoy.source_sha256", digest)):
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    tmp = onnx_path.with_name(onnx_path.name + ".tmp")
+    onnx.save(proto, str(tmp))
+    tmp.replace(onnx_path)
+    return onnx_path
+
+
+def onnx_for(pt_path: Path, model_name: str) -> Path:
+    """An ONNX file exported from exactly ``pt_path``: the one beside it or in the cache if current, else a new export."""
+    digest = file_digest(pt_path)
+    for cand in (pt_path.with_suffix(".onnx"), Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"):
+        if cand.is_file():
+            meta = onnx_metadata(cand)
+            if meta.get("convoy.source_sha256") == digest and meta.get("convoy.model") == model_name:
+                return cand
+    return export_for(pt_path, model_name)
+
+
+class NetworkDetector(Detector):
+    """A CNN detector run by a torch or ONNX Runtime backend; subclasses decode the raw output.
+
+    ``infer(images)`` returns the raw network outputs of a batch, ``decode(raw)`` one image's
+    detections; ``detect`` is the two on one image.
+    """
+
+    head = ""
+
+    def __init__(self, settings: DetectorSettings, base_dir: Path) -> None:
+        from convoy.perception.models import spec
+
+        self.settings = settings
+        sp = spec(self.name)
+        self.input_size = sp.input_size
+        self.output_shape = sp.output_shape
+        path = resolve_weights(settings, base_dir)
+        self.meta: dict[str, Any] = {}
+        if settings.backend == "onnx":
+            from convoy.perception.backends import OnnxBackend
+
+            if path.suffix == ".onnx":
+                meta = onnx_metadata(path)
+                if meta.get("convoy.model", self.name) != self.name:
+                    raise WeightsError(f"{path}: holds model {meta['convoy.model']!r}, expected {self.name!r}")
+                onnx_path = path
+            else:
+                onnx_path = onnx_for(path, self.name)
+            self.backend: Any = OnnxBackend(onnx_path, settings.threads)
+            self.weights_path = onnx_path
+        else:
+            from convoy.perception.backends import TorchBackend
+            from convoy.perception.models.weights import load_model
+
+            if path.suffix == ".onnx":
+                raise WeightsError(f"{path}: the torch backend needs a .pt weights file, got an ONNX model")
+            model, self.meta = load_model(path, expected=self.name)
+            self.backend = TorchBackend(model, settings.threads)
+            self.weights_path = path
+        self._probe()
+
+    def _probe(self) -> None:
+        probe = self.backend.run(np.zeros((1, 3, self.input_size[1], self.input_size[0]), np.float32))
+        if tuple(probe.shape[1:]) != self.output_shape:
+            raise WeightsError(f"{self.weights_path}: network outputs {tuple(probe.shape[1:])}, {self.name} needs {self.output_shape}")
+
+    @classmethod
+    def with_backend(cls, settings: DetectorSettings, backend: Any) -> NetworkDetector:
+        """This detector around an already-built backend (an in-memory model while training, a bench engine)."""
+        from convoy.perception.models import spec
+
+        self = cls.__new__(cls)
+        sp = spec(cls.name or settings.name)
+        self.settings, self.meta, self.backend, self.weights_path = settings, {}, backend, Path("<memory>")
+        self.input_size, self.output_shape = sp.input_size, sp.output_shape
+        self._probe()
+        return self
+
+    def infer(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """Raw network outputs (N, *output_shape) of a batch of BGR images."""
+        return self.backend.run(to_blob(images, self.input_size))
+
+    @abstractmethod
+    def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
+        """One image's detections from its raw output, at ``confidence`` (default: the settings')."""
+
+    def detect(self, image: np.ndarray, t: float) -> list[Detection]:
+        check_image(image)
+        check_time(t)
+        return self.decode(self.infer([image])[0])
+
+    def detect_many(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
+        """``detect`` over a batch in one network call (for evaluation)."""
+        raws = self.infer(images)
+        return [self.decode(r) for r in raws]
+
+
+class RegionDetector(NetworkDetector):
+    """A YOLOv2 region-head detector: decode, confidence floor, non-maximum suppression."""
+
+    head = "region"
+
+    def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
+        from convoy.perception.models.region import decode, nms
+
+        floor = self.settings.confidence if confidence is None else confidence
+        boxes, scores = decode(raw)
+        sel = np.flatnonzero(scores >= floor)
+        if sel.size == 0:
+            return []
+        keep = sel[nms(boxes[sel], scores[sel], self.settings.nms_iou, self.settings.max_detections)]
+        out = []
+        for i in keep:
+            box = Box(*(float(v) for v in boxes[i])).clipped()
+            if box.w > 0 and box.h > 0:
+                out.append(Detection(box, float(min(max(scores[i], 0.0), 1.0))))
+        return out
+
+
+class VGGDetector(NetworkDetector):
+    """A VGG-variant detector: one box ``(x, y, w, h)`` (top-left) and a presence probability ``p``."""
+
+    head = "vgg"
+
+    def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
+        floor = self.settings.confidence if confidence is None else confidence
+        x, y, w, h, p = (float(v) for v in np.asarray(raw, dtype=np.float64).reshape(5))
+        if p < floor or w <= 0 or h <= 0:
+            return []
+        box = Box(x + w / 2, y + h / 2, w, h).clipped()
+        return [Detection(box, min(max(p, 0.0), 1.0))] if box.w > 0 and box.h > 0 else []
+
+
+@register("reduced_yolo")
+class ReducedYOLODetector(RegionDetector):
+    """ReducedYOLO (paper Table II): 416×416, 6×6×30, about 29 k parameters."""
+
+
+@register("tiny_yolov2")
+class TinyYOLOv2Detector(RegionDetector):
+    """TinyYOLOv2 (paper Table I): 416×416, 13×13×30, about 15.8 M parameters."""
+
+
+def _vgg(name: str) -> type[VGGDetector]:
+    cls = type(f"{name.upper()}Detector", (VGGDetector,), {"__doc__": f"The paper's {name} (224×224, one box)."})
+    return register(name)(cls)
+
+
+for _name in ("vgg16a", "vgg16b", "vgg16c", "vgg15", "vgg8"):
+    _vgg(_name)

@@ -1,0 +1,629 @@
+"""Underwater camera images of Aqua robots, with ground truth, in pure numpy/OpenCV (≈ 5 ms a frame).
+
+Usable without a :class:`convoy.sim.world.World` (datasets call it directly)::
+
+    from convoy.sim.renderer import Renderer, Target
+    from convoy.sim.geometry import CameraPose, Pose
+    from convoy.sim.water import Water
+
+    r = Renderer(CameraSettings(), Water.of_type("II"), background="reef", floor_depth=12.0, seed=3)
+    cam = CameraPose.looking([0, 0, -6], yaw=0.0, pitch=-0.1)
+    shot = r.render(cam, [Target("aqua-1", Pose(x=2.0, z=-6.2, yaw=0.5), BodySettings())], t=1.3, rng=rng)
+    shot.image            # H×W×3 uint8 BGR (after JPEG when effects.jpeg), shot.jpeg its bytes
+    shot.truth["aqua-1"]  # Truth(box, visible_fraction, range_m), absent if out of view or too far
+    shot.labels           # H×W uint8: 0 = water/floor, i + 1 = targets[i] where it is visible
+
+    r.render(cam, [], t, rng)                 # a robot-free background through the same water
+    fg = r.foreground(cam, targets, t, rng)   # the robots alone: fg.image (linear, with water along
+                                              # the line of sight) and fg.alpha, to paste over
+    Renderer.composite(background_image, fg)  # … any robot-free background (uint8 BGR)
+
+Pipeline per frame (notes/underwater.md §1), all float32:
+
+1. Scene radiance J and range z. The background is analytic: each pixel's ray hits the sea-floor
+   plane (a tileable albedo texture, lit by daylight at the floor's depth, with animated caustics
+   that fade as ``e^(−K_d d)``), the surface (Snell's window, 48.6°) or nothing (open water). Rays
+   are computed on a quarter-resolution grid and upsampled, since z and the texture coordinates are
+   smooth. Robots are convex parts filled with ``cv2.fillConvexPoly`` (sub-pixel vertices), back
+   faces culled, parts ordered far to near, Lambertian-shaded under light from above; the same
+   fills write the per-pixel range and a label image.
+2. Water: ``I = J·e^(−β^D z)`` blurred by forward scatter (blend with a Gaussian blur weighted by
+   range), plus backscatter ``B^∞(1 − e^(−β^B z))``, the veiling light brighter toward the surface.
+3. Marine snow: particles fixed in world cells (hashed from the seed, sinking slowly), so they are
+   coherent from frame to frame; small bright dots and larger out-of-focus blobs.
+4. Camera: motion blur along the image motion of the camera's own rotation, vignetting,
+   auto-exposure and partial white balance, Poisson–Gaussian noise, gamma 2, JPEG.
+
+Ground truth for each target: the box of its projection (near-clipped, then clipped to the image),
+the fraction of its silhouette that is in the image and not hidden by a nearer robot, and the range
+from the camera. A target is left out when nothing of it is visible or it is beyond the water's
+visibility (contrast below ``visibility_contrast``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from convoy.sim import textures
+from convoy.sim.geometry import CameraPose, Pose
+from convoy.sim.robot_model import model
+from convoy.sim.settings import BACKGROUNDS, BodySettings, CameraSettings, EffectSettings
+from convoy.sim.water import Water
+from convoy.types import Box
+
+FAR_M = 300.0
+NEAR_M = 0.05
+SNELL_COS = math.cos(math.radians(48.6))
+_LOW = 4  # background rays are traced on a grid this many times coarser
+_LUT_BINS = 2048  # range bins of the water tables
+
+
+@dataclass(frozen=True, slots=True)
+class Truth:
+    """Ground truth of one robot in one image: the normalised box of its projection clipped to the
+    image, the fraction of its silhouette actually visible (in the image and unoccluded), and the
+    range from the camera's optical centre to the robot's centre, m."""
+
+    box: Box
+    visible_fraction: float
+    range_m: float
+
+
+@dataclass(frozen=True)
+class Target:
+    """A robot to draw: its id, pose, body (appearance, scale, gait) and a gait phase offset."""
+
+    id: str
+    pose: Pose
+    body: BodySettings = field(default_factory=BodySettings)
+    gait_phase: float = 0.0
+
+
+@dataclass(frozen=True)
+class Rendered:
+    """One rendered frame: the image (uint8 BGR), its JPEG bytes (``None`` without the JPEG effect),
+    the ground truth by target id, the label image and the per-pixel range (m, float32)."""
+
+    image: np.ndarray
+    jpeg: bytes | None
+    truth: dict[str, Truth]
+    labels: np.ndarray
+    range_m: np.ndarray
+
+
+@dataclass(frozen=True)
+class Foreground:
+    """Robots alone: ``image`` linear radiance through the water (H×W×3 float32, exposure applied)
+    and ``alpha`` (H×W float32, 1 on robot pixels), with the truth; see :meth:`Renderer.composite`."""
+
+    image: np.ndarray
+    alpha: np.ndarray
+    truth: dict[str, Truth]
+
+
+def encode_jpeg(image: np.ndarray, quality: int = 85) -> bytes:
+    """JPEG bytes of an H×W×3 uint8 BGR image (OpenCV)."""
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError(f"JPEG encoding failed for an image of shape {image.shape}")
+    return buf.tobytes()
+
+
+def decode_jpeg(data: bytes) -> np.ndarray:
+    """The H×W×3 uint8 BGR image of JPEG bytes; ValueError if they are not a decodable image."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"not a decodable JPEG image ({len(data)} bytes)")
+    return img
+
+
+def _hash_uniform4(cells: np.ndarray, salt: int) -> np.ndarray:
+    """Four deterministic uniforms in [0, 1) per integer cell (N, 3) and salt: (N, 4), 16 bits each."""
+    h = _hash(cells, salt)
+    shifts = np.array([0, 16, 32, 48], np.uint64)
+    return ((h[:, None] >> shifts) & np.uint64(0xFFFF)).astype(np.float32) * np.float32(1.0 / 65536.0)
+
+
+def _hash(cells: np.ndarray, salt: int) -> np.ndarray:
+    """splitmix64-style hash of integer cell coordinates (N, 3) and a salt, as uint64."""
+    with np.errstate(over="ignore"):
+        h = (cells[:, 0].astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)) ^ (
+            cells[:, 1].astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+        )
+        h ^= cells[:, 2].astype(np.uint64) * np.uint64(0x165667B19E3779F9)
+        h ^= np.uint64(salt & 0xFFFFFFFFFFFFFFFF)
+        h ^= h >> np.uint64(30)
+        h *= np.uint64(0xBF58476D1CE4E5B9)
+        h ^= h >> np.uint64(27)
+        h *= np.uint64(0x94D049BB133111EB)
+        h ^= h >> np.uint64(31)
+    return h
+
+
+class Renderer:
+    """Renders one camera's view through one water body over one kind of background.
+
+    ``floor_depth`` is the sea floor's depth (ignored for ``open`` and ``surface`` backgrounds);
+    ``seed`` fixes textures and marine snow. Per-frame randomness (noise) comes from the ``rng``
+    passed to :meth:`render`, so a caller that seeds it per frame gets byte-identical frames.
+    Internally images are planar float32 (3, H, W) in B, G, R order; outputs are OpenCV's H×W×3.
+    """
+
+    def __init__(
+        self,
+        camera: CameraSettings,
+        water: Water,
+        *,
+        background: str = "seafloor",
+        effects: EffectSettings | None = None,
+        floor_depth: float = 11.0,
+        seed: int = 0,
+        visibility_contrast: float = 0.02,
+    ) -> None:
+        if background not in BACKGROUNDS:
+            raise ValueError(f"background must be one of {', '.join(BACKGROUNDS)}, got {background!r}")
+        self.camera, self.water, self.background = camera, water, background
+        self.effects = effects or EffectSettings()
+        self.floor_depth = floor_depth
+        self.seed = seed
+        self.visibility_m = water.visibility_m(visibility_contrast)
+        w, h = camera.width, camera.height
+        self.f = camera.focal_px
+        self.cx, self.cy = (w - 1) / 2.0, (h - 1) / 2.0
+        rng = np.random.default_rng([seed, 7])
+        self._floor = background in ("seafloor", "reef")
+        if self._floor:
+            tex = textures.floor_texture(background, rng)
+            # split into a low-frequency colour tile (sampled on the coarse grid) and a luminance
+            # detail ratio (sampled per pixel), which is what makes the floor cheap
+            n = textures.TILE
+            small = cv2.resize(tex, (n // 8, n // 8), interpolation=cv2.INTER_AREA)
+            self._colour = np.pad(small, ((1, 1), (1, 1), (0, 0)), mode="wrap")
+            lum = tex.mean(axis=2)
+            smooth = cv2.resize(cv2.resize(lum, (n // 8, n // 8), interpolation=cv2.INTER_AREA), (n, n))
+            self._detail = np.clip(lum / np.maximum(smooth, 1e-3) * 128.0, 0, 255).astype(np.uint8)
+            far = cv2.GaussianBlur(np.pad(self._detail, 16, mode="wrap"), (0, 0), 2.0)[16:-16, 16:-16]
+            self._detail_far = np.ascontiguousarray(far)
+        self._caustics = textures.caustic_frames(rng)
+        self._noise = textures.noise_bank(rng, h, w).transpose(2, 0, 1).copy()  # planar (3, 2H, 2W)
+        lw, lh = math.ceil(w / _LOW) + 1, math.ceil(h / _LOW) + 1
+        u = np.arange(lw) * (w - 1) / (lw - 1)
+        v = np.arange(lh) * (h - 1) / (lh - 1)
+        uu, vv = np.meshgrid(u, v)
+        rays = np.stack([(uu - self.cx) / self.f, (vv - self.cy) / self.f, np.ones_like(uu)], axis=-1)
+        self._rays_lo = (rays / np.linalg.norm(rays, axis=-1, keepdims=True)).reshape(-1, 3)
+        self._lo_shape = (lh, lw)
+        fu, fv = np.meshgrid((np.arange(w) - self.cx) / self.f, (np.arange(h) - self.cy) / self.f)
+        cos4 = 1.0 / (1.0 + fu**2 + fv**2) ** 2
+        self._vignette = (1.0 - self.effects.vignetting * (1.0 - cos4)).astype(np.float32)
+        self._blur_kernels: dict[tuple[int, int], np.ndarray] = {}
+
+    # -- public ------------------------------------------------------------------------------------
+
+    def render(self, cam: CameraPose, targets: Sequence[Target], t: float, rng: np.random.Generator) -> Rendered:
+        """The camera's image of ``targets`` at time ``t`` (s; drives flippers, caustics, snow)."""
+        radiance, rng_map, veil, labels, truth, gain = self._scene(cam, targets, t)
+        img = self._water(radiance, rng_map, veil, cam, gain, t)
+        img8 = self._sensor(img, cam, rng)
+        jpeg = None
+        if self.effects.jpeg:
+            jpeg = encode_jpeg(img8, self.camera.jpeg_quality)
+            img8 = decode_jpeg(jpeg)
+        return Rendered(img8, jpeg, truth, labels, rng_map)
+
+    def foreground(self, cam: CameraPose, targets: Sequence[Target], t: float, rng: np.random.Generator) -> Foreground:
+        """The robots alone through the water (direct signal + backscatter in front of them), with
+        an alpha mask, to paste over any robot-free background with :meth:`composite`."""
+        radiance, rng_map, _, labels, truth, gain = self._scene(cam, targets, t, background=False)
+        img = self._water(radiance, rng_map, None, cam, gain, t, snow=False)
+        alpha = cv2.GaussianBlur((labels > 0).astype(np.float32), (3, 3), 0.6)
+        img = np.ascontiguousarray(img.transpose(1, 2, 0)) * alpha[..., None]
+        return Foreground(img, alpha, truth)
+
+    def composite(self, background: np.ndarray, fg: Foreground, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Paste a :class:`Foreground` over a uint8 BGR background (same size); returns uint8 BGR.
+
+        The foreground goes through the same camera model (gamma; noise when ``rng`` is given)."""
+        x = np.clip(fg.image, 0.0, 1.0)
+        if rng is not None and self.effects.noise:
+            x = self._noisy(x.transpose(2, 0, 1).copy(), rng).transpose(1, 2, 0)
+        fg8 = np.sqrt(np.clip(x, 0.0, 1.0)) * 255.0
+        a = fg.alpha[..., None]
+        out = background.astype(np.float32) * (1.0 - a) + fg8 * a
+        return cv2.convertScaleAbs(out)
+
+    # -- scene ---------------------------------------------------------------------------------------
+
+    def _gain(self, depth: float) -> np.ndarray:
+        """Exposure × white-balance gain per channel for a camera at ``depth``."""
+        e = self.water.ambient(depth)
+        wb = (e.max() / e) ** self.effects.white_balance
+        veil = self.water.veiling(depth) * wb
+        g = self.effects.exposure / max(float(veil.max()), 1e-4)
+        # in very clear water the veil is dark: cap the gain so a white surface lit at this depth
+        # stays below clipping, as a camera's auto-exposure metering the whole scene would
+        g = min(g, 0.75 / max(float((e * wb).max()), 1e-4))
+        return (g * wb).astype(np.float32)
+
+    def _scene(self, cam: CameraPose, targets: Sequence[Target], t: float, background: bool = True):
+        h, w = self.camera.height, self.camera.width
+        gain = self._gain(cam.depth)
+        if background:
+            radiance, rng_map, veil = self._background(cam, t, gain)
+        else:
+            radiance = np.zeros((3, h, w), np.float32)
+            rng_map = np.full((h, w), FAR_M, np.float32)
+            veil = None
+        labels = np.zeros((h, w), np.uint8)
+        truth = self._draw_robots(cam, targets, t, gain, radiance, rng_map, labels)
+        return radiance, rng_map, veil, labels, truth, gain
+
+    def _background(self, cam: CameraPose, t: float, gain: np.ndarray):
+        """Planar radiance (3, H, W), range (H, W) and veiling-light factor (H, W) without robots."""
+        h, w = self.camera.height, self.camera.width
+        lh, lw = self._lo_shape
+        d = self._rays_lo @ cam.rotation.T  # world directions of the coarse rays
+        dz = d[:, 2]
+        zc = float(cam.position[2])
+        planes: list[np.ndarray] = []
+        rng_lo = np.full(dz.shape, FAR_M)
+        up = dz > 1e-4
+        rng_lo = np.where(up, np.minimum(-zc / np.where(up, dz, 1.0), FAR_M), rng_lo)
+        veil_lo = np.clip(0.8 + 0.45 * dz, 0.3, 1.3) * self._vignette_lo()
+        sky_lo = np.clip((dz - SNELL_COS) / 0.15, 0.0, 1.0) ** 2  # Snell's window, soft-edged
+        if self._floor:
+            down = dz < -1e-4
+            reach = min(FAR_M, 1.5 * self.visibility_m + 5.0)
+            tf = np.minimum(np.where(down, (-self.floor_depth - zc) / np.where(down, dz, -1.0), FAR_M), reach)
+            rng_lo = np.where(down, tf, rng_lo)
+            period = textures.TILE * textures.TEXEL_M
+            tu = ((cam.position[0] + tf * d[:, 0]) / textures.TEXEL_M) % textures.TILE
+            tv = ((cam.position[1] + tf * d[:, 1]) / textures.TEXEL_M) % textures.TILE
+            # colour on the coarse grid from the low-frequency tile (padded by one texel for wrap)
+            cu = (tu / 8.0 + 1.0 - 0.5).astype(np.float32).reshape(lh, lw)
+            cv = (tv / 8.0 + 1.0 - 0.5).astype(np.float32).reshape(lh, lw)
+            colour = cv2.remap(self._colour, cu, cv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            light = self.water.ambient(self.floor_depth) * gain * 0.9
+            fw = np.where(down, 1.0, 0.0).reshape(lh, lw, 1)
+            colour = colour * light * fw
+            # unwrapped detail coordinates relative to a tile-aligned origin, wrapped after upsampling
+            ox = math.floor(cam.position[0] / period) * period
+            oy = math.floor(cam.position[1] / period) * period
+            planes += [colour[..., 0], colour[..., 1], colour[..., 2]]
+            planes += [((cam.position[0] - ox + tf * d[:, 0]) / textures.TEXEL_M).reshape(lh, lw)]
+            planes += [((cam.position[1] - oy + tf * d[:, 1]) / textures.TEXEL_M).reshape(lh, lw)]
+        planes = [rng_lo.reshape(lh, lw), veil_lo.reshape(lh, lw), sky_lo.reshape(lh, lw)] + planes
+        full = [cv2.resize(np.asarray(p, np.float32), (w, h), interpolation=cv2.INTER_LINEAR) for p in planes]
+        rng_map, veil_factor, sky = full[0], full[1], full[2]
+        radiance = np.zeros((3, h, w), np.float32)
+        if self._floor:
+            n = np.float32(textures.TILE)
+            mx, my = full[6], full[7]
+            mx -= np.floor(mx * np.float32(1.0 / n)) * n
+            my -= np.floor(my * np.float32(1.0 / n)) * n
+            m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+            height_above = -self.floor_depth - zc
+            tex = self._detail if abs(height_above) < 3.0 else self._detail_far
+            detail = cv2.remap(tex, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            lum = detail.astype(np.float32) * np.float32(1.0 / 128.0)
+            if self.effects.caustics:
+                k = self._caustic_strength(self.floor_depth)
+                if k > 0.01:
+                    frame = self._caustics[int(t * 8.0) % len(self._caustics)]
+                    cn = np.float32(frame.shape[0])
+                    sc = np.float32(textures.TEXEL_M / 0.01)
+                    cmx, cmy = mx * sc, my * sc
+                    cmx -= np.floor(cmx * np.float32(1.0 / cn)) * cn
+                    cmy -= np.floor(cmy * np.float32(1.0 / cn)) * cn
+                    c1, c2 = cv2.convertMaps(cmx, cmy, cv2.CV_16SC2)
+                    c = cv2.remap(frame, c1, c2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+                    lum *= 1.0 + c.astype(np.float32) * np.float32(k / 255.0)
+            lum *= self._vignette
+            for ch in range(3):
+                np.multiply(full[3 + ch], lum, out=radiance[ch])
+        if float(sky.max()) > 0:
+            sky *= self._vignette
+            radiance += sky[None] * (gain * np.float32(0.9))[:, None, None]
+        return radiance, rng_map, veil_factor
+
+    def _vignette_lo(self) -> np.ndarray:
+        lh, lw = self._lo_shape
+        return cv2.resize(self._vignette, (lw, lh), interpolation=cv2.INTER_AREA).reshape(-1)
+
+    def _caustic_strength(self, depth: float) -> float:
+        kd_g = float(self.water.kd[1])
+        return 0.9 * math.exp(-kd_g * depth) * (1.0 if depth < 15.0 else max(0.0, 1.0 - (depth - 15.0) / 5.0))
+
+    def _draw_robots(self, cam, targets, t, gain, radiance, rng_map, labels) -> dict[str, Truth]:
+        h, w = self.camera.height, self.camera.width
+        r_cw = cam.rotation.T
+        parts_all: list[tuple] = []  # (depth, order, target index, polygons px, face colours, face ranges)
+        boxes: dict[int, tuple] = {}
+        for ti, tg in enumerate(targets):
+            rel = tg.pose.position - cam.position
+            dist = float(np.linalg.norm(rel))
+            if dist > self.visibility_m + 1.0:
+                continue
+            centre_c = r_cw @ rel
+            bound = 0.55 * tg.body.scale
+            if centre_c[2] < -bound:
+                continue
+            if abs(centre_c[0]) - bound > max(centre_c[2] + bound, 0.0) * (w / 2 / self.f) + 0.05:
+                continue
+            if abs(centre_c[1]) - bound > max(centre_c[2] + bound, 0.0) * (h / 2 / self.f) + 0.05:
+                continue
+            drawn = self._target_parts(cam, tg, ti, t, gain, r_cw)
+            if drawn is None:
+                continue
+            parts, box = drawn
+            parts_all.extend(parts)
+            boxes[ti] = (box, dist)
+        if not parts_all:
+            return {}
+        parts_all.sort(key=lambda p: (-p[0], p[1]))
+        faceid = np.zeros((h, w), np.uint16)
+        colours = [(0.0, 0.0, 0.0)]
+        owner = [0]
+        for _, _, ti, polys, cols, rngs in parts_all:
+            for poly, col, rg in zip(polys, cols, rngs, strict=True):
+                pts = np.round(poly * 16.0).astype(np.int32)
+                colours.append(col)
+                owner.append(ti + 1)
+                cv2.fillConvexPoly(faceid, pts, (len(colours) - 1,), cv2.LINE_8, 4)
+                cv2.fillConvexPoly(rng_map, pts, (rg,), cv2.LINE_8, 4)
+        ys, xs = np.nonzero(faceid)
+        fids = faceid[ys, xs]
+        table = np.asarray(colours, np.float32).T  # (3, faces)
+        vig = self._vignette[ys, xs]
+        radiance[:, ys, xs] = table[:, fids] * vig
+        labels[ys, xs] = np.asarray(owner, np.uint8)[fids]
+        truth: dict[str, Truth] = {}
+        counts = np.bincount(labels[ys, xs], minlength=len(targets) + 1)
+        for ti, ((x0, y0, x1, y1), dist) in boxes.items():
+            if dist > self.visibility_m:
+                continue
+            visible = int(counts[ti + 1])
+            if visible == 0:
+                continue
+            inside = x0 >= 0 and y0 >= 0 and x1 <= w and y1 <= h
+            overlapped = any(
+                tj != ti and bx[0] < x1 and bx[2] > x0 and bx[1] < y1 and bx[3] > y0 for tj, (bx, _) in boxes.items()
+            )
+            # a silhouette wholly in the image and overlapped by nobody is all visible: skip the redraw
+            full = float(visible) if inside and not overlapped else self._silhouette_area(parts_all, ti, (x0, y0, x1, y1))
+            frac = min(1.0, visible / max(full, 1.0))
+            box = Box.from_xyxy(x0 / w, y0 / h, x1 / w, y1 / h).clipped()
+            truth[targets[ti].id] = Truth(box, frac, dist)
+        return truth
+
+    def _target_parts(self, cam, tg: Target, ti: int, t: float, gain, r_cw):
+        """Visible faces of one robot, grouped by part, projected to pixels, shaded; and its box."""
+        body = tg.body
+        m = model(body.appearance, body.scale)
+        wob = math.radians(body.gait_wobble_deg)
+        ph = 2 * math.pi * body.gait_hz * t + tg.gait_phase
+        r_wb = Pose(roll=tg.pose.roll + wob * math.sin(ph), pitch=tg.pose.pitch + 0.6 * wob * math.cos(ph), yaw=tg.pose.yaw).rotation()
+        quad, fnorm = m.flippers(t, body.gait_hz, body.flipper_amplitude_deg, tg.gait_phase)
+        nv = len(m.vertices)
+        verts_b = np.concatenate([m.vertices, quad.reshape(-1, 3)])
+        r_cb = r_cw @ r_wb
+        t_c = r_cw @ (tg.pose.position - cam.position)
+        verts_c = verts_b @ r_cb.T + t_c
+        nparts = len(m.parts)
+        face_idx = m.face_vertices + tuple(np.arange(4) + nv + 4 * k for k in range(6))
+        normals_b = np.concatenate([m.face_normal, fnorm])
+        centroids_b = np.concatenate([m.face_centroid, quad.mean(axis=1)])
+        albedo = np.concatenate([m.face_albedo, np.repeat(m.flipper_albedo[None], 6, axis=0)])
+        part = np.concatenate([m.face_part, nparts + np.arange(6)])
+        two_sided = np.zeros(len(part), bool)
+        two_sided[-6:] = True
+        n_c = normals_b @ r_cb.T
+        c_c = centroids_b @ r_cb.T + t_c
+        facing = np.einsum("ij,ij->i", n_c, c_c)
+        visible = (facing < 0) | two_sided
+        nz_w = (normals_b @ r_wb.T)[:, 2]
+        nz = np.where(two_sided, np.abs(nz_w), nz_w)
+        dist_c = np.linalg.norm(c_c, axis=1)
+        light = self.water.ambient(-tg.pose.z) * gain
+        caustic = 0.0
+        if self.effects.caustics:
+            k = self._caustic_strength(-tg.pose.z)
+            if k > 0.01:
+                frame = self._caustics[int(t * 8.0) % len(self._caustics)]
+                n = frame.shape[0]
+                caustic = k * frame[int(tg.pose.y / 0.01) % n, int(tg.pose.x / 0.01) % n] / 255.0
+        shade = 0.35 + 0.55 * np.maximum(nz, 0.0) + 0.2 * np.minimum(1.0, np.abs(facing) / (dist_c + 1e-9))
+        shade += caustic * np.maximum(nz, 0.0)
+        cols = albedo * light * shade[:, None]
+        z = verts_c[:, 2:3]
+        px_all = np.concatenate([self.f * verts_c[:, :2] / np.maximum(z, NEAR_M) + (self.cx, self.cy)], axis=1)
+        behind = verts_c[:, 2] < NEAR_M
+        groups: dict[int, list] = {}
+        all_pts = []
+        for fi in np.flatnonzero(visible):
+            idx = face_idx[fi]
+            if behind[idx].any():
+                pc = _clip_near(verts_c[idx])
+                if len(pc) < 3:
+                    continue
+                px = self.f * pc[:, :2] / pc[:, 2:3] + (self.cx, self.cy)
+            else:
+                px = px_all[idx]
+            all_pts.append(px)
+            g = groups.setdefault(int(part[fi]), [[], [], [], []])
+            g[0].append(px)
+            g[1].append((float(cols[fi, 0]), float(cols[fi, 1]), float(cols[fi, 2])))
+            g[2].append(float(dist_c[fi]))
+            g[3].append(float(c_c[fi, 2]))
+        if not all_pts:
+            return None
+        shell_depth = float(np.mean(groups[0][3])) if 0 in groups else None
+        parts = []
+        for pi, (polys, pcols, prng, pdep) in groups.items():
+            decal = pi < nparts and bool(m.part_decal[pi])
+            if decal:
+                if shell_depth is None:
+                    continue
+                parts.append((shell_depth, 1, ti, polys, pcols, prng))
+            else:
+                parts.append((float(np.mean(pdep)), 0, ti, polys, pcols, prng))
+        pts = np.concatenate(all_pts)
+        x0, y0 = pts.min(axis=0) + 0.5
+        x1, y1 = pts.max(axis=0) + 0.5
+        return parts, (float(x0), float(y0), float(x1), float(y1))
+
+    def _silhouette_area(self, parts_all, ti: int, bbox) -> float:
+        """Pixel area of target ``ti``'s whole silhouette, unclipped and unoccluded."""
+        x0, y0, x1, y1 = bbox
+        bw, bh = max(x1 - x0, 1.0), max(y1 - y0, 1.0)
+        s = min(1.0, 96.0 / max(bw, bh))
+        cw, ch = int(math.ceil(bw * s)) + 2, int(math.ceil(bh * s)) + 2
+        canvas = np.zeros((ch, cw), np.uint8)
+        off = np.array([x0 - 0.5, y0 - 0.5])
+        for _, _, tj, polys, _, _ in parts_all:
+            if tj != ti:
+                continue
+            for poly in polys:
+                pts = np.round((poly - off) * s * 16.0).astype(np.int32)
+                cv2.fillConvexPoly(canvas, pts, (1,), cv2.LINE_8, 4)
+        return float(np.count_nonzero(canvas)) / (s * s)
+
+    # -- water and camera ----------------------------------------------------------------------------
+
+    def _water(self, radiance, rng_map, veil_factor, cam: CameraPose, gain, t: float, snow: bool = True) -> np.ndarray:
+        """Planar image after attenuation, forward scatter, backscatter and marine snow."""
+        fx, wt = self.effects, self.water
+        z = rng_map[None]
+        if fx.attenuation:
+            direct = radiance * np.exp(z * (-wt.beta_d.astype(np.float32))[:, None, None])
+        else:
+            direct = radiance
+        if fx.forward_scatter:
+            b_g = float(wt.beta_b[1] - wt.beta_d[1])  # the scattered share of attenuation, green
+            sigma = 0.8 + min(2.0, 1.5 * b_g)
+            wgt = np.minimum(rng_map * np.float32(0.25 * max(b_g, 0.05)), np.float32(0.85))
+            for ch in range(3):
+                blurred = cv2.GaussianBlur(direct[ch], (0, 0), sigma)
+                direct[ch] += (blurred - direct[ch]) * wgt
+        if fx.backscatter:
+            veil = (wt.veiling(cam.depth) * gain).astype(np.float32)[:, None, None]
+            bs = 1.0 - np.exp(z * (-wt.beta_b.astype(np.float32))[:, None, None])
+            bs *= veil
+            if veil_factor is not None:
+                bs *= (veil_factor * self._vignette)[None]
+            else:
+                bs *= self._vignette[None]
+            direct += bs
+        if snow and fx.marine_snow > 0:
+            self._snow(direct, cam, gain, t)
+        return direct
+
+    def _snow(self, img: np.ndarray, cam: CameraPose, gain, t: float) -> None:
+        """Add marine snow (planar ``img``, in place): particles hashed into world cells."""
+        h, w = self.camera.height, self.camera.width
+        cell = 0.75 / max(self.effects.marine_snow, 0.05) ** (1 / 3)
+        reach = min(4.0, self.visibility_m)
+        drift = np.array([0.01 * math.sin(0.05 * t), 0.01 * math.cos(0.04 * t), -0.008 * t])
+        # cells of a cube around the front half of the view frustum only
+        p = cam.position - drift + cam.rotation[:, 2] * (reach / 2)
+        half = 0.8 * reach
+        lo = np.floor((p - half) / cell).astype(np.int64)
+        hi = np.floor((p + half) / cell).astype(np.int64)
+        gx, gy, gz = (np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True))
+        cells = np.stack(np.meshgrid(gx, gy, gz, indexing="ij"), axis=-1).reshape(-1, 3)
+        u = _hash_uniform4(cells, self.seed * 7919 + 17)
+        pos = (cells + u[:, :3]) * cell + drift
+        pc = (pos - cam.position) @ cam.rotation
+        zc = pc[:, 2]
+        keep = (zc > 0.12) & (zc < reach)
+        pc, zc, size_u = pc[keep], zc[keep], u[keep, 3]
+        xs = self.f * pc[:, 0] / zc + self.cx
+        ys = self.f * pc[:, 1] / zc + self.cy
+        inside = (xs > -4) & (xs < w + 4) & (ys > -4) & (ys < h + 4)
+        xs, ys, zc, size_u = xs[inside], ys[inside], zc[inside], size_u[inside]
+        if len(xs) == 0:
+            return
+        size_m = 0.0005 * 10.0 ** (size_u.astype(np.float64) ** 2)  # 0.5–5 mm, mostly small
+        r_px = self.f * size_m / zc
+        defocus = 3.0 * np.maximum(0.0, 0.7 / zc - 1.0)  # nearer than ~0.7 m: out-of-focus blobs
+        radius = np.maximum(r_px, defocus) + 0.4
+        atten = np.exp(-float(self.water.beta_b[1]) * zc)
+        bright = np.clip(atten * (0.25 + 1.5 * r_px) / (1.0 + 1.5 * defocus**2), 0.0, 1.0)
+        layer = np.zeros((h, w), np.uint8)
+        xi = np.round(xs * 16).astype(np.int32).tolist()
+        yi = np.round(ys * 16).astype(np.int32).tolist()
+        ri = np.maximum(np.round(radius * 16).astype(np.int32), 8).tolist()
+        vi = np.round(bright * 255).astype(np.int32).tolist()
+        for x, y, r, v in zip(xi, yi, ri, vi, strict=True):
+            if v > 2:
+                cv2.circle(layer, (x, y), r, v, -1, cv2.LINE_AA, 4)
+        veil = self.water.veiling(cam.depth) * gain
+        tint = 0.55 + 0.45 * veil / max(float(veil.max()), 1e-6)
+        scale = (tint * 0.6 / 255.0).astype(np.float32)
+        lay = layer.astype(np.float32)
+        for ch in range(3):
+            img[ch] += lay * scale[ch]
+
+    def _motion_kernel(self, length: float, angle: float) -> np.ndarray:
+        key = (int(round(length * 2)), int(round(math.degrees(angle) / 15.0)) % 12)
+        k = self._blur_kernels.get(key)
+        if k is None:
+            n = key[0] // 2 * 2 + 1
+            k = np.zeros((n, n), np.float32)
+            c = n // 2
+            a = math.radians(key[1] * 15.0)
+            p0 = (int(round(c - c * math.cos(a))), int(round(c - c * math.sin(a))))
+            p1 = (int(round(c + c * math.cos(a))), int(round(c + c * math.sin(a))))
+            cv2.line(k, p0, p1, 1.0, 1, cv2.LINE_AA)
+            k /= k.sum()
+            self._blur_kernels[key] = k
+        return k
+
+    def _noisy(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Poisson–Gaussian noise (Gaussian approximation, shot noise from the pixel's luminance)."""
+        _, h, w = img.shape
+        oy = int(rng.integers(0, self._noise.shape[1] - h))
+        ox = int(rng.integers(0, self._noise.shape[2] - w))
+        n = self._noise[:, oy : oy + h, ox : ox + w]
+        lum = img[1] if img.shape[0] == 3 else img.mean(axis=0)
+        sd = np.sqrt(np.maximum(lum, 0.0) * np.float32(1.0 / self.camera.full_well) + np.float32(self.camera.read_noise**2))
+        img += n * sd[None]
+        return img
+
+    def _sensor(self, img: np.ndarray, cam: CameraPose, rng: np.random.Generator) -> np.ndarray:
+        """Planar linear image → H×W×3 uint8: motion blur, noise, gamma 2."""
+        fx = self.effects
+        if fx.motion_blur and self.camera.exposure_ms > 0:
+            wx, wy, _ = cam.angular_rate
+            # rotation about the camera's y (yaw) moves the image sideways, about x (pitch) vertically
+            vx, vy = self.f * wy, -self.f * wx
+            length = self.camera.exposure_ms * 1e-3 * math.hypot(vx, vy)
+            if length >= 1.5:
+                k = self._motion_kernel(min(length, 25.0), math.atan2(vy, vx))
+                for ch in range(3):
+                    img[ch] = cv2.filter2D(img[ch], -1, k)
+        if fx.noise:
+            img = self._noisy(img, rng)
+        np.clip(img, 0.0, 1.0, out=img)
+        np.sqrt(img, out=img)
+        return cv2.merge([cv2.convertScaleAbs(img[ch], alpha=255.0) for ch in range(3)])
+
+
+def _clip_near(pc: np.ndarray) -> np.ndarray:
+    """Clip a convex polygon (n, 3) in camera coordinates to z ≥ NEAR_M (Sutherland–Hodgman)."""
+    out = []
+    n = len(pc)
+    for i in range(n):
+        a, b = pc[i], pc[(i + 1) % n]
+        ina, inb = a[2] >= NEAR_M, b[2] >= NEAR_M
+        if ina:
+            out.append(a)
+        if ina != inb:
+            s = (NEAR_M - a[2]) / (b[2] - a[2])
+            out.append(a + s * (b - a))
+    return np.array(out) if out else np.zeros((0, 3))

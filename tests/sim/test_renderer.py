@@ -1,0 +1,176 @@
+"""The camera model: projection to the analytic box, attenuation by range, ground truth, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from convoy.sim.geometry import CameraPose, Pose, rotation
+from convoy.sim.renderer import Renderer, Target, decode_jpeg, encode_jpeg
+from convoy.sim.robot_model import model
+from convoy.sim.settings import BodySettings, CameraSettings, EffectSettings, SimulationSettings
+from convoy.sim.water import Water
+from convoy.sim.world import RobotSpec, World
+
+CLEAN = EffectSettings(
+    attenuation=True, backscatter=False, forward_scatter=False, marine_snow=0.0, caustics=False,
+    motion_blur=False, noise=False, vignetting=0.0, jpeg=False, white_balance=0.0, exposure=0.15,
+)
+STILL = BodySettings(flipper_amplitude_deg=0.0, gait_wobble_deg=0.0)
+CAM = CameraSettings()
+
+
+def _expected_box(pose: Pose, cam: CameraPose, body: BodySettings) -> tuple[float, float, float, float]:
+    """Project the model's points with a pinhole written out here (x right, y down)."""
+    pts_b = model(body.appearance, body.scale).extent(0.0, body.gait_hz, body.flipper_amplitude_deg)
+    pts_w = pts_b @ rotation(pose.roll, pose.pitch, pose.yaw).T + pose.position
+    rel = pts_w - cam.position
+    fwd, left, up = cam.rotation[:, 2], -cam.rotation[:, 0], -cam.rotation[:, 1]
+    f = CAM.width / 2 / math.tan(math.radians(CAM.hfov_deg) / 2)
+    u = (CAM.width - 1) / 2 - f * (rel @ left) / (rel @ fwd) + 0.5
+    v = (CAM.height - 1) / 2 - f * (rel @ up) / (rel @ fwd) + 0.5
+    return u.min() / CAM.width, v.min() / CAM.height, u.max() / CAM.width, v.max() / CAM.height
+
+
+@pytest.mark.parametrize(
+    ("pose", "cam_pitch"),
+    [
+        (Pose(x=2.0, z=-5.0), 0.0),
+        (Pose(x=3.0, y=0.4, z=-5.2, yaw=math.pi / 2), 0.0),
+        (Pose(x=1.6, y=-0.3, z=-5.6, yaw=0.7, pitch=0.2, roll=-0.1), -0.2),
+    ],
+)
+def test_a_robot_at_a_known_pose_projects_to_the_analytic_box(pose: Pose, cam_pitch: float) -> None:
+    r = Renderer(CAM, Water.of_type("IB"), background="open", effects=CLEAN)
+    cam = CameraPose.looking([0.0, 0.0, -5.0], yaw=0.0, pitch=cam_pitch)
+    shot = r.render(cam, [Target("a", pose, STILL)], 0.0, np.random.default_rng(0))
+    got = shot.truth["a"].box.xyxy()
+    assert got == pytest.approx(_expected_box(pose, cam, STILL), abs=1e-6)
+    # and the raster agrees with the geometry to a pixel
+    ys, xs = np.nonzero(shot.labels == 1)
+    raster = (xs.min() / CAM.width, ys.min() / CAM.height, (xs.max() + 1) / CAM.width, (ys.max() + 1) / CAM.height)
+    assert raster == pytest.approx(got, abs=1.5 / CAM.height)
+    assert shot.truth["a"].range_m == pytest.approx(float(np.linalg.norm(pose.position - cam.position)))
+
+
+def test_box_width_matches_the_pinhole_formula() -> None:
+    r = Renderer(CAM, Water.of_type("IB"), background="open", effects=CLEAN)
+    d = 6.0
+    shot = r.render(CameraPose.looking([0, 0, -5], 0.0), [Target("a", Pose(x=d, z=-5.0), STILL)], 0.0, np.random.default_rng(0))
+    half_width = float(np.abs(model("aqua-yellow", 1.0).extent(0.0, 2.5, 0.0)[:, 1]).max())
+    nearest = d + float(model("aqua-yellow", 1.0).extent(0.0, 2.5, 0.0)[:, 0].min())
+    assert shot.truth["a"].box.w * CAM.width == pytest.approx(2 * CAM.focal_px * half_width / nearest, rel=0.01)
+    assert shot.truth["a"].box.cx == pytest.approx(0.5, abs=1e-3)
+
+
+def test_truth_is_clipped_partial_and_absent_out_of_view() -> None:
+    r = Renderer(CAM, Water.of_type("IB"), background="open", effects=CLEAN)
+    cam = CameraPose.looking([0, 0, -5], 0.0)
+    f = CAM.focal_px
+    edge_y = 2.0 * (CAM.width / 2) / f  # the robot's centre on the image's left edge
+    shot = r.render(cam, [Target("a", Pose(x=2.0, y=edge_y, z=-5.0), STILL)], 0.0, np.random.default_rng(0))
+    t = shot.truth["a"]
+    assert t.box.xyxy()[0] == 0.0 and 0.3 < t.visible_fraction < 0.7
+    behind = r.render(cam, [Target("a", Pose(x=-2.0, z=-5.0), STILL)], 0.0, np.random.default_rng(0))
+    aside = r.render(cam, [Target("a", Pose(x=0.5, y=3.0, z=-5.0), STILL)], 0.0, np.random.default_rng(0))
+    assert behind.truth == {} and aside.truth == {}
+
+
+def test_beyond_visibility_there_is_no_truth() -> None:
+    water = Water.of_type("7C")
+    r = Renderer(CAM, water, background="open")
+    cam = CameraPose.looking([0, 0, -5], 0.0)
+    near = r.render(cam, [Target("a", Pose(x=1.5, z=-5.0))], 0.0, np.random.default_rng(0))
+    far = r.render(cam, [Target("a", Pose(x=water.visibility_m() + 0.5, z=-5.0))], 0.0, np.random.default_rng(0))
+    assert "a" in near.truth and far.truth == {}
+
+
+def test_occlusion_by_a_nearer_robot_lowers_the_visible_fraction() -> None:
+    r = Renderer(CAM, Water.of_type("IB"), background="open", effects=CLEAN)
+    cam = CameraPose.looking([0, 0, -5], 0.0)
+    shot = r.render(cam, [Target("far", Pose(x=4.0, z=-5.0), STILL), Target("near", Pose(x=1.5, z=-5.0), STILL)], 0.0, np.random.default_rng(0))
+    assert shot.truth["near"].visible_fraction > 0.95
+    assert "far" not in shot.truth or shot.truth["far"].visible_fraction < 0.2
+
+
+@pytest.mark.parametrize(("water_type", "exposure"), [("I", 0.2), ("II", 0.9), ("3C", 1.0)])
+def test_attenuation_per_channel_falls_with_range_as_the_formula_says(water_type: str, exposure: float) -> None:
+    """Linear radiance of the robot's top seen from two heights differs by e^(−β^D_c Δz) per channel."""
+    water = Water.of_type(water_type)
+    r = Renderer(CAM, water, background="open", effects=dataclasses.replace(CLEAN, exposure=exposure))
+    pose = Pose(x=0.0, z=-6.0)
+    means = []
+    for height in (1.0, 2.5):
+        cam = CameraPose.looking([0.0, 0.0, -6.0 + 0.065 + height], yaw=0.0, pitch=-math.pi / 2)
+        gain = r._gain(cam.depth)  # auto-exposure follows the camera's depth; undo it
+        grey = dataclasses.replace(STILL, appearance="aqua-grey")
+        img = r.render(cam, [Target("a", pose, grey)], 0.0, np.random.default_rng(0)).image
+        assert 30 < img[CAM.height // 2, CAM.width // 2 + 8].min() and img.max() < 255
+        patch = img[CAM.height // 2 - 3 : CAM.height // 2 + 4, CAM.width // 2 + 6 : CAM.width // 2 + 13].astype(float)
+        means.append(((patch / 255.0) ** 2).mean(axis=(0, 1)) / gain)  # undo gamma 2 and exposure
+    ratio = means[1] / means[0]
+    assert ratio == pytest.approx(np.exp(-water.beta_d * 1.5), rel=0.06)
+    assert np.all(np.diff(water.transmission(np.array([1.0, 2.0, 4.0])), axis=0) < 0)  # falls with range
+    if water_type in ("I", "II"):
+        assert ratio[2] < ratio[1] < ratio[0]  # red (index 2, BGR) is lost first in oceanic water
+
+
+def _world(seed: int) -> World:
+    robots = [RobotSpec("aqua-0", 0, "leader", BodySettings(appearance="aqua-red")), RobotSpec("aqua-1", 1)]
+    return World(SimulationSettings(background="reef", depth_m=5.0, floor_depth_m=8.0), robots, seed=seed)
+
+
+def test_same_seed_same_bytes_and_other_seed_other_bytes() -> None:
+    frames = []
+    for seed in (7, 7, 8):
+        w = _world(seed)
+        out = []
+        for _ in range(3):
+            w.step({}, 0.1)
+            out.append(w.render("aqua-1").jpeg)
+        frames.append(out)
+    assert frames[0] == frames[1]
+    assert frames[0] != frames[2]
+
+
+def test_world_view_has_the_leader_ahead_with_a_sane_box() -> None:
+    w = _world(1)
+    v = w.render("aqua-1")
+    assert v.image.shape == (240, 320, 3) and v.image.dtype == np.uint8
+    t = v.ahead("aqua-0")
+    assert t is not None and abs(t.box.cx - 0.5) < 0.05 and 0.2 < t.box.w < 0.5
+    assert t.range_m == pytest.approx(SimulationSettings().spacing_m - CAM.mount_offset[0], abs=0.05)
+    assert v.ahead("aqua-9") is None
+    assert np.array_equal(decode_jpeg(v.jpeg), v.image)
+
+
+def test_jpeg_round_trip_and_bad_bytes() -> None:
+    img = (np.arange(240 * 320 * 3) % 251).astype(np.uint8).reshape(240, 320, 3)
+    assert decode_jpeg(encode_jpeg(img, 95)).shape == img.shape
+    with pytest.raises(ValueError, match="not a decodable JPEG"):
+        decode_jpeg(b"nope")
+
+
+def test_underwater_colour_loses_red_and_is_blue_green() -> None:
+    """Open water in oceanic and coastal types is blue-green, with red the weakest channel."""
+    for water_type in ("IB", "II", "1C"):
+        r = Renderer(CAM, Water.of_type(water_type), background="open")
+        img = r.render(CameraPose.looking([0, 0, -6], 0.0), [], 0.0, np.random.default_rng(0)).image
+        b, g, red = img.reshape(-1, 3).mean(axis=0)
+        assert red < g and red < b, water_type
+
+
+def test_foreground_pastes_over_a_background() -> None:
+    r = Renderer(CAM, Water.of_type("II"), background="seafloor", floor_depth=9.0)
+    cam = CameraPose.looking([0, 0, -6], 0.0, pitch=-0.3)
+    bg = r.render(cam, [], 0.0, np.random.default_rng(0))
+    fg = r.foreground(cam, [Target("a", Pose(x=2.0, z=-6.5))], 0.0, np.random.default_rng(1))
+    out = r.composite(bg.image, fg, np.random.default_rng(2))
+    assert bg.truth == {} and "a" in fg.truth
+    inside = fg.alpha > 0.99
+    assert inside.sum() > 500
+    assert np.abs(out[~(fg.alpha > 0)].astype(int) - bg.image[~(fg.alpha > 0)]).max() == 0
+    assert np.abs(out[inside].astype(int) - bg.image[inside]).mean() > 3
