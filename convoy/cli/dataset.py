@@ -1,0 +1,70 @@
+"""``convoy dataset``: generate synthetic labelled datasets with the simulator's renderer, or inspect one."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "generate a labelled dataset (third-person, overlay, first-person) or summarise an existing one"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    g = sub.add_parser("generate", help="render a dataset (YOLO layout + manifest.json; first-person also MOTChallenge)")
+    g.add_argument("--kind", required=True, choices=("third-person", "overlay", "first-person"))
+    g.add_argument("--count", required=True, type=int, help="number of images")
+    g.add_argument("--seed", required=True, type=int)
+    g.add_argument("--out", required=True, type=Path)
+    g.add_argument("--conditions", choices=("train", "test"), default=None,
+                   help="water/light/appearance table (default: test for first-person, train otherwise)")
+    g.add_argument("--sequence-length", type=int, default=150, help="first-person frames per sequence")
+    s = sub.add_parser("info", help="summarise a dataset in any supported format")
+    s.add_argument("path", type=Path)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from convoy.data.sample import DatasetError
+
+    if args.action == "info":
+        from convoy.data.reader import detect_format, read_dataset
+
+        try:
+            fmt = detect_format(args.path)
+            samples = read_dataset(args.path, fmt)
+        except DatasetError as exc:
+            print(f"convoy dataset: {exc}", file=sys.stderr)
+            return 2
+        with_robot = sum(1 for s in samples if s.boxes)
+        seqs = sorted({s.sequence for s in samples if s.sequence})
+        print(json.dumps({"path": str(args.path), "format": fmt, "images": len(samples), "with_robot": with_robot,
+                          "without_robot": len(samples) - with_robot, "sequences": len(seqs)}))
+        return 0
+
+    from convoy.data.generate import conditions_named, generate
+
+    cond = conditions_named(args.conditions) if args.conditions else None
+    command = "convoy dataset generate " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in (("kind", args.kind), ("count", args.count), ("seed", args.seed),
+                                                     ("out", args.out), ("conditions", args.conditions),
+                                                     ("sequence_length", args.sequence_length)) if v is not None)
+    tty = sys.stderr.isatty()
+    step = max(1, args.count // 20)
+
+    def progress(done: int, total: int) -> None:
+        if done % step == 0 or done == total:
+            print(f"\r{done}/{total} images" if tty else f"{done}/{total} images", end="" if tty else "\n",
+                  file=sys.stderr, flush=True)
+
+    try:
+        manifest = generate(args.kind, args.count, args.seed, args.out, cond, sequence_length=args.sequence_length,
+                            command=command, progress=progress)
+    except ValueError as exc:
+        print(f"convoy dataset: {exc}", file=sys.stderr)
+        return 2
+    if tty:
+        print(file=sys.stderr)
+    print(json.dumps({"out": str(args.out), **manifest["stats"]}))
+    return 0

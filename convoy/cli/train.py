@@ -1,0 +1,94 @@
+"""``convoy train``: train a detector network on a labelled dataset (any format ``convoy.data`` reads)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+HELP = "train a detector (reduced_yolo, tiny_yolov2, vgg16a, …) on a labelled dataset"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from convoy.perception.models import MODELS
+
+    p.add_argument("--model", required=True, choices=[*sorted(MODELS), "rrolo"], help="network to train")
+    p.add_argument("--data", required=True, type=Path, action="append",
+                   help="dataset (YOLO dir, COCO .json, <seq>/img+groundtruth_rect.txt, MOTChallenge); repeatable")
+    p.add_argument("--val", type=Path, default=None, help="validation dataset (default: hold out --val-fraction of --data)")
+    p.add_argument("--val-fraction", type=float, default=0.1)
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--batch", type=int, default=0, help="images per step (default 16 for YOLO, 8 for VGG)")
+    p.add_argument("--lr", type=float, default=0.0, help="peak learning rate (default 1e-3 YOLO, 1e-4 VGG)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--limit", type=int, default=0, help="use at most this many training images (a budget), 0 = all")
+    p.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads (default: all cores)")
+    p.add_argument("--imagenet", type=Path, default=None, help="VGG: torchvision vgg16 state dict to start from")
+    p.add_argument("--features-from", type=Path, default=Path("robots/weights/reduced_yolo.pt"),
+                   help="rrolo: the ReducedYOLO weights whose features it learns from")
+    p.add_argument("--steps", type=int, default=3, help="rrolo: frames per window (n)")
+    p.add_argument("--layers", type=int, default=1, help="rrolo: stacked LSTM layers (z)")
+    p.add_argument("--out", required=True, type=Path, help="weights file to write (the best epoch), e.g. robots/weights/reduced_yolo.pt")
+    p.add_argument("--checkpoint", type=Path, default=None, help="resumable state (default runs/train/<out stem>/last.ckpt)")
+    p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    import numpy as np
+
+    from convoy.data.reader import read_dataset
+    from convoy.data.sample import DatasetError
+    from convoy.perception.models import spec
+    from convoy.train.trainer import TrainSettings, train
+
+    if args.model == "rrolo":
+        return _rrolo(args)
+    vgg = spec(args.model).head == "vgg"
+    try:
+        samples = [s for d in args.data for s in read_dataset(d)]
+        val = read_dataset(args.val) if args.val else None
+        if args.limit and len(samples) > args.limit:
+            idx = np.random.default_rng([args.seed, 3]).choice(len(samples), args.limit, replace=False)
+            samples = [samples[i] for i in sorted(idx)]
+        ts = TrainSettings(
+            model=args.model,
+            epochs=args.epochs,
+            batch=args.batch or (8 if vgg else 16),
+            lr=args.lr or (1e-4 if vgg else 1e-3),
+            seed=args.seed,
+            val_fraction=args.val_fraction,
+            threads=args.threads,
+            imagenet=str(args.imagenet) if args.imagenet else "",
+        )
+        ck = args.checkpoint or Path("runs") / "train" / args.out.stem / "last.ckpt"
+        summary = train(ts, samples, args.out, ck, val_samples=val, resume=args.resume,
+                        data_desc=" ".join(str(d) for d in args.data) + (f" (limit {args.limit})" if args.limit else ""))
+    except (DatasetError, ValueError) as exc:
+        print(f"convoy train: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
+    return 0
+
+
+def _rrolo(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from convoy.data.reader import read_dataset
+    from convoy.data.sample import DatasetError
+    from convoy.train.rrolo import RROLOSettings, train_rrolo
+
+    try:
+        samples = [s for d in args.data for s in read_dataset(d)]
+        rs = RROLOSettings(steps=args.steps, layers=args.layers, epochs=args.epochs, batch=args.batch or 16,
+                           lr=args.lr or 1e-4, seed=args.seed, val_fraction=args.val_fraction if args.val_fraction != 0.1 else 0.15,
+                           threads=args.threads)
+        summary = train_rrolo(rs, samples, args.features_from, args.out)
+    except (DatasetError, ValueError) as exc:
+        print(f"convoy train: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
+    return 0

@@ -1,0 +1,90 @@
+"""The detector weights file: one ``torch.save`` dict, checked on load so a bad file fails clearly.
+
+Format (``format = "convoy-detector"``, ``version = 1``)::
+
+    {"format", "version", "model": registry name, "input_size": [w, h],
+     "state_dict": {name: tensor}, "meta": {free-form: how it was trained, its threshold, scores}}
+
+Loading uses ``torch.load(weights_only=True)``, so a file can hold no code.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from convoy.perception.detector import WeightsError
+from convoy.perception.models import spec
+
+FORMAT = "convoy-detector"
+VERSION = 1
+
+
+def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict[str, Any] | None = None) -> None:
+    """Write ``model``'s state dict with its name and metadata to ``path`` (atomically, via a temp file)."""
+    sp = spec(model_name)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    blob = {
+        "format": FORMAT,
+        "version": VERSION,
+        "model": model_name,
+        "input_size": list(sp.input_size),
+        "state_dict": state,
+        "meta": dict(meta or {}),
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(blob, tmp)
+    tmp.replace(path)
+
+
+def read_weights(path: Path) -> dict[str, Any]:
+    """The checked contents of a weights file; ``WeightsError`` naming the file when it is not one."""
+    path = Path(path)
+    if not path.is_file():
+        raise WeightsError(f"{path}: weights file not found")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # a truncated or foreign file raises many different types inside torch
+        raise WeightsError(f"{path}: not a readable weights file ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise WeightsError(f"{path}: not a convoy detector weights file (expected format {FORMAT!r})")
+    if blob.get("version") != VERSION:
+        raise WeightsError(f"{path}: weights format version {blob.get('version')!r}, this convoy reads {VERSION}")
+    if not isinstance(blob.get("state_dict"), dict) or not isinstance(blob.get("model"), str):
+        raise WeightsError(f"{path}: weights file lacks a model name or state dict")
+    return blob
+
+
+def load_model(path: Path, expected: str | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """Build the network named in the weights file at ``path`` and load its weights (eval mode).
+
+    ``expected`` (a registry name) makes a file of another model an error. Returns the module and the
+    file's ``meta``. Every failure is a ``WeightsError`` naming the file and what did not fit.
+    """
+    blob = read_weights(path)
+    name = blob["model"]
+    if expected is not None and name != expected:
+        raise WeightsError(f"{path}: holds weights of model {name!r}, expected {expected!r}")
+    try:
+        model = spec(name).build()
+    except KeyError as exc:
+        raise WeightsError(f"{path}: {exc.args[0]}") from None
+    own = model.state_dict()
+    state = blob["state_dict"]
+    missing = sorted(set(own) - set(state))
+    extra = sorted(set(state) - set(own))
+    if missing or extra:
+        what = f"missing {missing[:3]}" if missing else f"unexpected {extra[:3]}"
+        raise WeightsError(f"{path}: state dict does not match model {name!r}: {what}")
+    for key, tensor in own.items():
+        if tuple(state[key].shape) != tuple(tensor.shape):
+            raise WeightsError(
+                f"{path}: {key} has shape {tuple(state[key].shape)}, model {name!r} needs {tuple(tensor.shape)}"
+            )
+    model.load_state_dict(state)
+    model.eval()
+    return model, dict(blob.get("meta") or {})

@@ -1,0 +1,184 @@
+"""Training RROLO on ReducedYOLO features of labelled sequences (paper §IV-C).
+
+Features are computed once per frame with a fixed ReducedYOLO (its ``.pt`` digest is stored in the
+RROLO weights, so the detector can refuse a mismatched pair), then windows of ``n`` frames are fed
+many-to-one (the label is the last frame's box). Adam (lr 1e-4, batch 16) as the authors; the
+best epoch on held-out sequences (score ``recall × IoU`` at the P ≥ 0.95 threshold) is kept.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from convoy.data.sample import DatasetError, Sample
+
+FORMAT = "convoy-rrolo"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class RROLOSettings:
+    steps: int = 3  # n, frames per window
+    layers: int = 1  # z, stacked LSTM layers
+    epochs: int = 10
+    batch: int = 16
+    lr: float = 1e-4
+    seed: int = 0
+    val_fraction: float = 0.15
+    threads: int = 1
+
+
+def extract_features(samples: Sequence[Sample], weights: Path, threads: int = 1) -> dict[str, dict[str, np.ndarray]]:
+    """Per sequence: ``features`` (T, 1086), ``boxes`` (T, 4) and ``present`` (T,) from ReducedYOLO at ``weights``."""
+    from convoy.perception.detector import create
+    from convoy.perception.models.rrolo import frame_features
+    from convoy.perception.settings import DetectorSettings
+    from convoy.train.trainer import load_image
+
+    seqs: dict[str, list[Sample]] = {}
+    for s in samples:
+        if not s.sequence:
+            raise DatasetError(f"{s.image}: RROLO trains on sequences; this dataset has none (use first-person data)")
+        seqs.setdefault(s.sequence, []).append(s)
+    det = create(DetectorSettings(name="reduced_yolo", weights=str(weights), backend="onnx", threads=threads, confidence=0.0), Path.cwd())
+    out = {}
+    for name, items in seqs.items():
+        items = sorted(items, key=lambda s: s.frame)
+        feats, boxes, present = [], [], []
+        for s in items:
+            raw = det.infer([load_image(s.image)])[0]
+            feats.append(frame_features(raw, det.decode(raw, 0.0)))
+            t = s.truth
+            boxes.append([t.cx, t.cy, t.w, t.h] if t else [0.0] * 4)
+            present.append(1.0 if t else 0.0)
+        out[name] = {"features": np.stack(feats), "boxes": np.asarray(boxes, np.float32), "present": np.asarray(present, np.float32)}
+    return out
+
+
+def _dataset(seqs: dict[str, dict[str, np.ndarray]], names: Sequence[str], n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from convoy.perception.models.rrolo import windows
+
+    x = np.concatenate([windows(seqs[k]["features"], n) for k in names])
+    y = np.concatenate([seqs[k]["boxes"] for k in names])
+    p = np.concatenate([seqs[k]["present"] for k in names])
+    return x, y, p
+
+
+def _frames(pred: np.ndarray, y: np.ndarray, p: np.ndarray) -> list:
+    from convoy.types import Box, Detection
+
+    frames = []
+    for out, box, pres in zip(pred, y, p, strict=True):
+        truth = Box(*(float(v) for v in box)) if pres else None
+        b = Box(*(float(v) for v in out[:4])).clipped()
+        det = Detection(b, float(out[4])) if b.w > 0 and b.h > 0 else None
+        frames.append((truth, det))
+    return frames
+
+
+def save_rrolo(path: Path, model: Any, rs: RROLOSettings, features_sha: str, meta: dict) -> None:
+    import torch
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    blob = {"format": FORMAT, "version": VERSION, "model": "rrolo", "steps": rs.steps, "layers": rs.layers,
+            "features_sha256": features_sha, "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
+            "meta": meta}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(blob, tmp)
+    tmp.replace(path)
+
+
+def load_rrolo(path: Path) -> tuple[Any, dict[str, Any]]:
+    """The RROLO module (eval mode) and the file's header (steps, layers, features_sha256, meta)."""
+    import torch
+
+    from convoy.perception.detector import WeightsError
+    from convoy.perception.models.rrolo import RROLO
+
+    path = Path(path)
+    if not path.is_file():
+        raise WeightsError(f"{path}: RROLO weights file not found")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a bad file
+        raise WeightsError(f"{path}: not a readable weights file ({type(exc).__name__})") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT or blob.get("version") != VERSION:
+        raise WeightsError(f"{path}: not a convoy RROLO weights file (format {FORMAT!r} v{VERSION})")
+    model = RROLO(layers=int(blob["layers"]))
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as exc:
+        raise WeightsError(f"{path}: state dict does not fit RROLO z={blob['layers']}: {str(exc)[:160]}") from None
+    return model.eval(), {k: v for k, v in blob.items() if k != "state_dict"}
+
+
+def train_rrolo(
+    rs: RROLOSettings,
+    samples: Sequence[Sample],
+    features_from: Path,
+    out: Path,
+    *,
+    log: Callable[[str], None] = lambda m: print(m, file=sys.stderr, flush=True),
+    clock: Callable[[], float] = time.monotonic,
+) -> dict[str, Any]:
+    """Train RROLO z=``layers``, n=``steps`` on the sequences of ``samples``; the best epoch goes to ``out``."""
+    import torch
+
+    from convoy.eval.metrics import evaluate
+    from convoy.perception.detector import file_digest
+    from convoy.perception.models.rrolo import RROLO, rrolo_loss
+
+    torch.set_num_threads(rs.threads)
+    t0 = clock()
+    seqs = extract_features(samples, features_from, rs.threads)
+    names = sorted(seqs)
+    rng = np.random.default_rng([rs.seed, 5])
+    order = [names[i] for i in rng.permutation(len(names))]
+    n_val = max(1, round(rs.val_fraction * len(names))) if len(names) > 1 else 0
+    val_names, train_names = order[:n_val], order[n_val:]
+    x, y, p = _dataset(seqs, train_names, rs.steps)
+    xv, yv, pv = _dataset(seqs, val_names, rs.steps) if val_names else (x, y, p)
+    log(f"train rrolo n={rs.steps} z={rs.layers}: {len(x)} windows from {len(train_names)} sequences, "
+        f"{len(xv)} validation windows; features in {clock() - t0:.0f} s")
+    torch.manual_seed(rs.seed)
+    model = RROLO(layers=rs.layers)
+    opt = torch.optim.Adam(model.parameters(), lr=rs.lr)
+    xt, yt, pt = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(p)
+    best, best_epoch, history = -math.inf, 0, []
+    sha = file_digest(features_from)
+    for epoch in range(1, rs.epochs + 1):
+        model.train()
+        perm = np.random.default_rng([rs.seed, epoch]).permutation(len(x))
+        losses = []
+        for k in range(0, len(perm), rs.batch):
+            idx = torch.from_numpy(perm[k : k + rs.batch])
+            loss = rrolo_loss(model(xt[idx]), yt[idx], pt[idx])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        model.eval()
+        with torch.inference_mode():
+            pred = torch.cat([model(torch.from_numpy(xv[i : i + 256])) for i in range(0, len(xv), 256)]).numpy()
+        scores = evaluate(_frames(pred, yv, pv)).as_dict()
+        score = scores["recall"] * scores["iou"]
+        row = {"epoch": epoch, "loss": round(float(np.mean(losses)), 4), "score": round(score, 4),
+               **{k: round(scores[k], 4) for k in ("precision", "recall", "iou", "lfr", "threshold")}}
+        history.append(row)
+        improved = score > best
+        if improved:
+            best, best_epoch = score, epoch
+            save_rrolo(out, model, rs, sha, {"trained": {**asdict(rs), "features_from": str(features_from),
+                                                         "train_sequences": len(train_names), "val_sequences": len(val_names)},
+                                             "epoch": epoch, "val": scores, "threshold": scores["threshold"],
+                                             "train_seconds": round(clock() - t0, 1)})
+        log(" ".join(f"{k}={v}" for k, v in row.items()) + (" *best" if improved else ""))
+    return {"best_epoch": best_epoch, "best_score": best, "history": history, "out": str(out), "train_seconds": round(clock() - t0, 1)}

@@ -1,0 +1,267 @@
+"""Training of the detector networks: one loop for the YOLO and VGG heads, resumable and seeded.
+
+Each epoch: shuffle (a permutation drawn from ``(seed, epoch)``), augment, step the optimiser
+(AdamW, linear warm-up then cosine decay), then validate on the held-out images with the paper's
+metrics at the paper's threshold. The validation score is ``recall × mean IoU`` at that threshold
+(precision ≥ 0.95 when reachable); the best epoch's weights are written to ``out`` (the weights file
+a robot TOML names), and the full state (model, optimiser, epoch, RNG, history) to ``checkpoint``
+after every epoch, so ``resume=True`` continues a run exactly where it stopped (or extends it: ``epochs`` may grow,
+and the learning-rate schedule then stretches to the new total).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from convoy.data.sample import DatasetError, Sample
+from convoy.train.augment import AugmentSettings, augment
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Everything that determines a training run (recorded in the weights file's metadata)."""
+
+    model: str
+    epochs: int = 30
+    batch: int = 16
+    lr: float = 1e-3
+    weight_decay: float = 5e-4
+    warmup_steps: int = 100
+    seed: int = 0
+    val_fraction: float = 0.1
+    threads: int = 1
+    max_val: int = 1000
+    augment: AugmentSettings = field(default_factory=AugmentSettings)
+    imagenet: str = ""  # VGG only: a torchvision vgg16 state dict to start from
+
+    def __post_init__(self) -> None:
+        for name, value, ok, want in (
+            ("epochs", self.epochs, self.epochs >= 1, "≥ 1"),
+            ("batch", self.batch, self.batch >= 1, "≥ 1"),
+            ("lr", self.lr, self.lr > 0, "> 0"),
+            ("val_fraction", self.val_fraction, 0 <= self.val_fraction < 1, "in [0, 1)"),
+            ("threads", self.threads, self.threads >= 1, "≥ 1"),
+        ):
+            if not ok:
+                raise ValueError(f"train: {name} must be {want}, got {value!r}")
+
+
+def split(samples: Sequence[Sample], fraction: float, seed: int) -> tuple[list[Sample], list[Sample]]:
+    """Deterministic train/validation split; whole sequences go to one side when samples have sequences."""
+    rng = np.random.default_rng([seed, 7])
+    keys = sorted({s.sequence or f"#{i}" for i, s in enumerate(samples)})
+    if fraction <= 0 or len(keys) < 2:
+        return list(samples), []
+    order = rng.permutation(len(keys))
+    n_val = max(1, round(fraction * len(keys)))
+    val_keys = {keys[i] for i in order[:n_val]}
+    train, val = [], []
+    for i, s in enumerate(samples):
+        (val if (s.sequence or f"#{i}") in val_keys else train).append(s)
+    return train, val
+
+
+def load_image(path: Path) -> np.ndarray:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError(f"{path}: not a readable image")
+    return img
+
+
+def _batch(
+    samples: Sequence[Sample], size: tuple[int, int], rng: np.random.Generator, aug: AugmentSettings
+) -> tuple[np.ndarray, list[tuple]]:
+    from convoy.perception.detector import to_blob
+
+    images, boxes = [], []
+    for s in samples:
+        img, bxs = augment(load_image(s.image), s.boxes, size, rng, aug)
+        images.append(img)
+        boxes.append(bxs)
+    return to_blob(images, size), boxes
+
+
+class _Progress:
+    """A rich progress bar on a terminal, nothing otherwise (epoch lines are logged either way)."""
+
+    def __init__(self, total: int, desc: str) -> None:
+        self.bar = None
+        if sys.stderr.isatty():
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                                TextColumn("{task.fields[info]}"), transient=True)
+            self.bar.start()
+            self.task = self.bar.add_task(desc, total=total, info="")
+
+    def advance(self, info: str) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, advance=1, info=info)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def evaluate_model(model: Any, model_name: str, samples: Sequence[Sample], batch: int = 16) -> tuple[dict, list]:
+    """The paper's metrics of an in-memory torch model on ``samples`` (no augmentation); (scores, frames)."""
+    import torch
+
+    from convoy.eval.metrics import best_detection, evaluate
+    from convoy.perception.backends import TorchBackend
+    from convoy.perception.detector import _REGISTRY
+    from convoy.perception.settings import DetectorSettings
+
+    threads = torch.get_num_threads()
+    det = _REGISTRY[model_name].with_backend(DetectorSettings(name=model_name, confidence=0.0), TorchBackend(model, threads))
+    frames = []
+    for i in range(0, len(samples), batch):
+        chunk = samples[i : i + batch]
+        for s, dets in zip(chunk, det.detect_many([load_image(s.image) for s in chunk]), strict=True):
+            frames.append((s.truth, best_detection(dets)))
+    return evaluate(frames).as_dict(), frames
+
+
+def _lr_at(step: int, total: int, ts: TrainSettings) -> float:
+    if step < ts.warmup_steps:
+        return ts.lr * (step + 1) / ts.warmup_steps
+    progress = (step - ts.warmup_steps) / max(1, total - ts.warmup_steps)
+    return ts.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+def train(
+    ts: TrainSettings,
+    samples: Sequence[Sample],
+    out: Path,
+    checkpoint: Path,
+    *,
+    val_samples: Sequence[Sample] | None = None,
+    resume: bool = False,
+    data_desc: str = "",
+    log: Callable[[str], None] = lambda m: print(m, file=sys.stderr, flush=True),
+    clock: Callable[[], float] = time.monotonic,
+) -> dict[str, Any]:
+    """Train ``ts.model`` on ``samples``; returns the run summary (history, best epoch, best scores)."""
+    import torch
+
+    from convoy.perception.models import spec
+    from convoy.perception.models.losses import RegionLoss
+    from convoy.perception.models.vgg import load_imagenet, vgg_loss
+    from convoy.perception.models.weights import save_weights
+
+    torch.set_num_threads(ts.threads)
+    sp = spec(ts.model)
+    if val_samples is None:
+        train_s, val_s = split(samples, ts.val_fraction, ts.seed)
+    else:
+        train_s, val_s = list(samples), list(val_samples)
+    if not train_s:
+        raise DatasetError("train: no training images")
+    if len(val_s) > ts.max_val:
+        idx = np.random.default_rng([ts.seed, 11]).choice(len(val_s), ts.max_val, replace=False)
+        val_s = [val_s[i] for i in sorted(idx)]
+
+    torch.manual_seed(ts.seed)
+    model = sp.build()
+    init = "random (from scratch)"
+    if sp.head == "vgg" and ts.imagenet:
+        n = load_imagenet(model, Path(ts.imagenet))
+        init = f"ImageNet VGG16 convs from {ts.imagenet} ({n} tensors), frozen as the paper says"
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=ts.lr, weight_decay=ts.weight_decay)
+    region_loss = RegionLoss() if sp.head == "region" else None
+    steps_per_epoch = math.ceil(len(train_s) / ts.batch)
+    total_steps = steps_per_epoch * ts.epochs
+
+    state: dict[str, Any] = {"epoch": 0, "step": 0, "seen": 0, "best_score": -math.inf, "best_epoch": 0, "history": [], "train_s": 0.0}
+    if resume and checkpoint.is_file():
+        ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        old, new = dict(ck.get("settings") or {}), asdict(ts)
+        old.pop("epochs", None)
+        new.pop("epochs", None)
+        if old != new:
+            diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+            raise ValueError(f"{checkpoint}: was made with other settings ({', '.join(diff)} differ); start afresh or pass the same ones")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        torch.set_rng_state(ck["torch_rng"])
+        state = ck["state"]
+        log(f"resumed {checkpoint} after epoch {state['epoch']}")
+
+    log(f"train {ts.model}: {len(train_s)} train / {len(val_s)} val images, {ts.epochs} epochs × {steps_per_epoch} steps, init {init}")
+    for epoch in range(state["epoch"] + 1, ts.epochs + 1):
+        t0 = clock()
+        model.train()
+        rng = np.random.default_rng([ts.seed, epoch])
+        order = rng.permutation(len(train_s))
+        bar = _Progress(steps_per_epoch, f"epoch {epoch}/{ts.epochs}")
+        losses = []
+        for k in range(steps_per_epoch):
+            chunk = [train_s[i] for i in order[k * ts.batch : (k + 1) * ts.batch]]
+            x, boxes = _batch(chunk, sp.input_size, rng, ts.augment)
+            for g in opt.param_groups:
+                g["lr"] = _lr_at(state["step"], total_steps, ts)
+            pred = model(torch.from_numpy(x))
+            if region_loss is not None:
+                kmax = max(1, max(len(b) for b in boxes))
+                bt = torch.zeros(len(chunk), kmax, 4)
+                counts = torch.zeros(len(chunk), dtype=torch.long)
+                for i, bxs in enumerate(boxes):
+                    counts[i] = len(bxs)
+                    for j, b in enumerate(bxs):
+                        bt[i, j] = torch.tensor([b.cx, b.cy, b.w, b.h])
+                loss, _ = region_loss(pred, bt, counts, state["seen"])
+            else:
+                truth = [max(b, key=lambda q: q.area) if b else None for b in boxes]
+                target = torch.tensor([[t.cx - t.w / 2, t.cy - t.h / 2, t.w, t.h] if t else [0.0] * 4 for t in truth])
+                present = torch.tensor([1.0 if t else 0.0 for t in truth])
+                loss = vgg_loss(pred, target, present) + model.regularisation()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 10.0)
+            opt.step()
+            state["step"] += 1
+            state["seen"] += len(chunk)
+            losses.append(float(loss.detach()))
+            bar.advance(f"loss {np.mean(losses[-20:]):.3f}")
+        bar.close()
+        train_loss = float(np.mean(losses))
+        scores, _ = evaluate_model(model, ts.model, val_s) if val_s else ({}, [])
+        score = scores.get("recall", 0.0) * scores.get("iou", 0.0) if val_s else -train_loss
+        elapsed = clock() - t0
+        state["train_s"] += elapsed
+        state["epoch"] = epoch
+        row = {"epoch": epoch, "loss": round(train_loss, 5), "score": round(score, 5), "seconds": round(elapsed, 1), **{k: round(scores[k], 4) for k in ("precision", "recall", "iou", "lfr", "threshold") if k in scores}}
+        state["history"].append(row)
+        improved = score > state["best_score"]
+        if improved:
+            state["best_score"], state["best_epoch"] = score, epoch
+            meta = {
+                "trained": {**asdict(ts), "data": data_desc, "train_images": len(train_s), "val_images": len(val_s), "init": init},
+                "epoch": epoch,
+                "val": scores,
+                "threshold": scores.get("threshold", 0.5),
+                "train_seconds": round(state["train_s"], 1),
+            }
+            save_weights(out, ts.model, model, meta)
+        checkpoint.parent.mkdir(parents=True, exist_ok=True)
+        tmp = checkpoint.with_name(checkpoint.name + ".tmp")
+        torch.save({"settings": asdict(ts), "model": model.state_dict(), "optimizer": opt.state_dict(),
+                    "torch_rng": torch.get_rng_state(), "state": state}, tmp)
+        tmp.replace(checkpoint)
+        (checkpoint.parent / "history.json").write_text(json.dumps(state["history"], indent=1))
+        log(f"epoch {epoch}/{ts.epochs} loss {train_loss:.4f} val " + " ".join(f"{k}={v}" for k, v in row.items() if k not in ("epoch", "loss"))
+            + (" *best" if improved else ""))
+    return {"best_epoch": state["best_epoch"], "best_score": state["best_score"], "history": state["history"], "out": str(out),
+            "train_seconds": round(state["train_s"], 1)}

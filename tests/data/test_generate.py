@@ -1,0 +1,49 @@
+"""Dataset generation: reproducible from the seed, labelled from the renderer's truth, in the promised layouts."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from convoy.data.generate import TEST, TRAIN, generate
+from convoy.data.reader import read_dataset
+
+
+@pytest.mark.parametrize("kind", ["third-person", "overlay"])
+def test_training_kinds_are_reproducible(tmp_path, kind):
+    a = generate(kind, 6, 3, tmp_path / "a", scene_size=3)
+    b = generate(kind, 6, 3, tmp_path / "b", scene_size=3)
+    assert a["stats"] == b["stats"] and a["stats"]["images"] == 6
+    for name in sorted(p.name for p in (tmp_path / "a" / "labels").iterdir()):
+        assert (tmp_path / "a" / "labels" / name).read_text() == (tmp_path / "b" / "labels" / name).read_text()
+    assert set(a["stats"]["appearance"]) <= set(TRAIN.appearances)
+    samples = read_dataset(tmp_path / "a")
+    assert len(samples) == 6 and any(s.boxes for s in samples)
+
+
+def test_first_person_sequences_in_yolo_and_mot_layouts(tmp_path):
+    m = generate("first-person", 20, 7, tmp_path / "fp", sequence_length=10)
+    assert m["sequences"] and m["sequence_names"] == ["fp7-000", "fp7-001"]
+    assert set(m["stats"]["appearance"]) == {"aqua-sensor-pack"}
+    assert set(m["stats"]["water"]) <= set(TEST.water_types)
+    assert not set(TEST.water_types) & set(TRAIN.water_types)
+    yolo = read_dataset(tmp_path / "fp")
+    assert [(s.sequence, s.frame) for s in yolo[:2]] == [("fp7-000", 1), ("fp7-000", 2)]
+    motd = read_dataset(tmp_path / "fp" / "mot")
+    assert [bool(s.boxes) for s in motd] == [bool(s.boxes) for s in yolo]
+    for a, b in zip(motd, yolo, strict=True):
+        if a.boxes:
+            assert a.boxes[0].iou(b.boxes[0]) > 0.95
+    manifest = json.loads((tmp_path / "fp" / "manifest.json").read_text())
+    assert manifest["seed"] == 7 and manifest["version"] == 1 and manifest["conditions"]["appearances"] == ["aqua-sensor-pack"]
+
+
+def test_refuses_to_overwrite_and_bad_arguments(tmp_path):
+    generate("third-person", 1, 0, tmp_path / "d")
+    with pytest.raises(ValueError, match="already holds a dataset"):
+        generate("third-person", 1, 0, tmp_path / "d")
+    with pytest.raises(ValueError, match="kind must be one of"):
+        generate("aerial", 1, 0, tmp_path / "e")
+    with pytest.raises(ValueError, match="count must be ≥ 1"):
+        generate("overlay", 0, 0, tmp_path / "f")

@@ -1,0 +1,119 @@
+"""Training: runs end to end, keeps the best weights, resumes, and is deterministic by seed."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from convoy.cli.main import main
+from convoy.data.generate import generate
+from convoy.data.reader import read_dataset
+from convoy.perception.detector import create
+from convoy.perception.models.weights import read_weights
+from convoy.perception.settings import DetectorSettings
+from convoy.train.trainer import TrainSettings, split, train
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("ds") / "tp"
+    generate("third-person", 12, 11, root, scene_size=6)
+    return root
+
+
+def _quiet(_msg: str) -> None:
+    return None
+
+
+def test_train_writes_loadable_weights_with_metadata(tmp_path, data):
+    ts = TrainSettings(model="reduced_yolo", epochs=1, batch=4, warmup_steps=1, val_fraction=0.25)
+    summary = train(ts, read_dataset(data), tmp_path / "w.pt", tmp_path / "ck" / "last.ckpt", log=_quiet)
+    assert summary["best_epoch"] == 1
+    meta = read_weights(tmp_path / "w.pt")["meta"]
+    assert meta["trained"]["model"] == "reduced_yolo" and meta["trained"]["seed"] == 0
+    assert set(meta["val"]) >= {"precision", "recall", "iou", "lfr", "threshold"}
+    det = create(DetectorSettings(weights=str(tmp_path / "w.pt"), backend="torch"), tmp_path)
+    assert isinstance(det.detect(np.zeros((240, 320, 3), np.uint8), 0.0), list)
+    assert json.loads((tmp_path / "ck" / "history.json").read_text())[0]["epoch"] == 1
+
+
+def test_same_seed_same_weights_and_resume_continues(tmp_path, data):
+    samples = read_dataset(data)
+    ts1 = TrainSettings(model="reduced_yolo", epochs=1, batch=4, warmup_steps=1, val_fraction=0.0)
+    ts2 = TrainSettings(model="reduced_yolo", epochs=2, batch=4, warmup_steps=1, val_fraction=0.0)
+    train(ts2, samples, tmp_path / "a.pt", tmp_path / "a" / "last.ckpt", log=_quiet)
+    train(ts2, samples, tmp_path / "b.pt", tmp_path / "b" / "last.ckpt", log=_quiet)
+    train(ts1, samples, tmp_path / "c.pt", tmp_path / "c" / "last.ckpt", log=_quiet)
+    logs: list[str] = []
+    train(ts2, samples, tmp_path / "c.pt", tmp_path / "c" / "last.ckpt", resume=True, log=logs.append)
+    assert any("resumed" in m for m in logs)
+    a = torch.load(tmp_path / "a" / "last.ckpt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "b" / "last.ckpt", weights_only=False)["model"]
+    c = torch.load(tmp_path / "c" / "last.ckpt", weights_only=False)["model"]
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    # the resumed run did a second epoch (its learning-rate schedule was stretched to 2 epochs only
+    # after epoch 1, so its weights are close to, not equal to, an uninterrupted run's)
+    assert torch.load(tmp_path / "c" / "last.ckpt", weights_only=False)["state"]["epoch"] == 2
+    assert any(not torch.equal(a[k], c[k]) for k in a)
+
+
+def test_resume_with_other_settings_is_refused(tmp_path, data):
+    samples = read_dataset(data)
+    train(TrainSettings(model="reduced_yolo", epochs=1, batch=4, val_fraction=0.0), samples, tmp_path / "a.pt",
+          tmp_path / "ck", log=_quiet)
+    with pytest.raises(ValueError, match="batch differ"):
+        train(TrainSettings(model="reduced_yolo", epochs=1, batch=2, val_fraction=0.0), samples, tmp_path / "a.pt",
+              tmp_path / "ck", resume=True, log=_quiet)
+
+
+def test_split_keeps_sequences_whole():
+    from convoy.data.sample import Sample
+
+    samples = [Sample(Path(f"{q}-{k}.jpg"), (), f"s{q}", k) for q in range(10) for k in range(5)]
+    tr, va = split(samples, 0.2, 0)
+    assert len(va) == 10 and not {s.sequence for s in tr} & {s.sequence for s in va}
+    assert split(samples, 0.2, 0) == (tr, va)
+
+
+@pytest.mark.parametrize("kwargs, message", [({"epochs": 0}, "epochs must be ≥ 1"), ({"lr": 0.0}, "lr must be > 0"),
+                                             ({"val_fraction": 1.0}, r"val_fraction must be in \[0, 1\)")])
+def test_bad_settings(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        TrainSettings(model="reduced_yolo", **kwargs)
+
+
+def test_cli_train_then_eval_and_export(tmp_path, data, capsys):
+    out = tmp_path / "r.pt"
+    assert main(["train", "--model", "reduced_yolo", "--data", str(data), "--epochs", "1", "--batch", "4",
+                 "--threads", "1", "--out", str(out), "--checkpoint", str(tmp_path / "ck" / "last.ckpt")]) == 0
+    capsys.readouterr()
+    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--format", "json",
+                 "--pr-curve", str(tmp_path / "pr.png")]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert {"accuracy", "precision", "recall", "iou", "lfr", "fps", "threshold"} <= set(row)
+    assert row["frames"] == 12 and row["fps"] > 0 and (tmp_path / "pr.png").is_file()
+    assert main(["export", "--model", "reduced_yolo", "--weights", str(out), "--onnx", str(tmp_path / "r.onnx")]) == 0
+    assert json.loads(capsys.readouterr().out)["max_abs_diff"] < 1e-4
+    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(tmp_path / "r.onnx"), "--data", str(data),
+                 "--format", "markdown"]) == 0
+    assert "| reduced_yolo |" in capsys.readouterr().out
+
+
+def test_cli_errors_exit_2(tmp_path, capsys):
+    assert main(["eval", "--detector", "reduced_yolo", "--data", str(tmp_path / "nothing")]) == 2
+    assert "no such file or directory" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"xx")
+    (tmp_path / "ds" / "images").mkdir(parents=True)
+    (tmp_path / "ds" / "labels").mkdir()
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "ds" / "images" / "a.jpg"), np.zeros((10, 10, 3), np.uint8))
+    (tmp_path / "ds" / "labels" / "a.txt").write_text("")
+    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(bad), "--data", str(tmp_path / "ds")]) == 2
+    assert "bad.pt: not a readable weights file" in capsys.readouterr().err
