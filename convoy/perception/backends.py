@@ -8,6 +8,7 @@ a spinning worker burns a core between frames and starves the tracker and servo 
 
 from __future__ import annotations
 
+import os
 import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
@@ -119,7 +120,7 @@ def export_onnx(model: Any, input_size: tuple[int, int], path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     w, h = input_size
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # per process: agents may export at once
     model = model.eval()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -202,7 +202,7 @@ def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) ->
     from convoy.perception.models import spec
     from convoy.perception.models.weights import load_model
 
-    model, _ = load_model(pt_path, expected=model_name)
+    model, meta = load_model(pt_path, expected=model_name)
     digest = file_digest(pt_path)
     if onnx_path is None:
         onnx_path = pt_path.with_suffix(".onnx")
@@ -210,10 +210,13 @@ def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) ->
             onnx_path = Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"
     export_onnx(model, spec(model_name).input_size, onnx_path)
     proto = onnx.load(str(onnx_path))
-    for key, value in (("convoy.model", model_name), ("convoy.source_sha256", digest)):
+    tags = [("convoy.model", model_name), ("convoy.source_sha256", digest)]
+    if isinstance(meta.get("threshold"), (int, float)):
+        tags.append(("convoy.threshold", repr(float(meta["threshold"]))))
+    for key, value in tags:
         entry = proto.metadata_props.add()
         entry.key, entry.value = key, value
-    tmp = onnx_path.with_name(onnx_path.name + ".tmp")
+    tmp = onnx_path.with_name(f"{onnx_path.name}.{os.getpid()}.tmp")  # per process: agents may export at once
     onnx.save(proto, str(tmp))
     tmp.replace(onnx_path)
     return onnx_path
@@ -230,11 +233,20 @@ def onnx_for(pt_path: Path, model_name: str) -> Path:
     return export_for(pt_path, model_name)
 
 
+def default_threshold(settings: DetectorSettings, meta: dict[str, Any]) -> float:
+    """The confidence floor: the settings' when set, else the weights' stored threshold, else 0.5."""
+    if settings.confidence is not None:
+        return float(settings.confidence)
+    stored = meta.get("threshold")
+    return float(stored) if isinstance(stored, (int, float)) and 0 <= stored <= 1 else 0.5
+
+
 class NetworkDetector(Detector):
     """A CNN detector run by a torch or ONNX Runtime backend; subclasses decode the raw output.
 
     ``infer(images)`` returns the raw network outputs of a batch, ``decode(raw)`` one image's
-    detections; ``detect`` is the two on one image.
+    detections; ``detect`` is the two on one image. ``threshold`` is the confidence floor in use
+    (:func:`default_threshold`).
     """
 
     head = ""
@@ -260,6 +272,9 @@ class NetworkDetector(Detector):
                 onnx_path = onnx_for(path, self.name)
             self.backend: Any = OnnxBackend(onnx_path, settings.threads)
             self.weights_path = onnx_path
+            stored = onnx_metadata(onnx_path).get("convoy.threshold")
+            if stored is not None:
+                self.meta["threshold"] = float(stored)
         else:
             from convoy.perception.backends import TorchBackend
             from convoy.perception.models.weights import load_model
@@ -269,6 +284,7 @@ class NetworkDetector(Detector):
             model, self.meta = load_model(path, expected=self.name)
             self.backend = TorchBackend(model, settings.threads)
             self.weights_path = path
+        self.threshold = default_threshold(settings, self.meta)
         self._probe()
 
     def _probe(self) -> None:
@@ -284,6 +300,7 @@ class NetworkDetector(Detector):
         self = cls.__new__(cls)
         sp = spec(cls.name or settings.name)
         self.settings, self.meta, self.backend, self.weights_path = settings, {}, backend, Path("<memory>")
+        self.threshold = default_threshold(settings, self.meta)
         self.input_size, self.output_shape = sp.input_size, sp.output_shape
         self._probe()
         return self
@@ -294,7 +311,7 @@ class NetworkDetector(Detector):
 
     @abstractmethod
     def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
-        """One image's detections from its raw output, at ``confidence`` (default: the settings')."""
+        """One image's detections from its raw output, at ``confidence`` (default: :attr:`threshold`)."""
 
     def detect(self, image: np.ndarray, t: float) -> list[Detection]:
         check_image(image)
@@ -315,7 +332,7 @@ class RegionDetector(NetworkDetector):
     def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
         from convoy.perception.models.region import decode, nms
 
-        floor = self.settings.confidence if confidence is None else confidence
+        floor = self.threshold if confidence is None else confidence
         boxes, scores = decode(raw)
         sel = np.flatnonzero(scores >= floor)
         if sel.size == 0:
@@ -335,7 +352,7 @@ class VGGDetector(NetworkDetector):
     head = "vgg"
 
     def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
-        floor = self.settings.confidence if confidence is None else confidence
+        floor = self.threshold if confidence is None else confidence
         x, y, w, h, p = (float(v) for v in np.asarray(raw, dtype=np.float64).reshape(5))
         if p < floor or w <= 0 or h <= 0:
             return []
