@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
-import sys
 from pathlib import Path
 
 from convoy.transport.session import add_network_arguments
@@ -26,11 +24,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from convoy.agent.node import AgentNode, install_signal_handlers
+    from convoy.cli.logs import setup_logging
     from convoy.config import load_robot, load_topology
     from convoy.transport.session import options_from_args
 
-    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    setup_logging(args.log_level)
     robot = load_robot(args.config, args.set)
     topology = load_topology(args.topology) if args.topology else None
     opts = options_from_args(args, fleet=topology.fleet if topology else None)

@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)")
     p.add_argument("--limit", type=int, default=0, help="score only the first N images")
     p.add_argument("--pr-curve", type=Path, default=None, help="write the precision-recall curve(s) here (PNG; one per detector)")
+    p.add_argument("--breakdown", action="store_true",
+                   help="also score per water/background/appearance (from a generated set's manifest) and per box area")
+    p.add_argument("--frames", action="store_true", help="also list every frame: truth, best detection, IoU (JSON: a 'frames' list)")
     p.add_argument("--format", choices=("json", "markdown"), default="markdown")
 
 
@@ -35,6 +38,25 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _conditions(path: Path) -> dict:
+    import json
+
+    manifest = path / "manifest.json"
+    try:
+        return json.loads(manifest.read_text()).get("sequence_conditions", {}) if manifest.is_file() else {}
+    except (OSError, ValueError):
+        return {}
+
+
+def _frame_row(sample, truth, pred) -> dict:
+    def box(b):
+        return None if b is None else [round(v, 4) for v in (b.cx, b.cy, b.w, b.h)]
+
+    return {"image": str(sample.image), "truth": box(truth), "best": box(pred.box) if pred else None,
+            "confidence": round(pred.confidence, 4) if pred else None,
+            "iou": round(truth.iou(pred.box), 4) if pred is not None and truth is not None else None}
+
+
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import json
@@ -42,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
     from convoy.data.reader import read_dataset
     from convoy.data.sample import DatasetError
-    from convoy.eval.detection import run_detector, score_run
+    from convoy.eval.detection import breakdown, run_detector, score_run
     from convoy.eval.metrics import save_pr_curve
     from convoy.perception.detector import create
     from convoy.perception.settings import DetectorSettings
@@ -70,6 +92,10 @@ def run(args: argparse.Namespace) -> int:
             return 2
         scores, row = score_run(run_, args.threshold)
         row = {"detector": name, "backend": args.backend, "data": str(args.data), **row}
+        if args.breakdown:
+            row["breakdown"] = breakdown(samples, run_.frames, scores.threshold, _conditions(args.data))
+        if args.frames:
+            row["frames_detail"] = [_frame_row(s, truth, pred) for s, (truth, pred) in zip(samples, run_.frames, strict=True)]
         rows.append(row)
         if args.pr_curve:
             path = args.pr_curve if len(args.detector) == 1 else args.pr_curve.with_name(f"{args.pr_curve.stem}-{name}{args.pr_curve.suffix}")
@@ -78,4 +104,10 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(rows[0] if len(rows) == 1 else rows))
     else:
         print(markdown(rows))
+        for r in rows:
+            for group, g in r.get("breakdown", {}).items():
+                print(f"{r['detector']}  {group:24s} frames={g['frames']:5d}  P={g['precision']:.3f}  R={g['recall']:.3f}  "
+                      f"IoU={g['iou']:.3f}  LFR={g['lfr']:.2f}  fp={g['fp']}  fn={g['fn']}")
+            for f in r.get("frames_detail", []):
+                print(f"{r['detector']}  {f['image']}  truth={f['truth']}  best={f['best']}  conf={f['confidence']}  iou={f['iou']}")
     return 0

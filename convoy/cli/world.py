@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
-import sys
 from pathlib import Path
 
 from convoy.transport.session import add_network_arguments
@@ -23,12 +21,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from convoy.agent.node import install_signal_handlers
+    from convoy.cli.logs import setup_logging
     from convoy.config import load_topology
     from convoy.sim.node import WorldNode
     from convoy.transport.session import options_from_args
 
-    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    setup_logging(args.log_level)
     topology = load_topology(args.topology, args.set)
     node = WorldNode(topology, options_from_args(args, fleet=topology.fleet), rate=args.rate, seed=args.seed)
     install_signal_handlers(node.stop)
