@@ -1,4 +1,4 @@
-"""Underwater camera images of Aqua robots, with ground truth, in pure numpy/OpenCV (≈ 5 ms a frame).
+"""Underwater camera images of Aqua robots, with ground truth, in pure numpy/OpenCV (≈ 4 ms a frame).
 
 Usable without a :class:`convoy.sim.world.World` (datasets call it directly)::
 
@@ -33,6 +33,14 @@ Pipeline per frame (notes/underwater.md §1), all float32:
    coherent from frame to frame; small bright dots and larger out-of-focus blobs.
 4. Camera: motion blur along the image motion of the camera's own rotation, vignetting,
    auto-exposure and partial white balance, Poisson–Gaussian noise, gamma 2, JPEG.
+
+Speed without changing the image: every full-frame step is one OpenCV/numpy pass writing in place;
+the texture lookups run only on image rows the floor can reach, attenuation and forward scatter
+only on rows with signal (plus the blur's reach); texture coordinates wrap in the integer part of
+the fixed-point maps; exponents are floored at −60 (subnormal floats slow every later pass); the
+robot's faces are projected, culled and shaded as arrays, and only ``fillConvexPoly`` runs per face;
+marine-snow particles are cached per block of world cells. Frames match the straightforward
+formulation to a grey level on a few pixels (``tests/sim`` checks the skipped rows and the cache).
 
 Ground truth for each target: the box of its projection (near-clipped, then clipped to the image),
 the fraction of its silhouette that is in the image and not hidden by a nearer robot, and the range
@@ -145,6 +153,22 @@ def _hash(cells: np.ndarray, salt: int) -> np.ndarray:
     return h
 
 
+@dataclass(frozen=True, slots=True)
+class _Faces:
+    """The visible faces of one drawn robot, in part order: vertices in 1/16-pixel fixed point
+    (for ``fillConvexPoly``), colours and ranges; :meth:`polys` gives them in pixels."""
+
+    pts: list[np.ndarray]
+    colours: np.ndarray
+    ranges: np.ndarray
+    px: np.ndarray  # projected vertices, pixels
+    vertices: list[np.ndarray]  # index arrays into px per face
+    clipped: dict[int, np.ndarray]  # polygons of faces clipped at the near plane, by position
+
+    def polys(self, i0: int, i1: int) -> list[np.ndarray]:
+        return [self.clipped[i] if i in self.clipped else self.px[self.vertices[i]] for i in range(i0, i1)]
+
+
 class Renderer:
     """Renders one camera's view through one water body over one kind of background.
 
@@ -198,17 +222,21 @@ class Renderer:
         rays = np.stack([(uu - self.cx) / self.f, (vv - self.cy) / self.f, np.ones_like(uu)], axis=-1)
         self._rays_lo = (rays / np.linalg.norm(rays, axis=-1, keepdims=True)).reshape(-1, 3)
         self._lo_shape = (lh, lw)
+        self._row_source = np.floor((np.arange(h) + 0.5) * (lh / h) - 0.5).astype(np.int64)
         fu, fv = np.meshgrid((np.arange(w) - self.cx) / self.f, (np.arange(h) - self.cy) / self.f)
         cos4 = 1.0 / (1.0 + fu**2 + fv**2) ** 2
         self._vignette = (1.0 - self.effects.vignetting * (1.0 - cos4)).astype(np.float32)
+        self._vignette_128 = self._vignette / np.float32(128.0)
+        self._vignette_lo = cv2.resize(self._vignette, (lw, lh), interpolation=cv2.INTER_AREA).reshape(-1)
         self._blur_kernels: dict[tuple[int, int], np.ndarray] = {}
+        self._snow_cells: tuple | None = None  # (cell block, particle positions, sizes) last used
 
     # -- public ------------------------------------------------------------------------------------
 
     def render(self, cam: CameraPose, targets: Sequence[Target], t: float, rng: np.random.Generator) -> Rendered:
         """The camera's image of ``targets`` at time ``t`` (s; drives flippers, caustics, snow)."""
-        radiance, rng_map, veil, labels, truth, gain = self._scene(cam, targets, t)
-        img = self._water(radiance, rng_map, veil, cam, gain, t)
+        radiance, rng_map, veil, labels, truth, gain, rows = self._scene(cam, targets, t)
+        img = self._water(radiance, rng_map, veil, cam, gain, t, rows=rows)
         img8 = self._sensor(img, cam, rng)
         jpeg = None
         if self.effects.jpeg:
@@ -219,8 +247,8 @@ class Renderer:
     def foreground(self, cam: CameraPose, targets: Sequence[Target], t: float, rng: np.random.Generator) -> Foreground:
         """The robots alone through the water (direct signal + backscatter in front of them), with
         an alpha mask, to paste over any robot-free background with :meth:`composite`."""
-        radiance, rng_map, _, labels, truth, gain = self._scene(cam, targets, t, background=False)
-        img = self._water(radiance, rng_map, None, cam, gain, t, snow=False)
+        radiance, rng_map, _, labels, truth, gain, rows = self._scene(cam, targets, t, background=False)
+        img = self._water(radiance, rng_map, None, cam, gain, t, snow=False, rows=rows)
         alpha = cv2.GaussianBlur((labels > 0).astype(np.float32), (3, 3), 0.6)
         img = np.ascontiguousarray(img.transpose(1, 2, 0)) * alpha[..., None]
         return Foreground(img, alpha, truth)
@@ -251,17 +279,21 @@ class Renderer:
         return (g * wb).astype(np.float32)
 
     def _scene(self, cam: CameraPose, targets: Sequence[Target], t: float, background: bool = True):
+        """Radiance, range, veil factor, labels, truth, gain, and the rows [y0, y1) outside which
+        the radiance is zero (what the water's direct-signal passes may skip)."""
         h, w = self.camera.height, self.camera.width
         gain = self._gain(cam.depth)
         if background:
-            radiance, rng_map, veil = self._background(cam, t, gain)
+            radiance, rng_map, veil, bg_rows = self._background(cam, t, gain)
         else:
             radiance = np.zeros((3, h, w), np.float32)
             rng_map = np.full((h, w), FAR_M, np.float32)
-            veil = None
+            veil, bg_rows = None, (0, 0)
         labels = np.zeros((h, w), np.uint8)
-        truth = self._draw_robots(cam, targets, t, gain, radiance, rng_map, labels)
-        return radiance, rng_map, veil, labels, truth, gain
+        truth, robot_rows = self._draw_robots(cam, targets, t, gain, radiance, rng_map, labels)
+        spans = [r for r in (bg_rows, robot_rows) if r[1] > r[0]]
+        rows = (min(r[0] for r in spans), max(r[1] for r in spans)) if spans else (0, 0)
+        return radiance, rng_map, veil, labels, truth, gain, rows
 
     def _background(self, cam: CameraPose, t: float, gain: np.ndarray):
         """Planar radiance (3, H, W), range (H, W) and veiling-light factor (H, W) without robots."""
@@ -270,83 +302,116 @@ class Renderer:
         d = self._rays_lo @ cam.rotation.T  # world directions of the coarse rays
         dz = d[:, 2]
         zc = float(cam.position[2])
-        planes: list[np.ndarray] = []
         rng_lo = np.full(dz.shape, FAR_M)
         up = dz > 1e-4
         rng_lo = np.where(up, np.minimum(-zc / np.where(up, dz, 1.0), FAR_M), rng_lo)
-        veil_lo = np.clip(0.8 + 0.45 * dz, 0.3, 1.3) * self._vignette_lo()
-        sky_lo = np.clip((dz - SNELL_COS) / 0.15, 0.0, 1.0) ** 2  # Snell's window, soft-edged
+        veil_lo = np.clip(0.8 + 0.45 * dz, 0.3, 1.3) * self._vignette_lo
+        sky_lo = None
+        if float(dz.max()) > SNELL_COS:  # else no ray is in Snell's window
+            sky_lo = np.clip((dz - SNELL_COS) / 0.15, 0.0, 1.0) ** 2  # soft-edged
+        colour_lo = np.empty(0)
         if self._floor:
             down = dz < -1e-4
             reach = min(FAR_M, 1.5 * self.visibility_m + 5.0)
             tf = np.minimum(np.where(down, (-self.floor_depth - zc) / np.where(down, dz, -1.0), FAR_M), reach)
             rng_lo = np.where(down, tf, rng_lo)
             period = textures.TILE * textures.TEXEL_M
-            tu = ((cam.position[0] + tf * d[:, 0]) / textures.TEXEL_M) % textures.TILE
-            tv = ((cam.position[1] + tf * d[:, 1]) / textures.TEXEL_M) % textures.TILE
+            hit = tf * d[:, :2].T.copy()  # (2, N): the floor point relative to the camera, x and y
+            pos = cam.position[:2, None]
+            tuv = (pos + hit) / textures.TEXEL_M
+            tuv -= np.floor(tuv / textures.TILE) * textures.TILE  # what % gives, at a third of the cost
             # colour on the coarse grid from the low-frequency tile (padded by one texel for wrap)
-            cu = (tu / 8.0 + 1.0 - 0.5).astype(np.float32).reshape(lh, lw)
-            cv = (tv / 8.0 + 1.0 - 0.5).astype(np.float32).reshape(lh, lw)
-            colour = cv2.remap(self._colour, cu, cv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            cuv = (tuv / 8.0 + 1.0 - 0.5).astype(np.float32)
+            colour = cv2.remap(
+                self._colour, cuv[0].reshape(lh, lw), cuv[1].reshape(lh, lw), cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+            )
             light = self.water.ambient(self.floor_depth) * gain * 0.9
-            fw = np.where(down, 1.0, 0.0).reshape(lh, lw, 1)
-            colour = colour * light * fw
-            # unwrapped detail coordinates relative to a tile-aligned origin, wrapped after upsampling
-            ox = math.floor(cam.position[0] / period) * period
-            oy = math.floor(cam.position[1] / period) * period
-            planes += [colour[..., 0], colour[..., 1], colour[..., 2]]
-            planes += [((cam.position[0] - ox + tf * d[:, 0]) / textures.TEXEL_M).reshape(lh, lw)]
-            planes += [((cam.position[1] - oy + tf * d[:, 1]) / textures.TEXEL_M).reshape(lh, lw)]
-        planes = [rng_lo.reshape(lh, lw), veil_lo.reshape(lh, lw), sky_lo.reshape(lh, lw)] + planes
-        full = [cv2.resize(np.asarray(p, np.float32), (w, h), interpolation=cv2.INTER_LINEAR) for p in planes]
-        rng_map, veil_factor, sky = full[0], full[1], full[2]
-        radiance = np.zeros((3, h, w), np.float32)
+            fw = down.reshape(lh, lw)  # no floor along rays that go up
+            colour_lo = [np.where(fw, c * light[ch], 0.0).astype(np.float32) for ch, c in enumerate(cv2.split(colour))]
+            # unwrapped detail coordinates relative to a tile-aligned origin; they are wrapped after
+            # upsampling, in the integer part of the fixed-point map
+            origin = np.floor(cam.position[:2] / period) * period
+            mxy_lo = ((cam.position[:2] - origin)[:, None] + hit) / textures.TEXEL_M
+            mx_lo, my_lo = mxy_lo[0].reshape(lh, lw), mxy_lo[1].reshape(lh, lw)
+
+        def up_(p: np.ndarray) -> np.ndarray:
+            return cv2.resize(np.asarray(p, np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+
+        rng_map, veil_factor = up_(rng_lo.reshape(lh, lw)), up_(veil_lo.reshape(lh, lw))
         if self._floor:
-            n = np.float32(textures.TILE)
-            mx, my = full[6], full[7]
-            mx -= np.floor(mx * np.float32(1.0 / n)) * n
-            my -= np.floor(my * np.float32(1.0 / n)) * n
-            m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
-            height_above = -self.floor_depth - zc
-            tex = self._detail if abs(height_above) < 3.0 else self._detail_far
-            detail = cv2.remap(tex, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-            lum = detail.astype(np.float32) * np.float32(1.0 / 128.0)
-            if self.effects.caustics:
-                k = self._caustic_strength(self.floor_depth)
-                if k > 0.01:
-                    frame = self._caustics[int(t * 8.0) % len(self._caustics)]
-                    cn = np.float32(frame.shape[0])
-                    sc = np.float32(textures.TEXEL_M / 0.01)
-                    cmx, cmy = mx * sc, my * sc
-                    cmx -= np.floor(cmx * np.float32(1.0 / cn)) * cn
-                    cmy -= np.floor(cmy * np.float32(1.0 / cn)) * cn
-                    c1, c2 = cv2.convertMaps(cmx, cmy, cv2.CV_16SC2)
-                    c = cv2.remap(frame, c1, c2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-                    lum *= 1.0 + c.astype(np.float32) * np.float32(k / 255.0)
-            lum *= self._vignette
-            for ch in range(3):
-                np.multiply(full[3 + ch], lum, out=radiance[ch])
-        if float(sky.max()) > 0:
+            radiance = np.empty((3, h, w), np.float32)
+            # only image rows whose upsampling reads a coarse row with floor in it can show floor;
+            # the others are zero radiance, and their texture lookups are skipped
+            y0, y1 = self._floor_rows(down.reshape(lh, lw))
+            radiance[:, :y0] = 0.0
+            radiance[:, y1:] = 0.0
+            if y1 > y0:
+                # (one-channel resizes: OpenCV's two-channel one rounds differently)
+                mx, my = up_(mx_lo)[y0:y1], up_(my_lo)[y0:y1]
+                m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+                m1 &= np.int16(textures.TILE - 1)  # wrap (the tile's size is a power of two)
+                height_above = -self.floor_depth - zc
+                tex = self._detail if abs(height_above) < 3.0 else self._detail_far
+                detail = cv2.remap(tex, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+                # lum = detail / 128 · caustic factor · vignette; the 1/128 rides on the vignette
+                # (exact, a power of two)
+                lum = None
+                if self.effects.caustics:
+                    k = self._caustic_strength(self.floor_depth)
+                    if k > 0.01:
+                        frame = self._caustics[int(t * 8.0) % len(self._caustics)]
+                        cn = frame.shape[0]
+                        sc = np.float32(textures.TEXEL_M / 0.01)
+                        mx *= sc
+                        my *= sc
+                        c1, c2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+                        c1 &= np.int16(cn - 1)
+                        c = cv2.remap(frame, c1, c2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+                        fac = np.multiply(c, np.float32(k / 255.0), dtype=np.float32)
+                        fac += np.float32(1.0)
+                        lum = np.multiply(detail, fac, out=fac)
+                if lum is None:
+                    lum = np.multiply(detail, self._vignette_128[y0:y1], dtype=np.float32)
+                else:
+                    lum *= self._vignette_128[y0:y1]
+                for ch in range(3):
+                    np.multiply(up_(colour_lo[ch])[y0:y1], lum, out=radiance[ch, y0:y1])
+        else:
+            radiance = np.zeros((3, h, w), np.float32)
+            y0, y1 = 0, 0
+        if sky_lo is not None and float(sky_lo.max()) > 0:  # else the upsampled window is all zero too
+            sky = up_(sky_lo.reshape(lh, lw))
             sky *= self._vignette
             radiance += sky[None] * (gain * np.float32(0.9))[:, None, None]
-        return radiance, rng_map, veil_factor
+            y0, y1 = 0, h
+        return radiance, rng_map, veil_factor, (y0, y1)
 
-    def _vignette_lo(self) -> np.ndarray:
-        lh, lw = self._lo_shape
-        return cv2.resize(self._vignette, (lw, lh), interpolation=cv2.INTER_AREA).reshape(-1)
+    def _floor_rows(self, down: np.ndarray) -> tuple[int, int]:
+        """Image rows [y0, y1) whose linear upsampling touches a coarse row with a floor ray in it
+        (``down``: the coarse grid's floor mask), with a row to spare on each side."""
+        rows = np.flatnonzero(down.any(axis=1))
+        if len(rows) == 0:
+            return 0, 0
+        src = self._row_source  # the coarse row above each image row in cv2.resize
+        need = np.flatnonzero((src + 1 >= rows[0]) & (src <= rows[-1]))
+        if len(need) == 0:
+            return 0, 0
+        return max(0, int(need[0]) - 1), min(self.camera.height, int(need[-1]) + 2)
 
     def _caustic_strength(self, depth: float) -> float:
         kd_g = float(self.water.kd[1])
         return 0.9 * math.exp(-kd_g * depth) * (1.0 if depth < 15.0 else max(0.0, 1.0 - (depth - 15.0) / 5.0))
 
-    def _draw_robots(self, cam, targets, t, gain, radiance, rng_map, labels) -> dict[str, Truth]:
+    def _draw_robots(self, cam, targets, t, gain, radiance, rng_map, labels) -> tuple[dict[str, Truth], tuple[int, int]]:
+        """Fill the robots into the planes; their truth, and the rows [y0, y1) they may cover."""
         h, w = self.camera.height, self.camera.width
         r_cw = cam.rotation.T
-        parts_all: list[tuple] = []  # (depth, order, target index, polygons px, face colours, face ranges)
+        parts_all: list[tuple] = []  # (depth, order, target index, first face, end face)
+        drawn_faces: dict[int, _Faces] = {}
         boxes: dict[int, tuple] = {}
         for ti, tg in enumerate(targets):
             rel = tg.pose.position - cam.position
-            dist = float(np.linalg.norm(rel))
+            dist = math.sqrt(float(rel.dot(rel)))  # what np.linalg.norm computes
             if dist > self.visibility_m + 1.0:
                 continue
             centre_c = r_cw @ rel
@@ -360,30 +425,45 @@ class Renderer:
             drawn = self._target_parts(cam, tg, ti, t, gain, r_cw)
             if drawn is None:
                 continue
-            parts, box = drawn
+            parts, faces, box = drawn
             parts_all.extend(parts)
+            drawn_faces[ti] = faces
             boxes[ti] = (box, dist)
         if not parts_all:
-            return {}
+            return {}, (0, 0)
         parts_all.sort(key=lambda p: (-p[0], p[1]))
+        # one id per face in drawing order (far parts first); colour, range and owner by id
         faceid = np.zeros((h, w), np.uint16)
-        colours = [(0.0, 0.0, 0.0)]
-        owner = [0]
-        for _, _, ti, polys, cols, rngs in parts_all:
-            for poly, col, rg in zip(polys, cols, rngs, strict=True):
-                pts = np.round(poly * 16.0).astype(np.int32)
-                colours.append(col)
-                owner.append(ti + 1)
-                cv2.fillConvexPoly(faceid, pts, (len(colours) - 1,), cv2.LINE_8, 4)
-                cv2.fillConvexPoly(rng_map, pts, (rg,), cv2.LINE_8, 4)
-        ys, xs = np.nonzero(faceid)
-        fids = faceid[ys, xs]
-        table = np.asarray(colours, np.float32).T  # (3, faces)
+        cols, rngs, owner, sizes = [np.zeros((1, 3))], [np.zeros(1)], [0], [1]
+        fid = 1
+        for _, _, ti, i0, i1 in parts_all:
+            faces = drawn_faces[ti]
+            for pts in faces.pts[i0:i1]:
+                cv2.fillConvexPoly(faceid, pts, (fid,), cv2.LINE_8, 4)
+                fid += 1
+            cols.append(faces.colours[i0:i1])
+            rngs.append(faces.ranges[i0:i1])
+            owner.append(ti + 1)
+            sizes.append(i1 - i0)
+        # only the robots' bounding box can hold face pixels
+        x0 = max(0, math.floor(min(bx[0] for bx, _ in boxes.values())) - 2)
+        y0 = max(0, math.floor(min(bx[1] for bx, _ in boxes.values())) - 2)
+        x1 = min(w, math.ceil(max(bx[2] for bx, _ in boxes.values())) + 2)
+        y1 = min(h, math.ceil(max(bx[3] for bx, _ in boxes.values())) + 2)
+        rows = (y0, y1)
+        sub = faceid[y0:y1, x0:x1]
+        ys, xs = np.nonzero(sub)
+        fids = sub[ys, xs]
+        ys += y0
+        xs += x0
+        table = np.concatenate(cols).astype(np.float32).T  # (3, faces)
+        rng_map[ys, xs] = np.concatenate(rngs).astype(np.float32)[fids]
         vig = self._vignette[ys, xs]
         radiance[:, ys, xs] = table[:, fids] * vig
-        labels[ys, xs] = np.asarray(owner, np.uint8)[fids]
+        lab = np.repeat(np.array(owner, np.uint8), sizes)[fids]
+        labels[ys, xs] = lab
         truth: dict[str, Truth] = {}
-        counts = np.bincount(labels[ys, xs], minlength=len(targets) + 1)
+        counts = np.bincount(lab, minlength=len(targets) + 1)
         for ti, ((x0, y0, x1, y1), dist) in boxes.items():
             if dist > self.visibility_m:
                 continue
@@ -395,33 +475,31 @@ class Renderer:
                 tj != ti and bx[0] < x1 and bx[2] > x0 and bx[1] < y1 and bx[3] > y0 for tj, (bx, _) in boxes.items()
             )
             # a silhouette wholly in the image and overlapped by nobody is all visible: skip the redraw
-            full = float(visible) if inside and not overlapped else self._silhouette_area(parts_all, ti, (x0, y0, x1, y1))
+            full = float(visible) if inside and not overlapped else self._silhouette_area(drawn_faces[ti], parts_all, ti, (x0, y0, x1, y1))
             frac = min(1.0, visible / max(full, 1.0))
             box = Box.from_xyxy(x0 / w, y0 / h, x1 / w, y1 / h).clipped()
             truth[targets[ti].id] = Truth(box, frac, dist)
-        return truth
+        return truth, rows
 
     def _target_parts(self, cam, tg: Target, ti: int, t: float, gain, r_cw):
-        """Visible faces of one robot, grouped by part, projected to pixels, shaded; and its box."""
+        """Visible faces of one robot, grouped by part, projected to pixels, shaded; and its box.
+
+        Returns ``(parts, faces, box)``: ``parts`` as ``(depth, order, ti, first, end)`` slices of
+        ``faces`` (a :class:`_Faces`, in part order), or ``None`` when no face is visible."""
         body = tg.body
         m = model(body.appearance, body.scale)
         wob = math.radians(body.gait_wobble_deg)
         ph = 2 * math.pi * body.gait_hz * t + tg.gait_phase
         r_wb = Pose(roll=tg.pose.roll + wob * math.sin(ph), pitch=tg.pose.pitch + 0.6 * wob * math.cos(ph), yaw=tg.pose.yaw).rotation()
         quad, fnorm = m.flippers(t, body.gait_hz, body.flipper_amplitude_deg, tg.gait_phase)
-        nv = len(m.vertices)
         verts_b = np.concatenate([m.vertices, quad.reshape(-1, 3)])
         r_cb = r_cw @ r_wb
         t_c = r_cw @ (tg.pose.position - cam.position)
         verts_c = verts_b @ r_cb.T + t_c
         nparts = len(m.parts)
-        face_idx = m.face_vertices + tuple(np.arange(4) + nv + 4 * k for k in range(6))
         normals_b = np.concatenate([m.face_normal, fnorm])
         centroids_b = np.concatenate([m.face_centroid, quad.mean(axis=1)])
-        albedo = np.concatenate([m.face_albedo, np.repeat(m.flipper_albedo[None], 6, axis=0)])
-        part = np.concatenate([m.face_part, nparts + np.arange(6)])
-        two_sided = np.zeros(len(part), bool)
-        two_sided[-6:] = True
+        two_sided = m.all_two_sided
         n_c = normals_b @ r_cb.T
         c_c = centroids_b @ r_cb.T + t_c
         facing = np.einsum("ij,ij->i", n_c, c_c)
@@ -439,45 +517,57 @@ class Renderer:
                 caustic = k * frame[int(tg.pose.y / 0.01) % n, int(tg.pose.x / 0.01) % n] / 255.0
         shade = 0.35 + 0.55 * np.maximum(nz, 0.0) + 0.2 * np.minimum(1.0, np.abs(facing) / (dist_c + 1e-9))
         shade += caustic * np.maximum(nz, 0.0)
-        cols = albedo * light * shade[:, None]
+        cols = m.all_albedo * light * shade[:, None]
         z = verts_c[:, 2:3]
-        px_all = np.concatenate([self.f * verts_c[:, :2] / np.maximum(z, NEAR_M) + (self.cx, self.cy)], axis=1)
+        px_all = self.f * verts_c[:, :2] / np.maximum(z, NEAR_M) + (self.cx, self.cy)
+        pts_all = np.round(px_all * 16.0).astype(np.int32)
         behind = verts_c[:, 2] < NEAR_M
-        groups: dict[int, list] = {}
-        all_pts = []
-        for fi in np.flatnonzero(visible):
-            idx = face_idx[fi]
-            if behind[idx].any():
-                pc = _clip_near(verts_c[idx])
-                if len(pc) < 3:
-                    continue
-                px = self.f * pc[:, :2] / pc[:, 2:3] + (self.cx, self.cy)
-            else:
-                px = px_all[idx]
-            all_pts.append(px)
-            g = groups.setdefault(int(part[fi]), [[], [], [], []])
-            g[0].append(px)
-            g[1].append((float(cols[fi, 0]), float(cols[fi, 1]), float(cols[fi, 2])))
-            g[2].append(float(dist_c[fi]))
-            g[3].append(float(c_c[fi, 2]))
-        if not all_pts:
+        face_behind = np.logical_or.reduceat(behind[m.flat_vertices], m.face_starts)
+        # faces wholly in front of the near plane keep their projected vertices; the rest are clipped
+        keep = visible.copy()
+        polys: dict[int, np.ndarray] = {}
+        for fi in np.flatnonzero(visible & face_behind):
+            pc = _clip_near(verts_c[m.all_faces[fi]])
+            if len(pc) < 3:
+                keep[fi] = False
+                continue
+            polys[int(fi)] = self.f * pc[:, :2] / pc[:, 2:3] + (self.cx, self.cy)
+        vis = np.flatnonzero(keep)
+        if len(vis) == 0:
             return None
-        shell_depth = float(np.mean(groups[0][3])) if 0 in groups else None
+        faces = [m.all_faces[fi] for fi in vis.tolist()]
+        if polys:
+            at = {fi: i for i, fi in enumerate(vis.tolist())}
+            clipped = {at[fi]: poly for fi, poly in polys.items() if fi in at}
+            pts_list = [np.round(clipped[i] * 16.0).astype(np.int32) if i in clipped else pts_all[f] for i, f in enumerate(faces)]
+        else:
+            clipped = {}
+            pts_list = [pts_all[f] for f in faces]
+        drawn = _Faces(pts_list, cols[vis], dist_c[vis], px_all, faces, clipped)
+        part = m.all_part[vis]
+        depth = c_c[vis, 2]
+        starts = np.flatnonzero(np.r_[True, part[1:] != part[:-1]]).tolist()
+        ends = starts[1:] + [len(vis)]
+        # mean depth per part (sum / n is what np.mean computes, without its overhead)
+        shell_depth = float(depth[starts[0] : ends[0]].sum() / (ends[0] - starts[0])) if part[0] == 0 else None
         parts = []
-        for pi, (polys, pcols, prng, pdep) in groups.items():
-            decal = pi < nparts and bool(m.part_decal[pi])
-            if decal:
+        for i0, i1 in zip(starts, ends, strict=True):
+            pi = int(part[i0])
+            if pi < nparts and bool(m.part_decal[pi]):
                 if shell_depth is None:
                     continue
-                parts.append((shell_depth, 1, ti, polys, pcols, prng))
+                parts.append((shell_depth, 1, ti, i0, i1))
             else:
-                parts.append((float(np.mean(pdep)), 0, ti, polys, pcols, prng))
-        pts = np.concatenate(all_pts)
+                parts.append((float(depth[i0:i1].sum() / (i1 - i0)), 0, ti, i0, i1))
+        if clipped:
+            pts = np.concatenate(drawn.polys(0, len(vis)))
+        else:
+            pts = px_all[m.flat_vertices[keep[m.flat_face]]]
         x0, y0 = pts.min(axis=0) + 0.5
         x1, y1 = pts.max(axis=0) + 0.5
-        return parts, (float(x0), float(y0), float(x1), float(y1))
+        return parts, drawn, (float(x0), float(y0), float(x1), float(y1))
 
-    def _silhouette_area(self, parts_all, ti: int, bbox) -> float:
+    def _silhouette_area(self, faces: _Faces, parts_all, ti: int, bbox) -> float:
         """Pixel area of target ``ti``'s whole silhouette, unclipped and unoccluded."""
         x0, y0, x1, y1 = bbox
         bw, bh = max(x1 - x0, 1.0), max(y1 - y0, 1.0)
@@ -485,40 +575,61 @@ class Renderer:
         cw, ch = int(math.ceil(bw * s)) + 2, int(math.ceil(bh * s)) + 2
         canvas = np.zeros((ch, cw), np.uint8)
         off = np.array([x0 - 0.5, y0 - 0.5])
-        for _, _, tj, polys, _, _ in parts_all:
+        for _, _, tj, i0, i1 in parts_all:
             if tj != ti:
                 continue
-            for poly in polys:
+            for poly in faces.polys(i0, i1):
                 pts = np.round((poly - off) * s * 16.0).astype(np.int32)
                 cv2.fillConvexPoly(canvas, pts, (1,), cv2.LINE_8, 4)
         return float(np.count_nonzero(canvas)) / (s * s)
 
     # -- water and camera ----------------------------------------------------------------------------
 
-    def _water(self, radiance, rng_map, veil_factor, cam: CameraPose, gain, t: float, snow: bool = True) -> np.ndarray:
-        """Planar image after attenuation, forward scatter, backscatter and marine snow."""
+    def _water(
+        self, radiance, rng_map, veil_factor, cam: CameraPose, gain, t: float, snow: bool = True, rows: tuple[int, int] | None = None
+    ) -> np.ndarray:
+        """Planar image after attenuation, forward scatter, backscatter and marine snow.
+
+        Works in place on ``radiance`` (returned), one plane at a time through a scratch plane.
+        ``rows`` [y0, y1): the radiance is zero outside them, so attenuation and forward scatter
+        (which keep zero zero) only run there, plus the blur's reach; ``None`` = all rows."""
         fx, wt = self.effects, self.water
-        z = rng_map[None]
-        if fx.attenuation:
-            direct = radiance * np.exp(z * (-wt.beta_d.astype(np.float32))[:, None, None])
-        else:
-            direct = radiance
-        if fx.forward_scatter:
+        h = rng_map.shape[0]
+        a0, a1 = (0, h) if rows is None else rows
+        direct = radiance
+        tmp = np.empty_like(rng_map)
+        if fx.attenuation and a1 > a0:
+            neg_bd = -wt.beta_d.astype(np.float32)
+            z, e = rng_map[a0:a1], tmp[a0:a1]
+            for ch in range(3):
+                np.multiply(z, neg_bd[ch], out=e)
+                _exp(e)
+                direct[ch, a0:a1] *= e
+        if fx.forward_scatter and a1 > a0:
             b_g = float(wt.beta_b[1] - wt.beta_d[1])  # the scattered share of attenuation, green
             sigma = 0.8 + min(2.0, 1.5 * b_g)
-            wgt = np.minimum(rng_map * np.float32(0.25 * max(b_g, 0.05)), np.float32(0.85))
+            # rows within twice the kernel's radius of the signal see their real (zero) neighbours
+            # through the block's border reflection too, so the block blurs as the whole image does
+            margin = 2 * ((round(sigma * 8 + 1) | 1) // 2) + 2
+            b0, b1 = max(0, a0 - margin), min(h, a1 + margin)
+            wgt = np.multiply(rng_map[b0:b1], np.float32(0.25 * max(b_g, 0.05)))
+            np.minimum(wgt, np.float32(0.85), out=wgt)
+            blurred = tmp[b0:b1]
             for ch in range(3):
-                blurred = cv2.GaussianBlur(direct[ch], (0, 0), sigma)
-                direct[ch] += (blurred - direct[ch]) * wgt
+                plane = direct[ch, b0:b1]
+                cv2.GaussianBlur(plane, (0, 0), sigma, dst=blurred)
+                blurred -= plane
+                cv2.accumulateProduct(blurred, wgt, plane)  # direct += (blurred − direct)·wgt
         if fx.backscatter:
-            veil = (wt.veiling(cam.depth) * gain).astype(np.float32)[:, None, None]
-            bs = 1.0 - np.exp(z * (-wt.beta_b.astype(np.float32))[:, None, None])
-            bs *= veil
-            if veil_factor is not None:
-                bs *= (veil_factor * self._vignette)[None]
-            else:
-                bs *= self._vignette[None]
-            direct += bs
+            veil = (wt.veiling(cam.depth) * gain).astype(np.float32)
+            neg_bb = -wt.beta_b.astype(np.float32)
+            vf = veil_factor * self._vignette if veil_factor is not None else self._vignette
+            for ch in range(3):
+                np.multiply(rng_map, neg_bb[ch], out=tmp)
+                _exp(tmp)
+                v = float(veil[ch])
+                cv2.addWeighted(tmp, -v, tmp, 0.0, v, dst=tmp)  # veil·(1 − e^(−β^B z))
+                cv2.accumulateProduct(tmp, vf, direct[ch])
         if snow and fx.marine_snow > 0:
             self._snow(direct, cam, gain, t)
         return direct
@@ -534,14 +645,19 @@ class Renderer:
         half = 0.8 * reach
         lo = np.floor((p - half) / cell).astype(np.int64)
         hi = np.floor((p + half) / cell).astype(np.int64)
-        gx, gy, gz = (np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True))
-        cells = np.stack(np.meshgrid(gx, gy, gz, indexing="ij"), axis=-1).reshape(-1, 3)
-        u = _hash_uniform4(cells, self.seed * 7919 + 17)
-        pos = (cells + u[:, :3]) * cell + drift
+        key = (*lo.tolist(), *hi.tolist())
+        if self._snow_cells is None or self._snow_cells[0] != key:
+            # the particles of the block of cells: it changes only when the camera crosses a cell
+            gx, gy, gz = (np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True))
+            cells = np.stack(np.meshgrid(gx, gy, gz, indexing="ij"), axis=-1).reshape(-1, 3)
+            u = _hash_uniform4(cells, self.seed * 7919 + 17)
+            self._snow_cells = (key, (cells + u[:, :3]) * cell, u[:, 3])
+        _, base, sizes = self._snow_cells
+        pos = base + drift
         pc = (pos - cam.position) @ cam.rotation
         zc = pc[:, 2]
         keep = (zc > 0.12) & (zc < reach)
-        pc, zc, size_u = pc[keep], zc[keep], u[keep, 3]
+        pc, zc, size_u = pc[keep], zc[keep], sizes[keep]
         xs = self.f * pc[:, 0] / zc + self.cx
         ys = self.f * pc[:, 1] / zc + self.cy
         inside = (xs > -4) & (xs < w + 4) & (ys > -4) & (ys < h + 4)
@@ -555,19 +671,19 @@ class Renderer:
         atten = np.exp(-float(self.water.beta_b[1]) * zc)
         bright = np.clip(atten * (0.25 + 1.5 * r_px) / (1.0 + 1.5 * defocus**2), 0.0, 1.0)
         layer = np.zeros((h, w), np.uint8)
-        xi = np.round(xs * 16).astype(np.int32).tolist()
-        yi = np.round(ys * 16).astype(np.int32).tolist()
-        ri = np.maximum(np.round(radius * 16).astype(np.int32), 8).tolist()
-        vi = np.round(bright * 255).astype(np.int32).tolist()
-        for x, y, r, v in zip(xi, yi, ri, vi, strict=True):
-            if v > 2:
-                cv2.circle(layer, (x, y), r, v, -1, cv2.LINE_AA, 4)
+        vi = np.round(bright * 255).astype(np.int32)
+        shown = vi > 2  # fainter particles are not drawn
+        xi = np.round(xs[shown] * 16).astype(np.int32).tolist()
+        yi = np.round(ys[shown] * 16).astype(np.int32).tolist()
+        ri = np.maximum(np.round(radius[shown] * 16).astype(np.int32), 8).tolist()
+        for x, y, r, v in zip(xi, yi, ri, vi[shown].tolist(), strict=True):
+            cv2.circle(layer, (x, y), r, v, -1, cv2.LINE_AA, 4)
         veil = self.water.veiling(cam.depth) * gain
         tint = 0.55 + 0.45 * veil / max(float(veil.max()), 1e-6)
         scale = (tint * 0.6 / 255.0).astype(np.float32)
         lay = layer.astype(np.float32)
         for ch in range(3):
-            img[ch] += lay * scale[ch]
+            cv2.scaleAdd(lay, float(scale[ch]), img[ch], dst=img[ch])
 
     def _motion_kernel(self, length: float, angle: float) -> np.ndarray:
         key = (int(round(length * 2)), int(round(math.degrees(angle) / 15.0)) % 12)
@@ -591,8 +707,12 @@ class Renderer:
         ox = int(rng.integers(0, self._noise.shape[2] - w))
         n = self._noise[:, oy : oy + h, ox : ox + w]
         lum = img[1] if img.shape[0] == 3 else img.mean(axis=0)
-        sd = np.sqrt(np.maximum(lum, 0.0) * np.float32(1.0 / self.camera.full_well) + np.float32(self.camera.read_noise**2))
-        img += n * sd[None]
+        sd = np.maximum(lum, np.float32(0.0))
+        sd *= np.float32(1.0 / self.camera.full_well)
+        sd += np.float32(self.camera.read_noise**2)
+        np.sqrt(sd, out=sd)
+        for ch in range(img.shape[0]):
+            cv2.accumulateProduct(n[ch], sd, img[ch])  # img += n·sd
         return img
 
     def _sensor(self, img: np.ndarray, cam: CameraPose, rng: np.random.Generator) -> np.ndarray:
@@ -612,6 +732,15 @@ class Renderer:
         np.clip(img, 0.0, 1.0, out=img)
         np.sqrt(img, out=img)
         return cv2.merge([cv2.convertScaleAbs(img[ch], alpha=255.0) for ch in range(3)])
+
+
+def _exp(x: np.ndarray) -> None:
+    """``x ← e^x`` in place for float32 ``x``, as np.exp to an ulp or two and twice as fast.
+
+    Arguments are floored at −60: e^−60 is already nothing on screen (and 1 − e^−60 is exactly 1),
+    and below about −87 the results are subnormal floats, which make every later pass slow."""
+    np.maximum(x, np.float32(-60.0), out=x)
+    cv2.exp(x, x)
 
 
 def _clip_near(pc: np.ndarray) -> np.ndarray:

@@ -124,9 +124,27 @@ class RobotModel:
         self.face_centroid = np.array([self.vertices[f].mean(axis=0) for f in self.face_vertices])
         self.part_decal = np.array([p.decal for p in parts])
         self.flipper_albedo = np.array(col["flipper"], float)
+        # every face drawn, the six flipper plates last (one part each, vertices after the static
+        # ones): flat tables so the renderer culls, shades and projects them with array operations
+        nv, nparts = len(self.vertices), len(parts)
+        self.all_faces: tuple[np.ndarray, ...] = self.face_vertices + tuple(np.arange(4) + nv + 4 * k for k in range(6))
+        self.all_part = np.concatenate([self.face_part, nparts + np.arange(6)])
+        self.all_albedo = np.concatenate([self.face_albedo, np.repeat(self.flipper_albedo[None], 6, axis=0)])
+        self.all_two_sided = np.zeros(len(self.all_part), bool)
+        self.all_two_sided[-6:] = True
+        self.face_sizes = np.array([len(f) for f in self.all_faces])
+        self.face_starts = np.concatenate([[0], np.cumsum(self.face_sizes)[:-1]])
+        self.flat_vertices = np.concatenate(self.all_faces)
+        self.flat_face = np.repeat(np.arange(len(self.all_faces)), self.face_sizes)
         self.hips = np.array([(x, side * (WIDTH_M / 2 + 0.045), 0.0) for x in HIP_X for side in (1.0, -1.0)]) * scale
         # alternating tripod: front-left, middle-right, rear-left together
         self.phases = np.array([0.0, math.pi, math.pi, 0.0, 0.0, math.pi])
+        out = np.sign(self.hips[:, 1])[:, None] * np.array([0.0, 1.0, 0.0])  # outward from the hull
+        self._flipper_offsets = (
+            out * FLIPPER_ROOT_W * scale / 2,
+            out * (FLIPPER_TIP_W * scale / 2 + 0.02 * scale),
+            out * FLIPPER_TIP_W * scale / 2,
+        )
 
     def flipper_angles(self, t: float, gait_hz: float, amplitude_deg: float, phase: float = 0.0) -> np.ndarray:
         """The six hip angles θ_i(t) in radians (0 = straight back, positive down)."""
@@ -137,16 +155,22 @@ class RobotModel:
     def flippers(self, t: float, gait_hz: float, amplitude_deg: float, phase: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Flipper corner vertices (6, 4, 3) and plate normals (6, 3) in the body frame at time ``t``."""
         th = self.flipper_angles(t, gait_hz, amplitude_deg, phase)
-        s = self.scale
-        d = np.stack([-np.cos(th), np.zeros(6), -np.sin(th)], axis=1)  # along the flipper
-        out = np.sign(self.hips[:, 1])[:, None] * np.array([0.0, 1.0, 0.0])
-        root, tip = self.hips, self.hips + FLIPPER_LENGTH_M * s * d
-        quad = np.stack(
-            [root - out * FLIPPER_ROOT_W * s / 2, root + out * FLIPPER_ROOT_W * s / 2,
-             tip + out * (FLIPPER_TIP_W * s / 2 + 0.02 * s), tip - out * FLIPPER_TIP_W * s / 2],
-            axis=1,
-        )
-        normal = np.cross(d, np.array([0.0, 1.0, 0.0]))
+        d = np.zeros((6, 3))  # along the flipper
+        np.negative(np.cos(th), out=d[:, 0])
+        np.negative(np.sin(th), out=d[:, 2])
+        root = self.hips
+        tip = root + FLIPPER_LENGTH_M * self.scale * d
+        quad = np.empty((6, 4, 3))
+        root_off, tip_out, tip_in = self._flipper_offsets
+        np.subtract(root, root_off, out=quad[:, 0])
+        np.add(root, root_off, out=quad[:, 1])
+        np.add(tip, tip_out, out=quad[:, 2])
+        np.subtract(tip, tip_in, out=quad[:, 3])
+        # d × (0, 1, 0), written out as np.cross evaluates it
+        normal = np.empty((6, 3))
+        np.subtract(0.0, d[:, 2], out=normal[:, 0])
+        np.subtract(d[:, 2] * 0.0, d[:, 0] * 0.0, out=normal[:, 1])
+        normal[:, 2] = d[:, 0]
         return quad, normal
 
     def extent(self, t: float = 0.0, gait_hz: float = 2.5, amplitude_deg: float = 25.0) -> np.ndarray:

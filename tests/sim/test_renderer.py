@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -174,3 +175,71 @@ def test_foreground_pastes_over_a_background() -> None:
     assert inside.sum() > 500
     assert np.abs(out[~(fg.alpha > 0)].astype(int) - bg.image[~(fg.alpha > 0)]).max() == 0
     assert np.abs(out[inside].astype(int) - bg.image[inside]).mean() > 3
+
+
+def test_snow_cell_cache_gives_the_frame_of_a_fresh_renderer() -> None:
+    """The marine-snow particles are cached per block of cells; a warm cache (same block, or after
+    another block) must give the frame an uncached renderer gives."""
+    fx = dataclasses.replace(EffectSettings(), noise=False, jpeg=False, marine_snow=3.0)
+
+    def renderer() -> Renderer:
+        return Renderer(CAM, Water.of_type("IB"), background="seafloor", effects=fx, floor_depth=9.0, seed=4)
+
+    here = CameraPose.looking([0.0, 0.0, -6.0], yaw=0.2, pitch=-0.2)
+    there = CameraPose.looking([7.0, -3.0, -5.0], yaw=1.0)
+    targets = [Target("a", Pose(x=2.0, z=-6.3, yaw=0.4))]
+    fresh = renderer().render(here, targets, 0.5, np.random.default_rng(0)).image
+    warm = renderer()
+    warm.render(there, targets, 0.5, np.random.default_rng(0))
+    after_other = warm.render(here, targets, 0.5, np.random.default_rng(0)).image
+    again = warm.render(here, targets, 0.5, np.random.default_rng(0)).image
+    assert np.array_equal(fresh, after_other) and np.array_equal(fresh, again)
+
+
+@pytest.mark.parametrize("background", ["seafloor", "reef"])
+def test_the_floor_repeats_with_its_tile_wherever_the_camera_is(background: str) -> None:
+    """Texture coordinates wrap in the fixed-point map; a camera whole tiles away sees the same floor."""
+    fx = dataclasses.replace(EffectSettings(), noise=False, jpeg=False, marine_snow=0.0)
+    r = Renderer(CAM, Water.of_type("IB"), background=background, effects=fx, floor_depth=9.0, seed=2)
+    period = 512 * 0.02
+    a = r.render(CameraPose.looking([0.3, -0.2, -6.0], 0.3, pitch=-0.4), [], 0.25, np.random.default_rng(0)).image
+    b = r.render(CameraPose.looking([0.3 + 3 * period, -0.2 - 2 * period, -6.0], 0.3, pitch=-0.4), [], 0.25, np.random.default_rng(0)).image
+    assert a.std() > 3  # there is a textured floor in view
+    assert np.abs(a.astype(int) - b).mean() < 0.05
+
+
+ROW_CASES = [
+    (CameraPose.looking([0.0, 0.0, -6.0], yaw=0.0), "reef"),  # floor below the horizon, robot across it
+    (CameraPose.looking([0.0, 0.0, -6.0], yaw=0.3, pitch=0.35, roll=0.5), "seafloor"),  # rolled, floor in a corner
+    (CameraPose.looking([0.0, 0.0, -4.0], yaw=0.0, pitch=1.2), "surface"),  # Snell's window
+    (CameraPose.looking([0.0, 0.0, -6.0], yaw=0.0, pitch=0.6), "open"),  # no background radiance at all
+]
+
+
+@pytest.mark.parametrize(("cam", "background"), ROW_CASES)
+def test_skipping_rows_without_signal_gives_the_frame_of_full_passes(monkeypatch, cam: CameraPose, background: str) -> None:
+    """Texture lookups skip rows with no floor, attenuation and forward scatter rows with no signal;
+    the frame must be the one the passes over every row give."""
+    fx = dataclasses.replace(EffectSettings(), noise=False, jpeg=False)
+    r = Renderer(CAM, Water.of_type("II"), background=background, effects=fx, floor_depth=9.0, seed=1)
+    targets = [Target("a", Pose(x=2.0, y=0.2, z=cam.position[2] + 0.3, yaw=0.5))]
+    fast = r.render(cam, targets, 0.7, np.random.default_rng(0))
+    water = Renderer._water
+    monkeypatch.setattr(Renderer, "_floor_rows", lambda self, down: (0, self.camera.height))
+    monkeypatch.setattr(Renderer, "_water", lambda self, *a, rows=None, **k: water(self, *a, rows=None, **k))
+    full = r.render(cam, targets, 0.7, np.random.default_rng(0))
+    assert np.array_equal(fast.image, full.image) and np.array_equal(fast.range_m, full.range_m)
+
+
+def test_floor_rows_cover_every_row_the_upsampled_floor_reaches() -> None:
+    r = Renderer(CAM, Water.of_type("II"), background="seafloor")
+    lh, lw = r._lo_shape
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        down = np.zeros((lh, lw), bool)
+        j0 = int(rng.integers(0, lh))
+        down[j0 : j0 + int(rng.integers(1, lh)), int(rng.integers(0, lw))] = True
+        reached = np.flatnonzero(cv2.resize(down.astype(np.float32), (CAM.width, CAM.height)).max(axis=1) > 0)
+        y0, y1 = r._floor_rows(down)
+        assert y0 <= reached.min() and reached.max() < y1
+    assert r._floor_rows(np.zeros((lh, lw), bool)) == (0, 0)
