@@ -46,6 +46,7 @@ class LocalCamera:
         self._lock = threading.Lock()
         self._frame: tuple[np.ndarray, float] | None = None
         self.frames = 0
+        self.notify: Callable[[], None] | None = None  # called after each new frame (wakes a node)
         self.ended = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
@@ -67,6 +68,8 @@ class LocalCamera:
             with self._lock:
                 self._frame = (image, now)
                 self.frames += 1
+            if self.notify is not None:
+                self.notify()
             if self.period:
                 next_t += self.period
                 self._stop.wait(max(0.0, next_t - self._clock()))

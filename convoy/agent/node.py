@@ -24,12 +24,12 @@ from convoy.config import RobotConfig
 from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
 from convoy.transport import NetworkOptions, open_session
+from convoy.transport.inbox import Inbox
 from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, WireError, decode, encode, keys
 
 log = logging.getLogger("convoy.agent")
 
 STATE_PERIOD_S = 0.1
-POLL_S = 0.002
 
 
 class Pipeline(Protocol):
@@ -96,6 +96,7 @@ class AgentNode:
         self._wall = wall_clock
         self._mono = mono_clock
         self.stop = threading.Event()
+        self._wake = threading.Event()  # set by every arriving sample and by stop()
         self.roster = Roster()
         self.predecessor: Member | None = None
         self.counters = Counters()
@@ -157,29 +158,33 @@ class AgentNode:
         fleet, me = self.fleet, self.robot.id
         with open_session(self.network) as session:
             token = session.liveliness().declare_token(keys.alive(fleet, self.robot.rank, me))
-            alive_sub = session.liveliness().declare_subscriber(
-                keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True
-            )
+            wake = self._wake
+            alive_in = Inbox(wake)
+            alive_sub = session.liveliness().declare_subscriber(keys.alive_all(fleet), alive_in, history=True)
             enc = zenoh.Encoding("application/msgpack")
             state_pub = session.declare_publisher(keys.robot_topic(fleet, me, "state"), encoding=enc)
             cmd_pub = session.declare_publisher(
                 keys.robot_topic(fleet, me, "cmd"), encoding=enc, priority=zenoh.Priority.INTERACTIVE_HIGH
             )
             tele_pub = session.declare_publisher(keys.robot_topic(fleet, me, "telemetry"), encoding=enc)
-            camera_sub = session.declare_subscriber(
-                keys.robot_topic(fleet, me, "camera"), zenoh.handlers.RingChannel(2)
-            )
-            pred_sub = None
+            camera_in = Inbox(wake, maxlen=2)  # the newest frames only: act on what is seen now
+            camera_sub = session.declare_subscriber(keys.robot_topic(fleet, me, "camera"), camera_in)
+            pred_sub = pred_in = None
+            if self._camera is not None:
+                self._camera.notify = wake.set
             if self._factory is not None:
                 threading.Thread(target=self._load_pipeline, name=f"{me}-perception", daemon=True).start()
             next_state = next_links = self._mono()
             try:
                 while not self.stop.is_set():
+                    # Sleep until a sample arrives or the next 10 Hz tick is due.
+                    wake.wait(max(0.0, min(next_state, next_links) - self._mono()))
+                    wake.clear()
                     now = self._mono()
-                    if self._drain_liveliness(alive_sub):
-                        pred_sub = self._relink(session, pred_sub)
-                    if pred_sub is not None:
-                        self._drain_ahead(pred_sub)
+                    if self._drain_liveliness(alive_in):
+                        pred_sub, pred_in = self._relink(session, pred_sub, pred_in)
+                    if pred_in is not None:
+                        self._drain_ahead(pred_in)
                     pipe = self._pipeline
                     if pipe is not None:
                         pipe.set_context(self.predecessor is not None, self.ahead)
@@ -187,7 +192,9 @@ class AgentNode:
                         local = self._camera.latest()
                         if local is not None and pipe is not None:
                             self._on_local_frame(pipe, local, now, tele_pub)
-                    frame = camera_sub.try_recv()
+                    frame = camera_in.try_recv()
+                    if frame is not None and len(camera_in):
+                        wake.set()  # another frame is waiting: come straight back for it
                     if frame is not None and pipe is not None:
                         self._on_frame(pipe, frame.payload.to_bytes(), now, tele_pub)
                     elif frame is not None:
@@ -213,7 +220,6 @@ class AgentNode:
                         state_pub.put(encode(self.state_message()))
                         # Skip missed ticks rather than bursting to catch up after a stall.
                         next_state = max(next_state + STATE_PERIOD_S, now)
-                    time.sleep(POLL_S)
             finally:
                 for entity in (pred_sub, camera_sub, tele_pub, cmd_pub, state_pub, alive_sub, token):
                     if entity is not None:
@@ -235,12 +241,10 @@ class AgentNode:
                 changed |= self.roster.leave(rank, robot)
         return changed
 
-    def _relink(self, session: Any, pred_sub: Any) -> Any:
-        import zenoh
-
+    def _relink(self, session: Any, pred_sub: Any, pred_in: Inbox | None) -> tuple[Any, Inbox | None]:
         new = self.roster.predecessor(self.robot.rank, self.robot.id)
         if new == self.predecessor:
-            return pred_sub
+            return pred_sub, pred_in
         log.info(
             "%s: now following %s (was %s)",
             self.robot.id,
@@ -253,11 +257,10 @@ class AgentNode:
         if pred_sub is not None:
             pred_sub.undeclare()
         if new is None:
-            return None
-        # A FIFO, not a ring: every message is looked at, so every malformed one is counted.
-        return session.declare_subscriber(
-            keys.robot_topic(self.fleet, new.robot, "state"), zenoh.handlers.FifoChannel(1024)
-        )
+            return None, None
+        # A queue, not a ring: every message is looked at, so every malformed one is counted.
+        inbox = Inbox(self._wake)
+        return session.declare_subscriber(keys.robot_topic(self.fleet, new.robot, "state"), inbox), inbox
 
     def _drain_ahead(self, sub: Any) -> None:
         while (sample := sub.try_recv()) is not None:
@@ -333,11 +336,14 @@ def telemetry_message(
     )
 
 
-def install_signal_handlers(stop: threading.Event) -> None:
-    """SIGINT and SIGTERM set ``stop``: the loop ends, every entity is undeclared, the session closed."""
+def install_signal_handlers(stop: threading.Event, *also: threading.Event) -> None:
+    """SIGINT and SIGTERM set ``stop`` (and ``also``, e.g. a loop's wake-up event): the loop ends,
+    every entity is undeclared, the session closed."""
 
     def handler(signum: int, _frame: Any) -> None:
         stop.set()
+        for event in also:
+            event.set()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)

@@ -1,13 +1,13 @@
-"""Open a labelled dataset of any supported format: YOLO directory, COCO JSON, the paper's layout, MOTChallenge."""
+"""Open a labelled dataset of any supported format: YOLO directory, COCO JSON, the paper's layout, MOTChallenge, masks."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from convoy.data import coco, mot, otb, yolo
+from convoy.data import coco, masks, mot, otb, yolo
 from convoy.data.sample import DatasetError, Sample
 
-FORMATS = ("auto", "yolo", "coco", "otb", "mot")
+FORMATS = ("auto", "yolo", "coco", "otb", "mot", "masks")
 
 
 def detect_format(path: Path) -> str:
@@ -24,8 +24,10 @@ def detect_format(path: Path) -> str:
             return "mot"
         if otb.is_otb_root(path):
             return "otb"
+        if masks.is_mask_dir(path):
+            return "masks"
     raise DatasetError(f"{path}: not a dataset I can read (formats: YOLO images/+labels/, COCO .json, "
-                       "<seq>/img + groundtruth_rect.txt, MOTChallenge <seq>/seqinfo.ini)")
+                       "<seq>/img + groundtruth_rect.txt, MOTChallenge <seq>/seqinfo.ini, <image> + <image>robot_mask.bmp)")
 
 
 def read_dataset(path: Path, fmt: str = "auto") -> list[Sample]:
@@ -41,6 +43,8 @@ def read_dataset(path: Path, fmt: str = "auto") -> list[Sample]:
         return coco.read_coco(path)
     if fmt == "otb":
         return otb.read_otb(path)
+    if fmt == "masks":
+        return masks.read_masks(path)
     if (path / "seqinfo.ini").is_file():
         return mot.read_sequence(path)
     seqs = sorted(d for d in path.iterdir() if d.is_dir() and (d / "seqinfo.ini").is_file())

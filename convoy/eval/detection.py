@@ -59,3 +59,33 @@ def score_run(run: DetectionRun, threshold: float | None = None) -> tuple[Scores
     row = scores.as_dict()
     row["fps"] = run.fps
     return scores, row
+
+
+AREA_BUCKETS = ((0.01, "area<1%"), (0.05, "area 1-5%"), (0.2, "area 5-20%"), (float("inf"), "area>20%"))
+
+
+def breakdown(
+    samples: Sequence[Sample], frames: Sequence[FrameOutcome], threshold: float, conditions: dict[str, dict] | None = None
+) -> dict[str, dict[str, float | int]]:
+    """The figures at ``threshold`` per group: per condition of the sequence (water, background,
+    appearance from a generated dataset's manifest ``sequence_conditions``) and per true box area.
+
+    Box-area groups hold only frames with the robot, so they show recall and IoU, not precision.
+    """
+    from convoy.eval.metrics import scores_at
+
+    groups: dict[str, list[FrameOutcome]] = {}
+    for s, fr in zip(samples, frames, strict=True):
+        for key in ("water", "background", "appearance"):
+            value = (conditions or {}).get(s.sequence, {}).get(key)
+            if value is not None:
+                groups.setdefault(f"{key}={value}", []).append(fr)
+        if s.truth is not None:
+            label = next(name for limit, name in AREA_BUCKETS if s.truth.area < limit)
+            groups.setdefault(label, []).append(fr)
+    out = {}
+    for name in sorted(groups):
+        sc = scores_at(groups[name], threshold)
+        out[name] = {"frames": sc.frames, "precision": sc.precision, "recall": sc.recall, "iou": sc.iou, "lfr": sc.lfr,
+                     "fp": sc.fp, "fn": sc.fn}
+    return out

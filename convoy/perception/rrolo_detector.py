@@ -20,6 +20,7 @@ from convoy.perception.detector import (
     check_image,
     check_time,
     create,
+    default_threshold,
     default_weights_candidates,
     file_digest,
     register,
@@ -53,6 +54,7 @@ class RROLODetector(Detector):
         self.yolo = create(base, base_dir)
         self.input_size = self.yolo.input_size
         self.meta = header.get("meta", {})
+        self.threshold = default_threshold(settings, self.meta)
         self._torch = torch
         torch.set_num_threads(settings.threads)
         self._history: deque[np.ndarray] = deque(maxlen=self.steps)
@@ -80,6 +82,6 @@ class RROLODetector(Detector):
         with self._torch.inference_mode():
             out = self.model(x)[0].numpy().astype(float)
         box = Box(*out[:4]).clipped()
-        if out[4] < self.settings.confidence or box.w <= 0 or box.h <= 0:
+        if out[4] < self.threshold or box.w <= 0 or box.h <= 0:
             return []
         return [Detection(box, float(min(max(out[4], 0.0), 1.0)))]

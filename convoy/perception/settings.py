@@ -23,7 +23,11 @@ class DetectorSettings:
     weights: str = setting("", doc="path to weights; empty = the shipped weights for this detector")
     backend: str = setting("onnx", choices=("torch", "onnx"), doc="inference engine")
     threads: int = setting(1, ge=1, le=64, doc="intra-op inference threads")
-    confidence: float = setting(0.5, ge=0, le=1, doc="detections below this confidence are dropped")
+    confidence: float | None = setting(
+        None, ge=0, le=1,
+        doc="detections below this confidence are dropped; unset = the threshold stored with the weights "
+        "(chosen on validation data at precision ≥ 0.95), 0.5 when the weights carry none",
+    )
     nms_iou: float = setting(0.45, gt=0, le=1, doc="boxes overlapping a stronger one by more than this IoU are dropped")
     max_detections: int = setting(10, ge=1, le=1000, doc="at most this many boxes per frame, strongest first")
 

@@ -1,0 +1,37 @@
+"""A Zenoh callback handler that only queues samples and wakes the owner's loop.
+
+Nodes read subscriptions in their own loop (never work inside Zenoh callbacks: blocking or Zenoh
+calls there can deadlock). Channels would make that loop poll; an :class:`Inbox` instead appends
+the sample to a deque and sets the owner's :class:`threading.Event`, so the loop sleeps until
+something arrives or its next timer is due — idle agents cost next to no CPU and a sample is
+handled as soon as it lands. ``try_recv()`` mirrors a Zenoh channel's, so reading code is the same.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from typing import Any
+
+
+class Inbox:
+    """Queue of received samples; ``maxlen`` makes it a ring (the oldest are dropped, and counted)."""
+
+    def __init__(self, wake: threading.Event, maxlen: int | None = None) -> None:
+        self._queue: deque = deque(maxlen=maxlen)
+        self._wake = wake
+        self.received = 0
+
+    def __call__(self, sample: Any) -> None:  # runs on a Zenoh thread: queue and wake, nothing else
+        self._queue.append(sample)
+        self.received += 1
+        self._wake.set()
+
+    def try_recv(self) -> Any | None:
+        try:
+            return self._queue.popleft()
+        except IndexError:
+            return None
+
+    def __len__(self) -> int:
+        return len(self._queue)
