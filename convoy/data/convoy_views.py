@@ -1,0 +1,148 @@
+"""Convoy views: what followers really see — the robot ahead and, behind it, the rest of the chain.
+
+The third-person, overlay and first-person kinds show one robot per image. A follower in a chain of
+N sees up to N − 1 robots nearly in line, often overlapping: a detector that never saw two robots
+side by side learns to put one box round both, which halves its IoU exactly when the convoy turns.
+This kind runs a simulated convoy in lockstep (the agent core's servo, steered by the true box with
+noise and misses so the motion is that of a real closed loop) under conditions drawn per sequence
+(water, background, depth, spacing, currents, appearance, chain length), and writes followers'
+frames with **every** visible robot labelled, in the YOLO layout with a manifest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from convoy.data.generate import CONDITIONS, Conditions
+
+VERSION = 1
+
+
+def _labels(view: Any, cond: Conditions, width: int, height: int) -> list:
+    out = []
+    for tr in view.truth.values():
+        b = tr.box
+        if tr.visible_fraction >= cond.min_visible_fraction and b.w * width >= cond.min_box_px and b.h * height >= cond.min_box_px:
+            out.append(b)
+    return sorted(out, key=lambda b: -b.area)
+
+
+def generate_convoy_views(
+    count: int,
+    seed: int,
+    out: Path,
+    conditions: str = "train",
+    *,
+    seconds_per_sequence: float = 40.0,
+    every: int = 4,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Write ``count`` follower frames under ``out`` (``images/``, ``labels/``, ``manifest.json``).
+
+    One sequence is one convoy of 3–5 robots for ``seconds_per_sequence`` simulated seconds; every
+    ``every``-th camera frame of each follower is kept. Deterministic by ``seed``.
+    """
+    from convoy.agent.core import AgentCore
+    from convoy.agent.lockstep import OracleDetector
+    from convoy.control.servo import VisualServo
+    from convoy.control.settings import ServoSettings
+    from convoy.data.yolo import format_label
+    from convoy.perception.settings import TrackerSettings
+    from convoy.perception.tracker import create_tracker, focal_from_fov
+    from convoy.sim.mission import Mission
+    from convoy.sim.settings import BodySettings, CameraSettings, CurrentSettings, SimulationSettings
+    from convoy.sim.world import RobotSpec, World
+
+    if count < 1:
+        raise ValueError(f"dataset count must be ≥ 1, got {count}")
+    cond = CONDITIONS[conditions]
+    out = Path(out)
+    if (out / "manifest.json").exists():
+        raise ValueError(f"{out}: already holds a dataset (manifest.json); choose another --out")
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    (out / "labels").mkdir(parents=True, exist_ok=True)
+    stats: dict[str, Any] = {"images": 0, "boxes": {}, "water": {}, "background": {}}
+    seq = 0
+    camera = CameraSettings()
+    while stats["images"] < count:
+        rng = np.random.default_rng([seed, seq])
+        n = int(rng.integers(3, 6))
+        depth = float(rng.uniform(*cond.camera_depth_m))
+        floor = max(depth + 2.0, float(rng.uniform(*cond.floor_depth_m)))
+        sim = SimulationSettings(
+            seed=int(rng.integers(0, 2**31)),
+            water=str(rng.choice(cond.water_types)),
+            turbidity=float(rng.uniform(0.7, 1.3)),
+            depth_m=depth,
+            floor_depth_m=floor,
+            background=str(rng.choice(cond.backgrounds)),
+            spacing_m=float(rng.uniform(1.3, 2.6)),
+            lateral_jitter_m=float(rng.uniform(0.0, 0.4)),
+            currents=CurrentSettings(velocity=tuple(float(v) for v in rng.normal(0, 0.05, 3) * (1, 1, 0.1)),
+                                     sigma=(0.03, 0.03, 0.005)),
+        )
+        robots = []
+        for i in range(n):
+            body = BodySettings(appearance=str(rng.choice(cond.appearances)), scale=float(rng.uniform(0.9, 1.1)))
+            robots.append(RobotSpec(f"aqua-{i}", i, "leader" if i == 0 else "follower", body, camera))
+        world = World(sim, robots, seed=sim.seed)
+        mission = Mission(sim.mission, seed=sim.seed)
+        focal = focal_from_fov(camera.hfov_deg, camera.width / camera.height)
+        cores = {}
+        for spec in robots[1:]:
+            cfg = _Cfg(spec.id, spec.role, camera, TrackerSettings(), ServoSettings())
+            core = AgentCore(cfg, OracleDetector(int(rng.integers(0, 2**31)), miss_rate=0.15, noise=0.05),
+                             create_tracker(cfg.tracker, focal=focal), VisualServo(cfg.servo))
+            core.set_context(True)
+            cores[spec.id] = core
+        period = 1.0 / camera.rate_hz
+        for k in range(int(seconds_per_sequence / period)):
+            t = k * period
+            commands = {"aqua-0": mission.command(t)}
+            for i, spec in enumerate(robots[1:], start=1):
+                view = world.render(spec.id)
+                cores[spec.id].detector.truth = view.ahead(f"aqua-{i - 1}")
+                commands[spec.id] = cores[spec.id].step_encoded(view.jpeg, t, t).command
+                if k % every == 0 and stats["images"] < count:
+                    boxes = _labels(view, cond, camera.width, camera.height)
+                    stem = f"c{seq:04d}_{spec.id}_{k:05d}"
+                    (out / "images" / f"{stem}.jpg").write_bytes(view.jpeg)
+                    (out / "labels" / f"{stem}.txt").write_text(format_label(boxes))
+                    stats["images"] += 1
+                    stats["boxes"][str(len(boxes))] = stats["boxes"].get(str(len(boxes)), 0) + 1
+                    stats["water"][sim.water] = stats["water"].get(sim.water, 0) + 1
+                    stats["background"][sim.background] = stats["background"].get(sim.background, 0) + 1
+                    if progress is not None:
+                        progress(stats["images"], count)
+            world.step(commands, period)
+        seq += 1
+    manifest = {"kind": "convoy", "version": VERSION, "seed": seed, "count": count, "conditions": conditions,
+                "conditions_table": dataclasses.asdict(cond), "sequences": seq, **stats}
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    return manifest
+
+
+@dataclasses.dataclass(frozen=True)
+class _Cfg:
+    """The part of a robot config the agent core reads."""
+
+    id: str
+    role: str
+    camera: Any
+    tracker: Any
+    servo: Any
+
+
+if __name__ == "__main__":  # python -m convoy.data.convoy_views COUNT SEED OUT [train|test]
+    import sys
+
+    args = sys.argv[1:]
+    m = generate_convoy_views(int(args[0]), int(args[1]), Path(args[2]), args[3] if len(args) > 3 else "train",
+                              progress=lambda i, n: print(f"\r{i}/{n}", end="", file=sys.stderr) if i % 100 == 0 else None)
+    print(json.dumps({k: m[k] for k in ("count", "sequences", "boxes", "water")}))
