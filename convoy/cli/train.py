@@ -24,6 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=int, default=0, help="use at most this many training images (a budget), 0 = all")
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads (default: all cores)")
     p.add_argument("--imagenet", type=Path, default=None, help="VGG: torchvision vgg16 state dict to start from")
+    p.add_argument("--init", type=Path, default=None, help="fine-tune: start from these weights of the same model")
     p.add_argument("--features-from", type=Path, default=Path("robots/weights/reduced_yolo.pt"),
                    help="rrolo: the ReducedYOLO weights whose features it learns from")
     p.add_argument("--steps", type=int, default=3, help="rrolo: frames per window (n)")
@@ -62,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
             val_fraction=args.val_fraction,
             threads=args.threads,
             imagenet=str(args.imagenet) if args.imagenet else "",
+            init_from=str(args.init) if args.init else "",
         )
         ck = args.checkpoint or Path("runs") / "train" / args.out.stem / "last.ckpt"
         summary = train(ts, samples, args.out, ck, val_samples=val, resume=args.resume,

@@ -42,6 +42,7 @@ class TrainSettings:
     max_val: int = 1000
     augment: AugmentSettings = field(default_factory=AugmentSettings)
     imagenet: str = ""  # VGG only: a torchvision vgg16 state dict to start from
+    init_from: str = ""  # fine-tune: start from these weights (a .pt of the same model) instead of random
 
     def __post_init__(self) -> None:
         for name, value, ok, want in (
@@ -178,6 +179,12 @@ def train(
     if sp.head == "vgg" and ts.imagenet:
         n = load_imagenet(model, Path(ts.imagenet))
         init = f"ImageNet VGG16 convs from {ts.imagenet} ({n} tensors), frozen as the paper says"
+    if ts.init_from:
+        from convoy.perception.models.weights import load_model
+
+        start, _meta = load_model(Path(ts.init_from), expected=ts.model)
+        model.load_state_dict(start.state_dict())
+        init = f"fine-tuned from {ts.init_from}"
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=ts.lr, weight_decay=ts.weight_decay)
     region_loss = RegionLoss() if sp.head == "region" else None
