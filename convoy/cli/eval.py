@@ -20,6 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold", type=float, default=None, help="score at this confidence instead of the PR-curve choice")
     p.add_argument("--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)")
     p.add_argument("--limit", type=int, default=0, help="score only the first N images")
+    p.add_argument("--every", type=int, default=1, help="score every K-th image only (a budget for slow detectors; breaks sequences)")
     p.add_argument("--pr-curve", type=Path, default=None, help="write the precision-recall curve(s) here (PNG; one per detector)")
     p.add_argument("--breakdown", action="store_true",
                    help="also score per water/background/appearance (from a generated set's manifest) and per box area")
@@ -78,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
     except DatasetError as exc:
         print(f"convoy eval: {exc}", file=sys.stderr)
         return 2
+    if args.every > 1:
+        samples = samples[:: args.every]
     if args.limit:
         samples = samples[: args.limit]
     rows = []

@@ -151,3 +151,24 @@ def test_unknown_layout_is_an_error(tmp_path):
     (tmp_path / "stuff").mkdir()
     with pytest.raises(DatasetError, match="not a dataset I can read"):
         read_dataset(tmp_path)
+
+
+def test_mask_pairs_give_the_mask_extent(tmp_path):
+    _jpeg(tmp_path / "a_.jpg", 100, 50)
+    _jpeg(tmp_path / "b_.jpg", 100, 50)
+    mask = np.zeros((50, 100), np.uint8)
+    mask[10:20, 30:80] = 255
+    cv2.imwrite(str(tmp_path / "a_robot_mask.bmp"), mask)
+    cv2.imwrite(str(tmp_path / "b_robot_mask.bmp"), np.zeros((50, 100), np.uint8))
+    assert detect_format(tmp_path) == "masks"
+    a, b = read_dataset(tmp_path)
+    assert a.boxes[0].xyxy() == pytest.approx((0.3, 0.2, 0.8, 0.4)) and b.boxes == ()
+
+
+def test_the_real_photographs_read_as_masks():
+    root = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real-robots"
+    if not root.is_dir():
+        pytest.skip("../shared/data/real-robots is absent")
+    samples = read_dataset(root)
+    assert [s.image.name for s in samples] == ["d_r_47_.jpg", "n_l_52_.jpg"]
+    assert all(len(s.boxes) == 1 and 0 < s.boxes[0].area < 1 for s in samples)

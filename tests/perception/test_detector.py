@@ -167,3 +167,11 @@ def test_a_foreign_onnx_file_is_refused(tmp_path):
 def test_relative_weights_resolve_against_the_robot_dir(weights_dir):
     det = create(DetectorSettings(weights="weights/reduced_yolo.pt", backend="torch"), weights_dir)
     assert det.weights_path == weights_dir / "weights" / "reduced_yolo.pt"
+
+
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_confidence_defaults_to_the_threshold_stored_with_the_weights(weights_dir, backend):
+    assert create(DetectorSettings(backend=backend), weights_dir).threshold == pytest.approx(0.3)
+    assert create(DetectorSettings(backend=backend, confidence=0.7), weights_dir).threshold == 0.7
+    with pytest.raises(ConfigError, match=r"detector\.confidence must be ≤ 1"):
+        build(DetectorSettings, {"confidence": 1.5}, prefix="detector")

@@ -97,6 +97,12 @@ def test_cli_train_then_eval_and_export(tmp_path, data, capsys):
     row = json.loads(capsys.readouterr().out)
     assert {"accuracy", "precision", "recall", "iou", "lfr", "fps", "threshold"} <= set(row)
     assert row["frames"] == 12 and row["fps"] > 0 and (tmp_path / "pr.png").is_file()
+    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--format", "json",
+                 "--frames", "--breakdown", "--threshold", "0.0"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    detail = row["frames_detail"]
+    assert sum(g["frames"] for k, g in row["breakdown"].items() if k.startswith("area")) == sum(1 for d in detail if d["truth"])
+    assert len(detail) == 12 and {"image", "truth", "best", "confidence", "iou"} <= set(detail[0])
     assert main(["export", "--model", "reduced_yolo", "--weights", str(out), "--onnx", str(tmp_path / "r.onnx")]) == 0
     assert json.loads(capsys.readouterr().out)["max_abs_diff"] < 1e-4
     assert main(["eval", "--detector", "reduced_yolo", "--weights", str(tmp_path / "r.onnx"), "--data", str(data),
