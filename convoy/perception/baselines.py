@@ -30,6 +30,9 @@ class MDPM(Detector):
     def __init__(self, settings: DetectorSettings, base_dir: Path | str = ".") -> None:
         self._impl = MDPMDetector(MDPMSettings())
 
+    def reset(self) -> None:
+        self._impl = MDPMDetector(self._impl.settings)
+
     def detect(self, image: np.ndarray, t: float) -> list[Detection]:
         return self._impl.detect(image, t)
 
@@ -41,8 +44,11 @@ class ModelFree(Detector):
     input_size = None
 
     def __init__(self, settings: DetectorSettings, base_dir: Path | str = ".") -> None:
-        learned = create(dataclasses.replace(settings, name="reduced_yolo"), base_dir)
-        self._impl = ModelFreeTracker(ModelFreeSettings(), reinit_from=learned)
+        self._learned = create(dataclasses.replace(settings, name="reduced_yolo"), base_dir)
+        self._impl = ModelFreeTracker(ModelFreeSettings(), reinit_from=self._learned)
+
+    def reset(self) -> None:
+        self._impl = ModelFreeTracker(self._impl.settings, reinit_from=self._learned)
 
     def detect(self, image: np.ndarray, t: float) -> list[Detection]:
         return self._impl.detect(image, t)
