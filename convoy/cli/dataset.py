@@ -11,13 +11,16 @@ HELP = "generate a labelled dataset (third-person, overlay, first-person) or sum
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     g = sub.add_parser("generate", help="render a dataset (YOLO layout + manifest.json; first-person also MOTChallenge)")
-    g.add_argument("--kind", required=True, choices=("third-person", "overlay", "first-person"))
+    g.add_argument("--kind", required=True, choices=("third-person", "overlay", "first-person", "convoy"),
+                   help="convoy: followers' frames from a lockstep convoy, every visible robot labelled")
     g.add_argument("--count", required=True, type=int, help="number of images")
     g.add_argument("--seed", required=True, type=int)
     g.add_argument("--out", required=True, type=Path)
     g.add_argument("--conditions", choices=("train", "test"), default=None,
                    help="water/light/appearance table (default: test for first-person, train otherwise)")
     g.add_argument("--sequence-length", type=int, default=150, help="first-person frames per sequence")
+    g.add_argument("--sequence-seconds", type=float, default=40.0, help="convoy: simulated seconds per convoy")
+    g.add_argument("--every", type=int, default=4, help="convoy: keep every N-th camera frame of each follower")
     s = sub.add_parser("info", help="summarise a dataset in any supported format")
     s.add_argument("path", type=Path)
 
@@ -41,6 +44,18 @@ def run(args: argparse.Namespace) -> int:
         seqs = sorted({s.sequence for s in samples if s.sequence})
         print(json.dumps({"path": str(args.path), "format": fmt, "images": len(samples), "with_robot": with_robot,
                           "without_robot": len(samples) - with_robot, "sequences": len(seqs)}))
+        return 0
+
+    if args.kind == "convoy":
+        from convoy.data.convoy_views import generate_convoy_views
+
+        try:
+            m = generate_convoy_views(args.count, args.seed, args.out, args.conditions or "train",
+                                      seconds_per_sequence=args.sequence_seconds, every=args.every)
+        except ValueError as exc:
+            print(f"convoy dataset: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps({"out": str(args.out), **{k: m[k] for k in ("images", "sequences", "boxes", "water")}}))
         return 0
 
     from convoy.data.generate import conditions_named, generate
