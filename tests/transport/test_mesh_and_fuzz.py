@@ -151,3 +151,23 @@ def test_set_override_reaches_the_config(tmp_path) -> None:
     out = run_convoy("agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--set", "servo.rate_hz=-1",
                      "--fleet", "x", "--perception", "off", timeout=30)
     assert out.returncode == 2 and "servo.rate_hz must be > 0, got -1" in out.stderr
+
+
+@pytest.mark.parametrize(
+    "command, message",
+    [
+        (["sim", "--topology", "topology/line-5.toml", "--set", "simulation.water=muddy"],
+         "simulation.water must be one of"),
+        (["world", "--topology", "topology/demo.toml", "--set", "simulation.currents.tau_s=-1"],
+         "simulation.currents.tau_s must be > 0, got -1"),
+        (["launch", "topology/demo.toml", "--set", "simulation.depth_m=40"], "floor_depth_m"),
+        (["world", "--topology", "topology/local-5.toml"], "has no [simulation] section"),
+    ],
+)
+def test_bad_topology_values_exit_2_with_one_line(command: list[str], message: str) -> None:
+    from tests.conftest import run_convoy
+
+    out = run_convoy(*command, timeout=60)
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], out.stderr
