@@ -95,22 +95,23 @@ class ShoreStation:
         return 0
 
     def render(self) -> Any:
+        from rich import box
         from rich.table import Table
 
         snap = self.monitor.snapshot(time.monotonic())
-        table = Table(title=f"convoy fleet {snap['fleet']} — chain: {' ← '.join(snap['chain']) or '(none)'}")
-        for col in ("robot", "rank", "predecessor", "mode", "perception", "age s", "rate Hz", "invalid", "target"):
-            table.add_column(col, justify="right" if col in ("rank", "age s", "rate Hz", "invalid") else "left")
+        table = Table(box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True, title=f"convoy fleet {snap['fleet']} — chain: {' ← '.join(snap['chain']) or '(none)'}")
+        for col in ("robot", "rank", "ahead", "mode", "model", "age s", "Hz", "bad", "box/stale"):
+            table.add_column(col, justify="right" if col in ("rank", "age s", "Hz", "bad") else "left", no_wrap=True)
         for r in snap["robots"]:
             view = self.monitor.robots[r["id"]]
             tel = view.telemetry
             target = "-"
             if tel is not None and tel.track is not None:
-                target = f"box {tel.track[2]:.2f}×{tel.track[3]:.2f} stale {tel.track[4]:.1f}s"
+                target = f"{tel.track[2]:.2f}×{tel.track[3]:.2f}/{tel.track[4]:.1f}s"  # box size / staleness
             age = "-" if r["age_s"] is None else f"{r['age_s']:.2f}"
             health = view.state.health if view.state is not None else {}
             perception = ("failed" if health.get("perception_failed") else
-                          "ready" if health.get("perception_ready") else "off/loading")
+                          "ready" if health.get("perception_ready") else "off")
             style = "red" if r["age_s"] is None or r["age_s"] > 1.0 else None
             table.add_row(r["id"], str(r["rank"]), r["predecessor"] or "-", r["mode"] or "-", perception, age,
                           f"{r['rate_hz']:.1f}", str(r["invalid"] + r["invalid_rx"]), target, style=style)
