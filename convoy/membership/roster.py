@@ -49,11 +49,7 @@ class Roster:
         return len(self._members)
 
     def predecessor(self, rank: int, robot: str) -> Member | None:
-        """The member to follow: the highest rank strictly below ``rank`` (ties: the larger id below
-        ``robot`` at the same rank are not followed; rank alone orders the chain)."""
+        """The member to follow: the alive member of highest rank strictly below ``rank`` (among
+        equal ranks, the largest id, so every agent makes the same choice); None at the head."""
         ahead = [m for m in self._members if m.rank < rank and m.robot != robot]
         return max(ahead) if ahead else None
-
-    def chain(self) -> list[Member]:
-        """All members head first (the order the convoy forms in)."""
-        return self.members()
