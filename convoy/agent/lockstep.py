@@ -130,6 +130,7 @@ def run_lockstep(topology, duration_s: float, *, detector: str | None = None, se
     from convoy.settings import ConfigError
     from convoy.sim.mission import Mission
     from convoy.sim.world import RobotSpec, World
+    from convoy.types import Box
 
     sim = topology.simulation
     if sim is None:
@@ -181,8 +182,6 @@ def run_lockstep(topology, duration_s: float, *, detector: str | None = None, se
             trk = result.telemetry.get("track")
             iou = None
             if trk is not None and truth is not None:
-                from convoy.types import Box
-
                 iou = Box(*trk["box"]).iou(truth.box)
             a, b = world.pose(r.id), world.pose(ahead.id)
             dist = math.dist((a.x, a.y, a.z), (b.x, b.y, b.z))

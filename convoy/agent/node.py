@@ -293,11 +293,7 @@ class AgentNode:
         except ValueError as exc:
             self.counters.bad("camera", exc)
             return
-        result = pipe.step(frame, now)
-        self.command = result.command
-        self.target_visible = result.telemetry.get("track") is not None
-        tele_pub.put(encode(telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(),
-                                              self._wall() - (now - stamp), result, getattr(pipe, "counters", {}))))
+        self._publish_step(pipe, pipe.step(frame, now), self._wall() - (now - stamp), tele_pub)
 
     def _on_frame(self, pipe: Pipeline, data: bytes, now: float, tele_pub: Any) -> None:
         msg = self._validate_frame(data)
@@ -306,11 +302,15 @@ class AgentNode:
         # The frame's stamp is the sender's wall clock; the pipeline runs on this node's monotonic
         # clock, so carry the frame's age over rather than mixing clocks.
         stamp = now - max(0.0, self._wall() - msg.t)
-        result = pipe.step_encoded(msg.data, stamp, now)
+        self._publish_step(pipe, pipe.step_encoded(msg.data, stamp, now), msg.t, tele_pub)
+
+    def _publish_step(self, pipe: Pipeline, result: Any, frame_stamp: float, tele_pub: Any) -> None:
+        """Take a pipeline step's command and publish its telemetry (``frame_stamp``: wall clock)."""
         self.command = result.command
         self.target_visible = result.telemetry.get("track") is not None
-        tele_pub.put(encode(telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(), msg.t, result,
-                                               getattr(pipe, "counters", {}))))
+        msg = telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(), frame_stamp, result,
+                                getattr(pipe, "counters", {}))
+        tele_pub.put(encode(msg))
 
 
 def telemetry_message(

@@ -117,7 +117,7 @@ class WorldNode:
                         next_frame[r.id] += 1.0 / r.camera.rate_hz
                         view = self.world.render(r.id)
                         observers.append(r.id)
-                        data = view.jpeg if getattr(view, "jpeg", None) else encode_jpeg(view.image, r.camera.jpeg_quality)
+                        data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, r.camera.jpeg_quality)
                         frame = CameraFrame(sender=SENDER, seq=self._next(r.id), t=stamp, encoding="jpeg",
                                             width=r.camera.width, height=r.camera.height, data=data)
                         cams[r.id].put(encode(frame))
