@@ -30,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=3, help="rrolo: frames per window (n)")
     p.add_argument("--layers", type=int, default=1, help="rrolo: stacked LSTM layers (z)")
     p.add_argument("--out", required=True, type=Path, help="weights file to write (the best epoch), e.g. robots/weights/reduced_yolo.pt")
+    p.add_argument("--water", type=float, default=0.0,
+                   help="YOLO/VGG: probability of the extra-water augmentation per image (0 = the paper's darknet augmentation)")
     p.add_argument("--checkpoint", type=Path, default=None, help="resumable state (default runs/train/<out stem>/last.ckpt)")
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
 
@@ -43,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from convoy.data.reader import read_dataset
     from convoy.data.sample import DatasetError
     from convoy.perception.models import spec
+    from convoy.train.augment import AugmentSettings
     from convoy.train.trainer import TrainSettings, train
 
     if args.model == "rrolo":
@@ -64,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
             threads=args.threads,
             imagenet=str(args.imagenet) if args.imagenet else "",
             init_from=str(args.init) if args.init else "",
+            augment=AugmentSettings(water=args.water),
         )
         ck = args.checkpoint or Path("runs") / "train" / args.out.stem / "last.ckpt"
         summary = train(ts, samples, args.out, ck, val_samples=val, resume=args.resume,

@@ -197,6 +197,8 @@ def train(
         old, new = dict(ck.get("settings") or {}), asdict(ts)
         old.pop("epochs", None)
         new.pop("epochs", None)
+        if isinstance(old.get("augment"), dict):  # checkpoints from before a setting existed used its default
+            old["augment"] = {**asdict(AugmentSettings()), **old["augment"]}
         if old != new:
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
             raise ValueError(f"{checkpoint}: was made with other settings ({', '.join(diff)} differ); start afresh or pass the same ones")
