@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from convoy.sim.settings import APPEARANCES
+
 HELP = "generate a labelled dataset (third-person, overlay, first-person) or summarise an existing one"
 
 
@@ -18,6 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--out", required=True, type=Path)
     g.add_argument("--conditions", choices=("train", "test"), default=None,
                    help="water/light/appearance table (default: test for first-person, train otherwise)")
+    g.add_argument("--appearance", action="append", default=None, choices=APPEARANCES,
+                   help="draw only these robot appearances (repeatable; default: the conditions' table)")
     g.add_argument("--sequence-length", type=int, default=150, help="first-person frames per sequence")
     g.add_argument("--sequence-seconds", type=float, default=40.0, help="convoy: simulated seconds per convoy")
     g.add_argument("--every", type=int, default=4, help="convoy: keep every N-th camera frame of each follower")
@@ -51,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             m = generate_convoy_views(args.count, args.seed, args.out, args.conditions or "train",
-                                      seconds_per_sequence=args.sequence_seconds, every=args.every)
+                                      seconds_per_sequence=args.sequence_seconds, every=args.every,
+                                      appearances=tuple(args.appearance or ()))
         except ValueError as exc:
             print(f"convoy dataset: {exc}", file=sys.stderr)
             return 2
@@ -60,11 +65,14 @@ def run(args: argparse.Namespace) -> int:
 
     from convoy.data.generate import conditions_named, generate
 
-    cond = conditions_named(args.conditions) if args.conditions else None
+    table = args.conditions or ("test" if args.kind == "first-person" else "train")
+    cond = conditions_named(table, appearances=tuple(args.appearance)) if args.appearance else (
+        conditions_named(args.conditions) if args.conditions else None)
     command = "convoy dataset generate " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in (("kind", args.kind), ("count", args.count), ("seed", args.seed),
                                                      ("out", args.out), ("conditions", args.conditions),
-                                                     ("sequence_length", args.sequence_length)) if v is not None)
+                                                     ("sequence_length", args.sequence_length)) if v is not None) + "".join(
+        f" --appearance {a}" for a in args.appearance or ())
     tty = sys.stderr.isatty()
     step = max(1, args.count // 20)
 

@@ -41,6 +41,7 @@ def generate_convoy_views(
     *,
     seconds_per_sequence: float = 40.0,
     every: int = 4,
+    appearances: tuple[str, ...] = (),
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Write ``count`` follower frames under ``out`` (``images/``, ``labels/``, ``manifest.json``).
@@ -62,6 +63,8 @@ def generate_convoy_views(
     if count < 1:
         raise ValueError(f"dataset count must be ≥ 1, got {count}")
     cond = CONDITIONS[conditions]
+    if appearances:
+        cond = dataclasses.replace(cond, appearances=tuple(appearances))
     out = Path(out)
     if (out / "manifest.json").exists():
         raise ValueError(f"{out}: already holds a dataset (manifest.json); choose another --out")

@@ -47,3 +47,25 @@ def test_refuses_to_overwrite_and_bad_arguments(tmp_path):
         generate("aerial", 1, 0, tmp_path / "e")
     with pytest.raises(ValueError, match="count must be ≥ 1"):
         generate("overlay", 0, 0, tmp_path / "f")
+
+
+def test_cli_appearance_narrows_the_table_and_is_recorded(tmp_path):
+    from convoy.cli.main import main
+
+    out = tmp_path / "pack"
+    rc = main(["dataset", "generate", "--kind", "first-person", "--conditions", "train", "--appearance",
+               "aqua-sensor-pack", "--count", "10", "--seed", "4", "--out", str(out), "--sequence-length", "5"])
+    assert rc == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["conditions"]["appearances"] == ["aqua-sensor-pack"]
+    assert set(manifest["conditions"]["water_types"]) == set(TRAIN.water_types)
+    assert manifest["command"].endswith("--appearance aqua-sensor-pack")
+
+
+def test_cli_unknown_appearance_exits_2(tmp_path, capsys):
+    from convoy.cli.main import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["dataset", "generate", "--kind", "overlay", "--appearance", "aqua-pink", "--count", "1", "--seed", "0",
+              "--out", str(tmp_path / "x")])
+    assert e.value.code == 2 and "aqua-pink" in capsys.readouterr().err
