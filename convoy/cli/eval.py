@@ -25,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--breakdown", action="store_true",
                    help="also score per water/background/appearance (from a generated set's manifest) and per box area")
     p.add_argument("--frames", action="store_true", help="also list every frame: truth, best detection, IoU (JSON: a 'frames' list)")
+    p.add_argument("--store-threshold", action="store_true",
+                   help="write the chosen threshold into the --weights file as its default confidence floor "
+                        "(one network detector; its ONNX export beside it is redone)")
     p.add_argument("--format", choices=("json", "markdown"), default="markdown")
 
 
@@ -58,6 +61,20 @@ def _frame_row(sample, truth, pred) -> dict:
             "iou": round(truth.iou(pred.box), 4) if pred is not None and truth is not None else None}
 
 
+def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
+    """Record ``row``'s threshold in the weights file and re-export its ONNX beside it."""
+    import sys
+
+    from convoy.perception.detector import export_for
+    from convoy.perception.models.weights import store_threshold
+
+    rule = "given by --threshold" if args.threshold is not None else "best recall with precision ≥ 0.95 (PR curve)"
+    store_threshold(pt, float(row["threshold"]), {"data": str(args.data), "rule": rule, "frames": row["frames"],
+                                                  **{k: round(float(row[k]), 4) for k in ("precision", "recall", "iou", "lfr")}})
+    onnx = export_for(pt, args.detector[0], pt.with_suffix(".onnx"))
+    print(f"convoy eval: stored threshold {row['threshold']:.4f} in {pt} (ONNX re-exported: {onnx})", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import json
@@ -73,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
     weights = args.weights or []
     if weights and len(weights) != len(args.detector):
         print(f"convoy eval: give one --weights per --detector ({len(args.detector)}), got {len(weights)}", file=sys.stderr)
+        return 2
+    if args.store_threshold and (len(args.detector) != 1 or not weights or weights[0].suffix != ".pt"):
+        print("convoy eval: --store-threshold needs one --detector and its --weights .pt file", file=sys.stderr)
         return 2
     try:
         samples = read_dataset(args.data)
@@ -103,6 +123,12 @@ def run(args: argparse.Namespace) -> int:
         if args.pr_curve:
             path = args.pr_curve if len(args.detector) == 1 else args.pr_curve.with_name(f"{args.pr_curve.stem}-{name}{args.pr_curve.suffix}")
             save_pr_curve(run_.frames, path, f"{name} on {args.data.name}", dataclasses.replace(scores))
+    if args.store_threshold:
+        try:
+            _store(args, weights[0], rows[0])
+        except (ValueError, OSError) as exc:
+            print(f"convoy eval: {exc}", file=sys.stderr)
+            return 2
     if args.format == "json":
         print(json.dumps(rows[0] if len(rows) == 1 else rows))
     else:

@@ -12,7 +12,7 @@ import torch
 from convoy.cli.main import main
 from convoy.data.generate import generate
 from convoy.data.reader import read_dataset
-from convoy.perception.detector import create
+from convoy.perception.detector import create, file_digest, onnx_metadata
 from convoy.perception.models.weights import read_weights
 from convoy.perception.settings import DetectorSettings
 from convoy.train.trainer import TrainSettings, split, train
@@ -105,6 +105,19 @@ def test_cli_train_then_eval_and_export(tmp_path, data, capsys):
     assert len(detail) == 12 and {"image", "truth", "best", "confidence", "iou"} <= set(detail[0])
     assert main(["export", "--model", "reduced_yolo", "--weights", str(out), "--onnx", str(tmp_path / "r.onnx")]) == 0
     assert json.loads(capsys.readouterr().out)["max_abs_diff"] < 1e-4
+    # calibrate the confidence floor on labelled footage: stored in the .pt, the ONNX beside it redone
+    before = read_weights(out)["meta"]
+    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--format", "json",
+                 "--threshold", "0.25", "--store-threshold"]) == 0
+    capsys.readouterr()
+    meta = read_weights(out)["meta"]
+    assert meta["threshold"] == 0.25 and meta["threshold_before"] == before["threshold"]
+    assert meta["threshold_source"]["data"] == str(data) and meta["threshold_source"]["frames"] == 12
+    assert onnx_metadata(tmp_path / "r.onnx")["convoy.threshold"] == "0.25"
+    assert onnx_metadata(tmp_path / "r.onnx")["convoy.source_sha256"] == file_digest(out)
+    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(tmp_path / "r.onnx"), "--data", str(data),
+                 "--store-threshold"]) == 2
+    assert "--store-threshold needs one --detector and its --weights .pt file" in capsys.readouterr().err
     assert main(["eval", "--detector", "reduced_yolo", "--weights", str(tmp_path / "r.onnx"), "--data", str(data),
                  "--format", "markdown"]) == 0
     assert "| reduced_yolo |" in capsys.readouterr().out

@@ -41,6 +41,26 @@ def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict
     tmp.replace(path)
 
 
+def store_threshold(path: Path, threshold: float, source: dict[str, Any]) -> None:
+    """Write ``threshold`` as the confidence floor of the weights at ``path`` (``source``: where it was chosen).
+
+    A robot whose ``detector.confidence`` is unset uses it. The previous one is kept as
+    ``meta["threshold_before"]``; the weights themselves are untouched.
+    """
+    if not 0.0 <= threshold <= 1.0:
+        raise ValueError(f"threshold must be in [0, 1], got {threshold!r}")
+    blob = read_weights(path)
+    meta = dict(blob.get("meta") or {})
+    if "threshold" in meta:
+        meta["threshold_before"] = meta["threshold"]
+    meta["threshold"] = float(threshold)
+    meta["threshold_source"] = dict(source)
+    blob["meta"] = meta
+    tmp = Path(path).with_name(Path(path).name + ".tmp")
+    torch.save(blob, tmp)
+    tmp.replace(path)
+
+
 def read_weights(path: Path) -> dict[str, Any]:
     """The checked contents of a weights file; ``WeightsError`` naming the file when it is not one."""
     path = Path(path)
