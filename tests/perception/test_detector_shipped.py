@@ -35,3 +35,17 @@ def test_default_detector_agrees_on_both_backends(tmp_path):
     img = np.random.default_rng(0).integers(0, 256, (240, 320, 3), dtype=np.uint8)
     np.testing.assert_allclose(a.infer([img]), b.infer([img]), atol=1e-4)
     assert a.threshold == b.threshold == pytest.approx(read_weights(PT)["meta"]["threshold"])
+
+
+def test_shipped_detector_meets_the_first_person_targets(tmp_path):
+    """The model card's headline, reproduced: the documented test set rendered afresh and scored."""
+    from convoy.data.generate import generate
+    from convoy.data.reader import read_dataset
+    from convoy.eval.detection import run_detector, score_run
+
+    generate("first-person", 1500, 100, tmp_path / "fp100", sequence_length=150)
+    samples = read_dataset(tmp_path / "fp100")
+    det = create(DetectorSettings(backend="onnx", confidence=0.0), tmp_path)
+    _, row = score_run(run_detector(det, samples))
+    assert row["precision"] >= 0.95 and row["recall"] >= 0.90, row
+    assert row["iou"] >= 0.65 and row["lfr"] <= 0.25, row
