@@ -16,7 +16,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="weights file per --detector, in the same order (default: the shipped ones)")
     p.add_argument("--backend", choices=("onnx", "torch"), default="onnx")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--data", required=True, type=Path, help="labelled dataset (any format convoy.data reads)")
+    p.add_argument("--data", required=True, type=Path, action="append",
+                   help="labelled dataset (any format convoy.data reads); repeat to score several as one")
     p.add_argument("--threshold", type=float, default=None, help="score at this confidence instead of the PR-curve choice")
     p.add_argument("--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)")
     p.add_argument("--limit", type=int, default=0, help="score only the first N images")
@@ -52,6 +53,10 @@ def _conditions(path: Path) -> dict:
         return {}
 
 
+def _data_desc(paths: list[Path]) -> str:
+    return " ".join(str(p) for p in paths)
+
+
 def _frame_row(sample, truth, pred) -> dict:
     def box(b):
         return None if b is None else [round(v, 4) for v in (b.cx, b.cy, b.w, b.h)]
@@ -69,7 +74,7 @@ def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
     from convoy.perception.models.weights import store_threshold
 
     rule = "given by --threshold" if args.threshold is not None else "best recall with precision ≥ 0.95 (PR curve)"
-    store_threshold(pt, float(row["threshold"]), {"data": str(args.data), "rule": rule, "frames": row["frames"],
+    store_threshold(pt, float(row["threshold"]), {"data": _data_desc(args.data), "rule": rule, "frames": row["frames"],
                                                   **{k: round(float(row[k]), 4) for k in ("precision", "recall", "iou", "lfr")}})
     onnx = export_for(pt, args.detector[0], pt.with_suffix(".onnx"))
     print(f"convoy eval: stored threshold {row['threshold']:.4f} in {pt} (ONNX re-exported: {onnx})", file=sys.stderr)
@@ -95,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         print("convoy eval: --store-threshold needs one --detector and its --weights .pt file", file=sys.stderr)
         return 2
     try:
-        samples = read_dataset(args.data)
+        samples = [s for d in args.data for s in read_dataset(d)]
     except DatasetError as exc:
         print(f"convoy eval: {exc}", file=sys.stderr)
         return 2
@@ -114,15 +119,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"convoy eval: {exc}", file=sys.stderr)
             return 2
         scores, row = score_run(run_, args.threshold)
-        row = {"detector": name, "backend": args.backend, "data": str(args.data), **row}
+        row = {"detector": name, "backend": args.backend, "data": _data_desc(args.data), **row}
         if args.breakdown:
-            row["breakdown"] = breakdown(samples, run_.frames, scores.threshold, _conditions(args.data))
+            row["breakdown"] = breakdown(samples, run_.frames, scores.threshold, {k: v for d in args.data for k, v in _conditions(d).items()})
         if args.frames:
             row["frames_detail"] = [_frame_row(s, truth, pred) for s, (truth, pred) in zip(samples, run_.frames, strict=True)]
         rows.append(row)
         if args.pr_curve:
             path = args.pr_curve if len(args.detector) == 1 else args.pr_curve.with_name(f"{args.pr_curve.stem}-{name}{args.pr_curve.suffix}")
-            save_pr_curve(run_.frames, path, f"{name} on {args.data.name}", dataclasses.replace(scores))
+            save_pr_curve(run_.frames, path, f"{name} on {' + '.join(d.name for d in args.data)}", dataclasses.replace(scores))
     if args.store_threshold:
         try:
             _store(args, weights[0], rows[0])

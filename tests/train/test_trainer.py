@@ -97,6 +97,10 @@ def test_cli_train_then_eval_and_export(tmp_path, data, capsys):
     row = json.loads(capsys.readouterr().out)
     assert {"accuracy", "precision", "recall", "iou", "lfr", "fps", "threshold"} <= set(row)
     assert row["frames"] == 12 and row["fps"] > 0 and (tmp_path / "pr.png").is_file()
+    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--data", str(data),
+                 "--format", "json"]) == 0  # several datasets scored as one
+    row = json.loads(capsys.readouterr().out)
+    assert row["frames"] == 24 and row["data"] == f"{data} {data}"
     assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--format", "json",
                  "--frames", "--breakdown", "--threshold", "0.0"]) == 0
     row = json.loads(capsys.readouterr().out)
@@ -111,7 +115,7 @@ def test_cli_train_then_eval_and_export(tmp_path, data, capsys):
                  "--threshold", "0.25", "--store-threshold"]) == 0
     capsys.readouterr()
     meta = read_weights(out)["meta"]
-    assert meta["threshold"] == 0.25 and meta["threshold_before"] == before["threshold"]
+    assert meta["threshold"] == 0.25 and meta["threshold_trained"] == before["threshold"]
     assert meta["threshold_source"]["data"] == str(data) and meta["threshold_source"]["frames"] == 12
     assert onnx_metadata(tmp_path / "r.onnx")["convoy.threshold"] == "0.25"
     assert onnx_metadata(tmp_path / "r.onnx")["convoy.source_sha256"] == file_digest(out)

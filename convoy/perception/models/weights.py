@@ -44,15 +44,15 @@ def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict
 def store_threshold(path: Path, threshold: float, source: dict[str, Any]) -> None:
     """Write ``threshold`` as the confidence floor of the weights at ``path`` (``source``: where it was chosen).
 
-    A robot whose ``detector.confidence`` is unset uses it. The previous one is kept as
-    ``meta["threshold_before"]``; the weights themselves are untouched.
+    A robot whose ``detector.confidence`` is unset uses it. The one training chose is kept as
+    ``meta["threshold_trained"]`` (however often this is called); the weights themselves are untouched.
     """
     if not 0.0 <= threshold <= 1.0:
         raise ValueError(f"threshold must be in [0, 1], got {threshold!r}")
     blob = read_weights(path)
     meta = dict(blob.get("meta") or {})
     if "threshold" in meta:
-        meta["threshold_before"] = meta["threshold"]
+        meta.setdefault("threshold_trained", meta["threshold"])
     meta["threshold"] = float(threshold)
     meta["threshold_source"] = dict(source)
     blob["meta"] = meta
