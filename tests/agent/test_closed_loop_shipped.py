@@ -1,0 +1,41 @@
+"""The shipped detector in the closed loop: a five-robot convoy stays together (the acceptance test for new weights).
+
+Good first-person scores are not enough: a candidate that scored well offline once split the
+convoy at 128 s in ``convoy sim --topology topology/line-5.toml`` (see the model card). These run
+the same agent cores as ``convoy agent`` in lockstep with the repository's ReducedYOLO.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from convoy.agent.lockstep import run_lockstep
+from convoy.config import load_topology
+from convoy.perception.detector import REPO_WEIGHTS
+
+pytestmark = pytest.mark.skipif(not (REPO_WEIGHTS / "reduced_yolo.pt").is_file(), reason="no shipped ReducedYOLO")
+
+LINE5 = Path(__file__).resolve().parents[2] / "topology" / "line-5.toml"
+
+
+def _check(summary: dict, min_track_s: float) -> None:
+    for f in summary["followers"]:
+        assert f["in_view"] >= 0.95, f
+        assert f["max_gap_s"] <= 3.0, f
+        assert f["mean_track_s"] >= min_track_s, f
+        assert 1.5 <= f["mean_distance_m"] <= 2.5, f
+
+
+def test_line5_convoy_holds_through_the_first_150_s():
+    """Turns, a depth change, the figure eight's start, current: ~85 s of wall time on 2 cores."""
+    s = run_lockstep(load_topology(LINE5), 150.0)
+    assert [f["id"] for f in s["followers"]] == ["aqua-1", "aqua-2", "aqua-3", "aqua-4"]
+    _check(s, min_track_s=100.0)
+
+
+@pytest.mark.slow
+def test_line5_convoy_holds_for_600_s():
+    """The README's figure: every follower in view ≥ 95%, gaps ≤ 3 s, mean track ≥ 120 s."""
+    _check(run_lockstep(load_topology(LINE5), 600.0), min_track_s=120.0)
