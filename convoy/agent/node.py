@@ -96,7 +96,7 @@ class AgentNode:
         self._wall = wall_clock
         self._mono = mono_clock
         self.stop = threading.Event()
-        self._wake = threading.Event()  # set by every arriving sample and by stop()
+        self.wake = threading.Event()  # set by every arriving sample; set it after ``stop`` to end the loop at once
         self.roster = Roster()
         self.predecessor: Member | None = None
         self.counters = Counters()
@@ -158,7 +158,7 @@ class AgentNode:
         fleet, me = self.fleet, self.robot.id
         with open_session(self.network) as session:
             token = session.liveliness().declare_token(keys.alive(fleet, self.robot.rank, me))
-            wake = self._wake
+            wake = self.wake
             alive_in = Inbox(wake)
             alive_sub = session.liveliness().declare_subscriber(keys.alive_all(fleet), alive_in, history=True)
             enc = zenoh.Encoding("application/msgpack")
@@ -259,7 +259,7 @@ class AgentNode:
         if new is None:
             return None, None
         # A queue, not a ring: every message is looked at, so every malformed one is counted.
-        inbox = Inbox(self._wake)
+        inbox = Inbox(self.wake)
         return session.declare_subscriber(keys.robot_topic(self.fleet, new.robot, "state"), inbox), inbox
 
     def _drain_ahead(self, sub: Any) -> None:

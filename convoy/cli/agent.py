@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     if kind != "zenoh":
         camera = LocalCamera(kind, arg)
     node = AgentNode(robot, opts, factory, camera=camera)
-    install_signal_handlers(node.stop, node._wake)
+    install_signal_handlers(node.stop, node.wake)
     try:
         return node.run()
     finally:

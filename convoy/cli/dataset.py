@@ -65,9 +65,8 @@ def run(args: argparse.Namespace) -> int:
 
     from convoy.data.generate import conditions_named, generate
 
-    table = args.conditions or ("test" if args.kind == "first-person" else "train")
-    cond = conditions_named(table, appearances=tuple(args.appearance)) if args.appearance else (
-        conditions_named(args.conditions) if args.conditions else None)
+    table = args.conditions or ("test" if args.kind == "first-person" else "train")  # generate()'s own default
+    cond = conditions_named(table, **({"appearances": tuple(args.appearance)} if args.appearance else {}))
     command = "convoy dataset generate " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in (("kind", args.kind), ("count", args.count), ("seed", args.seed),
                                                      ("out", args.out), ("conditions", args.conditions),

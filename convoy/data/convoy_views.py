@@ -19,18 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from convoy.data.generate import CONDITIONS, Conditions
+from convoy.data.generate import Conditions, conditions_named, visible_box
 
 VERSION = 1
 
 
-def _labels(view: Any, cond: Conditions, width: int, height: int) -> list:
-    out = []
-    for tr in view.truth.values():
-        b = tr.box
-        if tr.visible_fraction >= cond.min_visible_fraction and b.w * width >= cond.min_box_px and b.h * height >= cond.min_box_px:
-            out.append(b)
-    return sorted(out, key=lambda b: -b.area)
+def _labels(view: Any, cond: Conditions, size: tuple[int, int]) -> list:
+    """Every visible robot's box, largest (nearest) first."""
+    boxes = (visible_box(tr, cond, size) for tr in view.truth.values())
+    return sorted((b for b in boxes if b is not None), key=lambda b: -b.area)
 
 
 def generate_convoy_views(
@@ -62,9 +59,7 @@ def generate_convoy_views(
 
     if count < 1:
         raise ValueError(f"dataset count must be ≥ 1, got {count}")
-    cond = CONDITIONS[conditions]
-    if appearances:
-        cond = dataclasses.replace(cond, appearances=tuple(appearances))
+    cond = conditions_named(conditions, **({"appearances": tuple(appearances)} if appearances else {}))
     out = Path(out)
     if (out / "manifest.json").exists():
         raise ValueError(f"{out}: already holds a dataset (manifest.json); choose another --out")
@@ -113,7 +108,7 @@ def generate_convoy_views(
                 cores[spec.id].detector.truth = view.ahead(f"aqua-{i - 1}")
                 commands[spec.id] = cores[spec.id].step_encoded(view.jpeg, t, t).command
                 if k % every == 0 and stats["images"] < count:
-                    boxes = _labels(view, cond, camera.width, camera.height)
+                    boxes = _labels(view, cond, (camera.width, camera.height))
                     stem = f"c{seq:04d}_{spec.id}_{k:05d}"
                     (out / "images" / f"{stem}.jpg").write_bytes(view.jpeg)
                     (out / "labels" / f"{stem}.txt").write_text(format_label(boxes))
@@ -140,12 +135,3 @@ class _Cfg:
     camera: Any
     tracker: Any
     servo: Any
-
-
-if __name__ == "__main__":  # python -m convoy.data.convoy_views COUNT SEED OUT [train|test]
-    import sys
-
-    args = sys.argv[1:]
-    m = generate_convoy_views(int(args[0]), int(args[1]), Path(args[2]), args[3] if len(args) > 3 else "train",
-                              progress=lambda i, n: print(f"\r{i}/{n}", end="", file=sys.stderr) if i % 100 == 0 else None)
-    print(json.dumps({k: m[k] for k in ("count", "sequences", "boxes", "water")}))

@@ -121,7 +121,8 @@ def _rot_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _label(truth: Any, cond: Conditions, size: tuple[int, int]) -> Box | None:
+def visible_box(truth: Any, cond: Conditions, size: tuple[int, int]) -> Box | None:
+    """The label box of one robot's ground truth, or None when it does not count as visible (see above)."""
     if truth is None or truth.visible_fraction < cond.min_visible_fraction:
         return None
     if truth.box.w * size[0] < cond.min_box_px or truth.box.h * size[1] < cond.min_box_px:
@@ -175,9 +176,9 @@ def _third_person(scene: _Scene, cond: Conditions, rng: np.random.Generator, neg
         fg = r.foreground(cam, targets, t, rng)
         image = r.composite(background, fg, rng)
         image = _decode(encode_jpeg(image, r.camera.jpeg_quality))
-        return image, _label(fg.truth.get("robot"), cond, (r.camera.width, r.camera.height))
+        return image, visible_box(fg.truth.get("robot"), cond, (r.camera.width, r.camera.height))
     shot = r.render(cam, targets, t, rng)
-    return shot.image, _label(shot.truth.get("robot"), cond, (r.camera.width, r.camera.height))
+    return shot.image, visible_box(shot.truth.get("robot"), cond, (r.camera.width, r.camera.height))
 
 
 def _rotation_pitch(pitch: float) -> np.ndarray:
@@ -247,7 +248,7 @@ def _first_person_sequence(scene: _Scene, cond: Conditions, rng: np.random.Gener
         tgt = _target(scene, pos, heading + az.x + ryaw.x, float(rng.normal(0, 0.03)), float(rng.normal(0, 0.03)), rng)
         shot = r.render(cam, [tgt], t0 + t, rng)
         truth = shot.truth.get("robot")
-        box = _label(truth, cond, (r.camera.width, r.camera.height))
+        box = visible_box(truth, cond, (r.camera.width, r.camera.height))
         yield shot.image, box, (truth.visible_fraction if truth is not None and box is not None else 0.0)
 
 

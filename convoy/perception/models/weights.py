@@ -36,6 +36,11 @@ def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict
         "state_dict": state,
         "meta": dict(meta or {}),
     }
+    _write(path, blob)
+
+
+def _write(path: Path, blob: dict[str, Any]) -> None:
+    """``torch.save`` via a temporary file, so a reader never sees half a file."""
     tmp = path.with_name(path.name + ".tmp")
     torch.save(blob, tmp)
     tmp.replace(path)
@@ -56,9 +61,7 @@ def store_threshold(path: Path, threshold: float, source: dict[str, Any]) -> Non
     meta["threshold"] = float(threshold)
     meta["threshold_source"] = dict(source)
     blob["meta"] = meta
-    tmp = Path(path).with_name(Path(path).name + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    _write(Path(path), blob)
 
 
 def read_weights(path: Path) -> dict[str, Any]:
