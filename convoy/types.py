@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -141,7 +142,10 @@ class Command:
         return not any(self.as_tuple())
 
 
-MODES = ("leading", "following", "searching", "stopped", "orphaned")
-"""Agent modes (DESIGN §5)."""
+class ServoErrors(NamedTuple):
+    """The visual servo's errors for one box (image fractions): ``x = cx − ½`` drives the yaw,
+    ``y = cy − ½`` the vertical speed, ``area`` (log or linear range error) the forward speed."""
 
-ROLES = ("leader", "follower")
+    x: float = 0.0
+    y: float = 0.0
+    area: float = 0.0

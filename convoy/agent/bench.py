@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> dict:
     import os
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from convoy.agent.core import AgentCore
+    from convoy.agent.build import build_core
     from convoy.config import load_robot
 
     overrides = list(args.set)
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> dict:
         overrides.append(f"detector.name={args.detector}")
     overrides.append("detector.threads=1")
     cfg = load_robot(args.robot, overrides)
-    detector = None
+    detector = _Blind()
     if args.detector != "none":
         try:
             import torch
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> dict:
         except WeightsError as exc:
             raise SystemExit(f"convoy bench agent: {exc} (or measure the rest with --detector none)") from None
     frames = _frames(cfg, args.frames)
-    core = AgentCore(cfg, detector)
+    core = build_core(cfg, args.robot.parent, detector=detector)
     core.set_context(True, None)
     dt = 1.0 / cfg.camera.rate_hz
     stages: dict[str, list[float]] = {"decode": [], "detect": [], "track": [], "servo": []}
@@ -97,9 +97,9 @@ def run(args: argparse.Namespace) -> dict:
             continue
         steps.append(elapsed)
         for name in stages:
-            stages[name].append(res.telemetry["timings_ms"].get(name, 0.0))
+            stages[name].append(res.timings_ms.get(name, 0.0))
     result = {
-        "detector": cfg.detector.name if detector is not None else "none",
+        "detector": "none" if isinstance(detector, _Blind) else cfg.detector.name,
         "backend": cfg.detector.backend,
         "image": f"{cfg.camera.width}x{cfg.camera.height}",
         "steps": len(steps),
@@ -110,3 +110,10 @@ def run(args: argparse.Namespace) -> dict:
         result[f"{name}_p50_ms"] = _pct(vals, 50)
         result[f"{name}_p99_ms"] = _pct(vals, 99)
     return result
+
+
+class _Blind:
+    """``--detector none``: finds nothing, so the rest of the step (decode, track, servo) is measured."""
+
+    def detect(self, image, t: float) -> list:
+        return []

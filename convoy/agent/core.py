@@ -3,9 +3,9 @@
 :class:`AgentCore` knows nothing of Zenoh or of wall-clock time: the caller passes every frame with
 its timestamp and the current time, so the same core runs in the multi-process convoy
 (``convoy.agent.node``), in the single-process lockstep simulation (``convoy.agent.lockstep``) and
-over a recorded video. Per call it returns a :class:`StepResult`: the command, the mode and a
-telemetry map of plain values (msgpack-able) with the detection, the track, the servo errors, the
-command and the time each stage took.
+over a recorded video. Per call it returns a :class:`StepResult`: the command, the mode, the
+detection, the track, the servo errors and the time each stage took, as typed values
+(:func:`convoy.agent.node.telemetry_message` is the one conversion to the wire).
 
 Modes (DESIGN §5): ``leading`` (leader role and no robot ahead: the mission's command),
 ``following`` (a box drives the servo), ``searching`` (the servo's bounded search after a loss),
@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 
 from convoy.control.servo import AheadState, ServoOutput, VisualServo
-from convoy.perception.tracker import BoxTracker, create_tracker, focal_from_fov
-from convoy.types import Command, Detection, Frame, Track
+from convoy.perception.tracker import BoxTracker
+from convoy.types import Command, Detection, Frame, ServoErrors, Track
 
 __all__ = ["AgentCore", "AheadState", "StepResult", "COUNTERS"]
 
@@ -48,15 +48,24 @@ COUNTERS = (
 
 @dataclass(frozen=True, slots=True)
 class StepResult:
-    """What one step decided: the command for the body, the mode, and its telemetry (plain values)."""
+    """What one step decided and why.
+
+    ``detection`` is the most confident valid detection of the frame (of ``detections``), ``track``
+    the tracker's belief at the time of the command, ``errors`` the servo's errors for it, ``stamp``
+    the frame's time (None for a tick without a frame), ``timings_ms`` each stage's duration and
+    ``issue`` the counter name of bad input, if any.
+    """
 
     command: Command
     mode: str
-    telemetry: dict[str, Any] = field(default_factory=dict)
-
-
-def _box_list(b) -> list[float]:
-    return [float(b.cx), float(b.cy), float(b.w), float(b.h)]
+    detection: Detection | None = None
+    detections: int = 0
+    track: Track | None = None
+    errors: ServoErrors = ServoErrors()
+    saturated: tuple[bool, bool, bool] = (False, False, False)
+    stamp: float | None = None
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    issue: str | None = None
 
 
 def _valid_detection(d: Any) -> bool:
@@ -67,21 +76,20 @@ def _valid_detection(d: Any) -> bool:
 
 
 class AgentCore:
-    """One robot's pipeline (see the module docstring).
+    """One robot's pipeline (see the module docstring); :func:`convoy.agent.build.build_core` makes one.
 
-    ``robot_config`` is a :class:`convoy.config.RobotConfig` (or anything with ``id``, ``role``,
-    ``camera``, ``tracker`` and ``servo``). ``detector`` has ``detect(image, t) -> list[Detection]``
-    (None for a leader that never follows). ``tracker`` and ``servo`` default to the ones the
-    config names; ``mission`` has ``command(t) -> Command`` with ``t`` seconds since the core's first
-    call (the leader's script). ``clock`` measures stage durations for telemetry only.
+    ``robot_config`` is a :class:`convoy.config.RobotConfig` (or anything with ``id``, ``role`` and
+    ``camera``). ``detector`` has ``detect(image, t) -> list[Detection]`` (None for a leader that never
+    follows); ``mission`` has ``command(t) -> Command`` with ``t`` seconds since the core's first call
+    (the leader's script). ``clock`` measures stage durations for telemetry only.
     """
 
     def __init__(
         self,
         robot_config: Any,
         detector: Any | None,
-        tracker: BoxTracker | None = None,
-        servo: VisualServo | None = None,
+        tracker: BoxTracker,
+        servo: VisualServo,
         mission: Any | None = None,
         *,
         clock: Callable[[], float] = time.perf_counter,
@@ -89,11 +97,8 @@ class AgentCore:
         self.config = robot_config
         cam = robot_config.camera
         self.detector = detector
-        if tracker is None:
-            focal = focal_from_fov(cam.hfov_deg, cam.width / cam.height)
-            tracker = create_tracker(robot_config.tracker, focal=focal)
         self.tracker = tracker
-        self.servo = servo if servo is not None else VisualServo(robot_config.servo)
+        self.servo = servo
         self.mission = mission
         self.clock = clock
         self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
@@ -151,11 +156,6 @@ class AgentCore:
         self.counters["ticks"] += 1
         return self._no_frame(now, None, {}).command
 
-    def tick_result(self, now: float) -> StepResult:
-        """As :meth:`tick`, with the mode and telemetry."""
-        self.counters["ticks"] += 1
-        return self._no_frame(now, None, {})
-
     # -- internals -------------------------------------------------------------------------------
     def _check_now(self, now: float) -> None:
         if not math.isfinite(now):
@@ -171,11 +171,11 @@ class AgentCore:
             cmd = self.mission.command(now - self._mission_t0) if self.mission is not None else Command.zero()
             if not isinstance(cmd, Command):
                 cmd = Command.zero()
-            return self._result(cmd, "leading", {"command": list(cmd.as_tuple())})
+            return self._result(StepResult(cmd, "leading"))
         self.tracker.reset()
         self.servo.reset()
         self.last_track = None
-        return self._result(Command.zero(), "orphaned", {"command": [0.0] * 5})
+        return self._result(StepResult(Command.zero(), "orphaned"))
 
     def _step_image(self, image: np.ndarray, stamp: float, now: float, timings: dict[str, float]) -> StepResult:
         self._check_now(now)
@@ -242,33 +242,11 @@ class AgentCore:
         stamp: float | None,
     ) -> StepResult:
         self.last_track = track
-        telemetry: dict[str, Any] = {
-            "stamp": stamp,
-            "detections": n,
-            "detection": None if best is None else {"box": _box_list(best.box), "confidence": float(best.confidence)},
-            "track": None
-            if track is None
-            else {
-                "id": int(track.track_id),
-                "box": _box_list(track.box),
-                "stale_s": float(track.stale_s),
-                "sigma": float(track.sigma),
-                "confidence": float(track.confidence),
-            },
-            "errors": [float(e) for e in out.errors],
-            "saturated": [bool(s) for s in out.saturated],
-            "command": list(out.command.as_tuple()),
-            "timings_ms": {k: round(float(v), 4) for k, v in timings.items()},
-        }
-        if issue is not None:
-            telemetry["issue"] = issue
-        return self._result(out.command, out.mode, telemetry)
+        timings_ms = {k: round(float(v), 4) for k, v in timings.items()}
+        return self._result(StepResult(out.command, out.mode, best, n, track, out.errors, out.saturated, stamp,
+                                       timings_ms, issue))
 
-    def _result(self, cmd: Command, mode: str, telemetry: dict[str, Any]) -> StepResult:
-        if not all(math.isfinite(v) for v in cmd.as_tuple()):  # unreachable by construction; belt and braces
-            cmd = Command.zero()
-        self.last_command = cmd
-        self.mode = mode
-        telemetry.setdefault("command", list(cmd.as_tuple()))
-        telemetry["mode"] = mode
-        return StepResult(cmd, mode, telemetry)
+    def _result(self, result: StepResult) -> StepResult:
+        self.last_command = result.command
+        self.mode = result.mode
+        return result

@@ -1,206 +1,119 @@
-"""Per-follower statistics of a convoy run, as the paper measures them (used by ``convoy sim``).
+"""The lockstep harness: a simulated convoy of agent cores and a world, stepped in one process.
 
-A *track* is the paper's (§VI): a run of true-positive frames with at most ``max_interrupt_s``
-(3 s) of interruption. :class:`FollowerStats` accumulates, per camera frame, whether the robot
-ahead was in view (ground truth), whether the agent's box was a true positive (IoU ≥ 0.5 with the
-true box), the distance to the robot ahead and the servo's area error; :meth:`FollowerStats.summary`
-gives the figures ``convoy sim`` prints. Pure: times are passed in.
+The same :class:`~convoy.agent.core.AgentCore` as the networked convoy, built by
+:func:`~convoy.agent.build.build_core`, but no network and no wall clock: at each camera period the
+leader's core ticks its mission, each follower's camera is rendered, its core steps on the JPEG
+bytes (with the robot ahead's command as feed-forward state), and the commands go back into the
+world. Deterministic for a given seed. ``convoy sim`` (:mod:`convoy.eval.convoy`), the convoy-view
+data generator and the closed-loop tests all step this one harness::
+
+    run = Lockstep.from_topology(topology)
+    while run.time < 60.0:
+        for frame in run.step():   # one FollowerFrame per follower
+            frame.result.track, frame.truth, frame.distance_m
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from convoy.agent.build import build_core
+from convoy.agent.core import AgentCore, StepResult
+from convoy.control.servo import AheadState
+from convoy.settings import ConfigError
+from convoy.sim.oracle import OracleDetector
+from convoy.sim.renderer import TargetTruth
+from convoy.sim.world import RobotSpec, View, World, encode_jpeg
 
 
-@dataclass
-class FollowerStats:
-    """Accumulates one follower's frames (call :meth:`add` in time order)."""
+@dataclass(frozen=True)
+class FollowerFrame:
+    """One follower's camera frame in a step: what it saw, what its core decided, and the truth.
 
-    id: str
-    max_interrupt_s: float = 3.0
-    iou_threshold: float = 0.5
-    _frames: int = 0
-    _in_view: int = 0
-    _last_t: float | None = None
-    _last_in_view_t: float | None = None
-    _max_gap_s: float = 0.0
-    _first_t: float | None = None
-    _tracks: list[tuple[float, float]] = field(default_factory=list)  # (start, last true positive)
-    _distances: list[float] = field(default_factory=list)
-    _area_sq: float = 0.0
-    _area_n: int = 0
-
-    def add(self, t: float, in_view: bool, iou: float | None, distance_m: float, area_error: float | None) -> None:
-        """One frame at ``t``: truth visibility, IoU of the agent's box (None: no box), range, area error."""
-        if self._last_t is not None and t < self._last_t:
-            raise ValueError(f"frames must come in time order: got t={t} after t={self._last_t}")
-        if self._first_t is None:
-            self._first_t = t
-            self._last_in_view_t = t
-        self._last_t = t
-        self._frames += 1
-        if in_view:
-            self._in_view += 1
-            self._last_in_view_t = t
-        elif self._last_in_view_t is not None:
-            self._max_gap_s = max(self._max_gap_s, t - self._last_in_view_t)
-        if in_view and iou is not None and iou >= self.iou_threshold:
-            if self._tracks and t - self._tracks[-1][1] <= self.max_interrupt_s:
-                self._tracks[-1] = (self._tracks[-1][0], t)
-            else:
-                self._tracks.append((t, t))
-        if math.isfinite(distance_m):
-            self._distances.append(distance_m)
-        if area_error is not None and math.isfinite(area_error):
-            self._area_sq += area_error * area_error
-            self._area_n += 1
-
-    def track_lengths(self) -> list[float]:
-        """Durations (s) of the paper's tracks so far."""
-        return [b - a for a, b in self._tracks]
-
-    def summary(self) -> dict:
-        """``{"id", "in_view", "max_gap_s", "mean_track_s", "tracks", "mean_distance_m", "area_error_rms"}``."""
-        lengths = self.track_lengths()
-        return {
-            "id": self.id,
-            "in_view": round(self._in_view / self._frames, 4) if self._frames else 0.0,
-            "max_gap_s": round(self._max_gap_s, 3),
-            "mean_track_s": round(sum(lengths) / len(lengths), 3) if lengths else 0.0,
-            "tracks": len(lengths),
-            "longest_track_s": round(max(lengths), 3) if lengths else 0.0,
-            "mean_distance_m": round(sum(self._distances) / len(self._distances), 3) if self._distances else None,
-            "area_error_rms": round(math.sqrt(self._area_sq / self._area_n), 4) if self._area_n else None,
-        }
-
-
-# --------------------------------------------------------------------------------------------------
-# The lockstep convoy: the same agent cores as the networked convoy, one process, no Zenoh.
-
-
-class OracleDetector:
-    """Development aid only: the true box of the robot ahead, with noise and random misses.
-
-    Lets the control loop be studied apart from the learned detector (``convoy sim --detector
-    oracle``). It reads :attr:`truth`, which the lockstep loop sets before each frame; a real
-    agent never has this. ``miss_rate`` drops detections at random, ``noise`` jitters the box by that
-    fraction of its size.
+    ``truth`` is the robot ahead in this frame (None: out of view), ``distance_m`` the true range
+    between the two robots' centres when the frame was taken.
     """
 
-    name = "oracle"
-
-    def __init__(self, seed: int, miss_rate: float = 0.1, noise: float = 0.03) -> None:
-        import numpy as np
-
-        self.truth = None
-        self.miss_rate = miss_rate
-        self.noise = noise
-        self._rng = np.random.default_rng(seed)
-
-    def detect(self, image, t: float) -> list:
-        from convoy.types import Box, Detection
-
-        tr = self.truth
-        if tr is None or self._rng.random() < self.miss_rate:
-            return []
-        b = tr.box
-        n = self._rng.normal(0.0, self.noise, 4)
-        box = Box(b.cx + n[0] * b.w, b.cy + n[1] * b.h, max(1e-3, b.w * (1 + n[2])), max(1e-3, b.h * (1 + n[3])))
-        return [Detection(box, float(min(1.0, max(0.0, 0.9 * tr.visible_fraction + 0.1))))]
+    t: float
+    robot: str
+    ahead: str
+    view: View
+    truth: TargetTruth | None
+    result: StepResult
+    distance_m: float
 
 
-def run_lockstep(topology, duration_s: float, *, detector: str | None = None, seed: int | None = None,
-                 feed_forward: bool | None = None, progress=None) -> dict:
-    """Run a simulated convoy in lockstep for ``duration_s`` simulated seconds; return the summary.
+class Lockstep:
+    """A world and its robots' cores (``cores`` head first, one per robot of the world, same order)."""
 
-    Every robot gets an :class:`~convoy.agent.core.AgentCore` built from its config exactly as
-    ``convoy agent`` builds it (detector by name, tracker, servo, the leader's mission); the world
-    renders each follower's camera at its frame rate, the core steps on the JPEG bytes, and the
-    commands go back into the world. Deterministic for a given seed. ``detector`` overrides every
-    follower's detector name (``"oracle"``: :class:`OracleDetector`). ``progress(t)`` is called
-    once per simulated second.
-    """
-    import dataclasses
+    def __init__(self, world: World, cores: Sequence[AgentCore]) -> None:
+        if [c.config.id for c in cores] != list(world.ids):
+            raise ValueError(f"cores {[c.config.id for c in cores]} do not match the world's robots {list(world.ids)}")
+        self.world = world
+        self.cores = tuple(cores)
+        self.period = 1.0 / cores[0].config.camera.rate_hz
+        self.steps = 0
+        for i, core in enumerate(self.cores):
+            core.set_context(i > 0)
 
-    from convoy.agent.core import AgentCore
-    from convoy.control.servo import AheadState, VisualServo
-    from convoy.perception.detector import create
-    from convoy.perception.tracker import create_tracker, focal_from_fov
-    from convoy.settings import ConfigError
-    from convoy.sim.mission import Mission
-    from convoy.sim.world import RobotSpec, World
-    from convoy.types import Box
+    @classmethod
+    def from_topology(cls, topology, *, detector: str | None = None, seed: int | None = None,
+                      feed_forward: bool | None = None) -> Lockstep:
+        """The convoy of a topology with a ``[simulation]``, every core built as ``convoy agent`` builds it.
 
-    sim = topology.simulation
-    if sim is None:
-        raise ConfigError(f"{topology.source}: has no [simulation] section")
-    seed = sim.seed if seed is None else seed
-    robots = topology.robots
-    world = World(sim, [RobotSpec(r.id, r.rank, r.role, r.body, r.camera) for r in robots], seed=seed)
-    cores, oracles, stats = {}, {}, {}
-    for i, (r, path) in enumerate(zip(robots, topology.robot_files)):
-        if feed_forward is not None:
-            ff = dataclasses.replace(r.servo.feedforward, enabled=feed_forward)
-            r = dataclasses.replace(r, servo=dataclasses.replace(r.servo, feedforward=ff))
-        det = None
-        mission = None
-        if i == 0:
-            mission = Mission(sim.mission, seed=seed)
-        elif detector == "oracle":
-            det = oracles[r.id] = OracleDetector(seed * 1000 + i)
-        else:
-            settings = r.detector if detector is None else dataclasses.replace(r.detector, name=detector)
-            det = create(settings, path.parent)
-        focal = focal_from_fov(r.camera.hfov_deg, r.camera.width / r.camera.height)
-        cores[r.id] = AgentCore(r, det, create_tracker(r.tracker, focal=focal), VisualServo(r.servo), mission=mission)
-        cores[r.id].set_context(i > 0)
-        if i > 0:
-            stats[r.id] = FollowerStats(r.id)
-    period = 1.0 / robots[0].camera.rate_hz
-    steps = int(round(duration_s / period))
-    commands = {}
-    next_progress = 1.0
-    for k in range(steps):
-        t = k * period
-        for i, r in enumerate(robots):
-            core = cores[r.id]
+        ``detector`` overrides every follower's detector name (``"oracle"``: the true box with noise,
+        :class:`~convoy.sim.oracle.OracleDetector`); ``seed`` the simulation's seed; ``feed_forward``
+        every robot's ``servo.feedforward.enabled``.
+        """
+        sim = topology.simulation
+        if sim is None:
+            raise ConfigError(f"{topology.source}: has no [simulation] section")
+        seed = sim.seed if seed is None else seed
+        world = World(sim, [RobotSpec.of(r) for r in topology.robots], seed=seed)
+        cores = []
+        for i, (robot, path) in enumerate(zip(topology.robots, topology.robot_files, strict=True)):
+            if feed_forward is not None:
+                ff = dataclasses.replace(robot.servo.feedforward, enabled=feed_forward)
+                robot = dataclasses.replace(robot, servo=dataclasses.replace(robot.servo, feedforward=ff))
+            oracle = None
+            if i > 0 and detector == "oracle":
+                oracle = OracleDetector(seed * 1000 + i)
+            elif detector is not None:
+                robot = dataclasses.replace(robot, detector=dataclasses.replace(robot.detector, name=detector))
+            cores.append(build_core(robot, path.parent, mission=sim.mission if i == 0 else None, seed=seed,
+                                    detector=oracle))
+        return cls(world, cores)
+
+    @property
+    def time(self) -> float:
+        """Simulated seconds of the steps taken so far."""
+        return self.steps * self.period
+
+    def step(self) -> list[FollowerFrame]:
+        """One camera period: every core steps once, then the world moves; each follower's frame."""
+        t = self.time
+        commands = {}
+        frames = []
+        for i, core in enumerate(self.cores):
+            rid = core.config.id
             if i == 0:
-                commands[r.id] = core.tick(t)
+                commands[rid] = core.tick(t)
                 continue
-            ahead = robots[i - 1]
-            c = commands.get(ahead.id)
-            if c is not None:
-                core.set_context(True, AheadState(forward=c.forward, yaw_rate=c.yaw_rate, vertical=c.vertical, stamp=t))
-            view = world.render(r.id)
-            truth = view.ahead(ahead.id)
-            if r.id in oracles:
-                oracles[r.id].truth = truth
-            data = view.jpeg if view.jpeg is not None else _jpeg(view.image, r.camera.jpeg_quality)
+            ahead = self.cores[i - 1].config.id
+            c = commands[ahead]
+            core.set_context(True, AheadState(forward=c.forward, yaw_rate=c.yaw_rate, vertical=c.vertical, stamp=t))
+            view = self.world.render(rid)
+            truth = view.ahead(ahead)
+            if isinstance(core.detector, OracleDetector):
+                core.detector.truth = truth
+            data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, core.config.camera.jpeg_quality)
             result = core.step_encoded(data, t, t)
-            commands[r.id] = result.command
-            trk = result.telemetry.get("track")
-            iou = None
-            if trk is not None and truth is not None:
-                iou = Box(*trk["box"]).iou(truth.box)
-            a, b = world.pose(r.id), world.pose(ahead.id)
-            dist = math.dist((a.x, a.y, a.z), (b.x, b.y, b.z))
-            errs = result.telemetry.get("errors")
-            stats[r.id].add(t, truth is not None, iou, dist, errs[2] if errs and trk is not None else None)
-        world.step(commands, period)
-        if progress is not None and t >= next_progress:
-            progress(t)
-            next_progress += 1.0
-    return {
-        "topology": topology.name,
-        "duration_s": round(steps * period, 3),
-        "seed": seed,
-        "detector": detector or robots[-1].detector.name,
-        "followers": [s.summary() for s in stats.values()],
-    }
-
-
-def _jpeg(image, quality: int) -> bytes:
-    from convoy.sim.world import encode_jpeg
-
-    return encode_jpeg(image, quality)
+            commands[rid] = result.command
+            a, b = self.world.pose(rid), self.world.pose(ahead)
+            frames.append(FollowerFrame(t, rid, ahead, view, truth, result, math.dist((a.x, a.y, a.z), (b.x, b.y, b.z))))
+        self.world.step(commands, self.period)
+        self.steps += 1
+        return frames

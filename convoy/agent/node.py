@@ -12,7 +12,6 @@ joins the chain at once and its perception warms up in the background.
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -20,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from convoy import types
+from convoy.agent.core import StepResult
 from convoy.config import RobotConfig
 from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
@@ -39,9 +39,9 @@ class Pipeline(Protocol):
 
     def set_context(self, has_predecessor: bool, ahead_state: Any) -> None: ...
 
-    def step_encoded(self, data: bytes, stamp: float, now: float) -> Any: ...
+    def step_encoded(self, data: bytes, stamp: float, now: float) -> StepResult: ...
 
-    def step(self, frame: types.Frame, now: float) -> Any: ...
+    def step(self, frame: types.Frame, now: float) -> StepResult: ...
 
     def tick(self, now: float) -> types.Command: ...
 
@@ -107,6 +107,11 @@ class AgentNode:
         self.links = 0
         self.target_visible = False
 
+    @property
+    def pipeline(self) -> Pipeline | None:
+        """The agent core once it has been built (None while its model loads, or if it failed)."""
+        return self._pipeline
+
     # ----------------------------------------------------------------- decisions (pure)
     @property
     def mode(self) -> str:
@@ -131,9 +136,7 @@ class AgentNode:
             role=self.robot.role,
             mode=self.mode,
             predecessor=self.predecessor.robot if self.predecessor else None,
-            command=c.as_tuple(),
-            speed=c.forward,
-            turn_rate=c.yaw_rate,
+            command=c,
             target_visible=self.target_visible,
             invalid_rx=self.counters.invalid_total,
             health={
@@ -212,7 +215,7 @@ class AgentNode:
                                     sender=me,
                                     seq=self._next_seq("cmd"),
                                     t=self._wall(),
-                                    command=self.command.as_tuple(),
+                                    command=self.command,
                                     mode=self.mode,
                                 )
                             )
@@ -275,7 +278,8 @@ class AgentNode:
             self.counters.ok("state")
             # Stamp it on this node's monotonic clock (the message carries the sender's wall clock).
             stamp = self._mono() - max(0.0, self._wall() - msg.t)
-            self.ahead = AheadState(forward=msg.speed, yaw_rate=msg.turn_rate, vertical=msg.command[4], stamp=stamp)
+            c = msg.command
+            self.ahead = AheadState(forward=c.forward, yaw_rate=c.yaw_rate, vertical=c.vertical, stamp=stamp)
 
     def _validate_frame(self, data: bytes) -> CameraFrame | None:
         try:
@@ -304,22 +308,19 @@ class AgentNode:
         stamp = now - max(0.0, self._wall() - msg.t)
         self._publish_step(pipe, pipe.step_encoded(msg.data, stamp, now), msg.t, tele_pub)
 
-    def _publish_step(self, pipe: Pipeline, result: Any, frame_stamp: float, tele_pub: Any) -> None:
+    def _publish_step(self, pipe: Pipeline, result: StepResult, frame_stamp: float, tele_pub: Any) -> None:
         """Take a pipeline step's command and publish its telemetry (``frame_stamp``: wall clock)."""
         self.command = result.command
-        self.target_visible = result.telemetry.get("track") is not None
+        self.target_visible = result.track is not None
         msg = telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(), frame_stamp, result,
                                 getattr(pipe, "counters", {}))
         tele_pub.put(encode(msg))
 
 
 def telemetry_message(
-    robot: str, seq: int, t: float, frame_stamp: float, result: Any, counters: dict[str, int]
+    robot: str, seq: int, t: float, frame_stamp: float, result: StepResult, counters: dict[str, int]
 ) -> Telemetry:
-    """The wire form of one pipeline step (``StepResult.telemetry`` holds plain values)."""
-    tel = result.telemetry
-    det = tel.get("detection")
-    trk = tel.get("track")
+    """The wire form of one pipeline step: the one conversion from :class:`StepResult` to the wire."""
     counters = {k: v for k, v in counters.items() if v}
     return Telemetry(
         sender=robot,
@@ -327,23 +328,10 @@ def telemetry_message(
         t=t,
         mode=result.mode,
         frame_stamp=frame_stamp,
-        detection=(*det["box"], det["confidence"]) if det else None,
-        track=(*trk["box"], trk["stale_s"], trk["sigma"]) if trk else None,
-        errors=tuple(tel.get("errors", (0.0, 0.0, 0.0))),
-        command=result.command.as_tuple(),
-        timings_ms={k: float(v) for k, v in list(tel.get("timings_ms", {}).items())[:16]},
+        detection=result.detection,
+        track=result.track,
+        errors=result.errors,
+        command=result.command,
+        timings_ms=dict(list(result.timings_ms.items())[:16]),
         counters={k: int(v) for k, v in list(counters.items())[:16]},
     )
-
-
-def install_signal_handlers(stop: threading.Event, *also: threading.Event) -> None:
-    """SIGINT and SIGTERM set ``stop`` (and ``also``, e.g. a loop's wake-up event): the loop ends,
-    every entity is undeclared, the session closed."""
-
-    def handler(signum: int, _frame: Any) -> None:
-        stop.set()
-        for event in also:
-            event.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)

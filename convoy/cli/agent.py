@@ -23,9 +23,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from convoy.agent.node import AgentNode, install_signal_handlers
+    from convoy.agent.build import core_builder
+    from convoy.agent.node import AgentNode
     from convoy.cli.logs import setup_logging
     from convoy.config import load_robot, load_topology
+    from convoy.transport import install_signal_handlers
     from convoy.transport.session import options_from_args
 
     setup_logging(args.log_level)
@@ -34,9 +36,7 @@ def run(args: argparse.Namespace) -> int:
     opts = options_from_args(args, fleet=topology.fleet if topology else None)
     factory = None
     if args.perception == "auto":
-        from convoy.agent.factory import pipeline_factory
-
-        factory = pipeline_factory(robot, args.config, topology)
+        factory = core_builder(robot, args.config.parent, topology.simulation if topology else None)
     camera = None
     from convoy.agent.camera import LocalCamera, parse_source
 

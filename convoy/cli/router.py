@@ -17,8 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from convoy.agent.node import install_signal_handlers
-    from convoy.transport import NetworkOptions, open_session
+    from convoy.transport import NetworkOptions, install_signal_handlers, open_session
 
     opts = NetworkOptions(
         fleet="router",

@@ -25,8 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import time
 
-    from convoy.agent.lockstep import run_lockstep
     from convoy.config import load_topology
+    from convoy.eval.convoy import simulate
     from convoy.settings import ConfigError
 
     if not args.duration > 0:
@@ -38,8 +38,8 @@ def run(args: argparse.Namespace) -> int:
     if args.format == "table" and sys.stderr.isatty():
         def progress(t: float) -> None:
             print(f"\r  simulated {t:6.0f} / {args.duration:.0f} s", end="", file=sys.stderr, flush=True)
-    result = run_lockstep(topo, args.duration, detector=args.detector, seed=args.seed, feed_forward=ff,
-                          progress=progress)
+    result = simulate(topo, args.duration, detector=args.detector, seed=args.seed, feed_forward=ff,
+                      progress=progress)
     result["wall_s"] = round(time.perf_counter() - t0, 2)
     result["realtime_factor"] = round(result["duration_s"] / result["wall_s"], 2)
     if args.format == "json":

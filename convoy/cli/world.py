@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from convoy.settings import ConfigError
 from convoy.transport.session import add_network_arguments
 
 HELP = "simulate every robot of a topology: camera frames out, commands in, ground truth on sim/truth"
@@ -20,14 +21,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from convoy.agent.node import install_signal_handlers
     from convoy.cli.logs import setup_logging
     from convoy.config import load_topology
     from convoy.sim.node import WorldNode
+    from convoy.sim.world import RobotSpec
+    from convoy.transport import install_signal_handlers
     from convoy.transport.session import options_from_args
 
     setup_logging(args.log_level)
+    if not args.rate > 0:
+        raise ConfigError(f"--rate must be > 0, got {args.rate}")
     topology = load_topology(args.topology, args.set)
-    node = WorldNode(topology, options_from_args(args, fleet=topology.fleet), rate=args.rate, seed=args.seed)
+    if topology.simulation is None:
+        raise ConfigError(f"{topology.source}: has no [simulation] section, so there is no world to run")
+    node = WorldNode(topology.simulation, [RobotSpec.of(r) for r in topology.robots],
+                     options_from_args(args, fleet=topology.fleet), rate=args.rate, seed=args.seed)
     install_signal_handlers(node.stop)
     return node.run()

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass
 
 from convoy.control.settings import PIDSettings, ServoSettings
-from convoy.types import Command, Track
+from convoy.types import Command, ServoErrors, Track
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,7 +52,7 @@ class ServoOutput:
     """
 
     command: Command
-    errors: tuple[float, float, float]
+    errors: ServoErrors
     mode: str
     saturated: tuple[bool, bool, bool] = (False, False, False)
 
@@ -126,8 +126,8 @@ class VisualServo:
         self._track_start: float | None = None
 
     # -- errors ---------------------------------------------------------------------------------
-    def errors(self, track: Track) -> tuple[float, float, float]:
-        """``(ex, ey, earea)`` of a track's box (image fractions, see the module docstring)."""
+    def errors(self, track: Track) -> ServoErrors:
+        """``(x, y, area)`` of a track's box (image fractions, see the module docstring)."""
         b = track.box
         ex = _clamp(b.cx - 0.5, -1.0, 1.0)
         ey = _clamp(b.cy - 0.5, -1.0, 1.0)
@@ -137,7 +137,7 @@ class VisualServo:
             ea = _clamp(0.5 * math.log(desired / area), -3.0, 3.0)
         else:
             ea = _clamp((desired - area) / desired, -10.0, 1.0)
-        return ex, ey, ea
+        return ServoErrors(ex, ey, ea)
 
     # -- command --------------------------------------------------------------------------------
     def command(self, track: Track | None, now: float, ahead_state: AheadState | None = None) -> ServoOutput:
@@ -163,7 +163,7 @@ class VisualServo:
             pid.reset()
         self._track_id = None
         self._last_cmd = Command.zero()
-        return ServoOutput(Command.zero(), (0.0, 0.0, 0.0), "stopped")
+        return ServoOutput(Command.zero(), ServoErrors(), "stopped")
 
     def _search(self, dt: float) -> ServoOutput:
         s = self.settings
@@ -180,7 +180,7 @@ class VisualServo:
         )
         cmd = Command(yaw_rate=yaw, forward=fwd)
         self._last_cmd = cmd
-        return ServoOutput(cmd, (0.0, 0.0, 0.0), "searching")
+        return ServoOutput(cmd, ServoErrors(), "searching")
 
     @staticmethod
     def _slew(prev: float, target: float, rate: float, dt: float) -> float:
@@ -251,4 +251,4 @@ class VisualServo:
             forward = 0.0  # at once, not slewed: the paper's rule
         cmd = Command(yaw_rate=yaw, forward=forward, vertical=vertical)
         self._last_cmd = cmd
-        return ServoOutput(cmd, (ex, ey, ea), "following", (yaw_sat, vert_sat, fwd_sat))
+        return ServoOutput(cmd, ServoErrors(ex, ey, ea), "following", (yaw_sat, vert_sat, fwd_sat))

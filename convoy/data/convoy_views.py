@@ -19,7 +19,14 @@ from typing import Any
 
 import numpy as np
 
+from convoy.agent.build import build_core
+from convoy.agent.lockstep import Lockstep
+from convoy.config import RobotConfig
 from convoy.data.generate import Conditions, conditions_named, visible_box
+from convoy.data.yolo import format_label
+from convoy.sim.oracle import OracleDetector
+from convoy.sim.settings import BodySettings, CameraSettings, CurrentSettings, SimulationSettings
+from convoy.sim.world import RobotSpec, World
 
 VERSION = 1
 
@@ -46,17 +53,6 @@ def generate_convoy_views(
     One sequence is one convoy of 3–5 robots for ``seconds_per_sequence`` simulated seconds; every
     ``every``-th camera frame of each follower is kept. Deterministic by ``seed``.
     """
-    from convoy.agent.core import AgentCore
-    from convoy.agent.lockstep import OracleDetector
-    from convoy.control.servo import VisualServo
-    from convoy.control.settings import ServoSettings
-    from convoy.data.yolo import format_label
-    from convoy.perception.settings import TrackerSettings
-    from convoy.perception.tracker import create_tracker, focal_from_fov
-    from convoy.sim.mission import Mission
-    from convoy.sim.settings import BodySettings, CameraSettings, CurrentSettings, SimulationSettings
-    from convoy.sim.world import RobotSpec, World
-
     if count < 1:
         raise ValueError(f"dataset count must be ≥ 1, got {count}")
     cond = conditions_named(conditions, **({"appearances": tuple(appearances)} if appearances else {}))
@@ -88,29 +84,19 @@ def generate_convoy_views(
         robots = []
         for i in range(n):
             body = BodySettings(appearance=str(rng.choice(cond.appearances)), scale=float(rng.uniform(0.9, 1.1)))
-            robots.append(RobotSpec(f"aqua-{i}", i, "leader" if i == 0 else "follower", body, camera))
-        world = World(sim, robots, seed=sim.seed)
-        mission = Mission(sim.mission, seed=sim.seed)
-        focal = focal_from_fov(camera.hfov_deg, camera.width / camera.height)
-        cores = {}
-        for spec in robots[1:]:
-            cfg = _Cfg(spec.id, spec.role, camera, TrackerSettings(), ServoSettings())
-            core = AgentCore(cfg, OracleDetector(int(rng.integers(0, 2**31)), miss_rate=0.15, noise=0.05),
-                             create_tracker(cfg.tracker, focal=focal), VisualServo(cfg.servo))
-            core.set_context(True)
-            cores[spec.id] = core
-        period = 1.0 / camera.rate_hz
-        for k in range(int(seconds_per_sequence / period)):
-            t = k * period
-            commands = {"aqua-0": mission.command(t)}
-            for i, spec in enumerate(robots[1:], start=1):
-                view = world.render(spec.id)
-                cores[spec.id].detector.truth = view.ahead(f"aqua-{i - 1}")
-                commands[spec.id] = cores[spec.id].step_encoded(view.jpeg, t, t).command
+            robots.append(RobotConfig(id=f"aqua-{i}", rank=i, role="leader" if i == 0 else "follower", body=body,
+                                      camera=camera))
+        world = World(sim, [RobotSpec.of(r) for r in robots], seed=sim.seed)
+        cores = [build_core(robots[0], mission=sim.mission, seed=sim.seed)]
+        cores += [build_core(r, detector=OracleDetector(int(rng.integers(0, 2**31)), miss_rate=0.15, noise=0.05))
+                  for r in robots[1:]]
+        run = Lockstep(world, cores)
+        for k in range(int(seconds_per_sequence / run.period)):
+            for frame in run.step():
                 if k % every == 0 and stats["images"] < count:
-                    boxes = _labels(view, cond, (camera.width, camera.height))
-                    stem = f"c{seq:04d}_{spec.id}_{k:05d}"
-                    (out / "images" / f"{stem}.jpg").write_bytes(view.jpeg)
+                    boxes = _labels(frame.view, cond, (camera.width, camera.height))
+                    stem = f"c{seq:04d}_{frame.robot}_{k:05d}"
+                    (out / "images" / f"{stem}.jpg").write_bytes(frame.view.jpeg)
                     (out / "labels" / f"{stem}.txt").write_text(format_label(boxes))
                     stats["images"] += 1
                     stats["boxes"][str(len(boxes))] = stats["boxes"].get(str(len(boxes)), 0) + 1
@@ -118,20 +104,9 @@ def generate_convoy_views(
                     stats["background"][sim.background] = stats["background"].get(sim.background, 0) + 1
                     if progress is not None:
                         progress(stats["images"], count)
-            world.step(commands, period)
         seq += 1
     manifest = {"kind": "convoy", "version": VERSION, "seed": seed, "count": count, "conditions": conditions,
                 "conditions_table": dataclasses.asdict(cond), "sequences": seq, **stats}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
     return manifest
 
-
-@dataclasses.dataclass(frozen=True)
-class _Cfg:
-    """The part of a robot config the agent core reads."""
-
-    id: str
-    role: str
-    camera: Any
-    tracker: Any
-    servo: Any

@@ -35,6 +35,13 @@ from typing import Any
 
 import numpy as np
 
+import convoy.sim
+from convoy.data import mot
+from convoy.data.yolo import format_label
+from convoy.sim.geometry import CameraPose, Pose
+from convoy.sim.renderer import Renderer, Target, decode_jpeg, encode_jpeg
+from convoy.sim.settings import BodySettings, CameraSettings, EffectSettings
+from convoy.sim.water import Water
 from convoy.types import Box
 
 GENERATOR_VERSION = 1
@@ -97,9 +104,6 @@ class _Scene:
 
 
 def _scene(cond: Conditions, rng: np.random.Generator, seed: int, camera: Any | None = None) -> _Scene:
-    from convoy.sim.renderer import Renderer
-    from convoy.sim.settings import CameraSettings, EffectSettings
-    from convoy.sim.water import Water
 
     water = Water.random(rng, cond.water_types)
     background = str(rng.choice(cond.backgrounds))
@@ -131,9 +135,6 @@ def visible_box(truth: Any, cond: Conditions, size: tuple[int, int]) -> Box | No
 
 
 def _target(scene: _Scene, pos: np.ndarray, yaw: float, pitch: float, roll: float, rng: np.random.Generator) -> Any:
-    from convoy.sim.geometry import Pose
-    from convoy.sim.renderer import Target
-    from convoy.sim.settings import BodySettings
 
     body = BodySettings(appearance=scene.appearance, gait_hz=float(rng.uniform(1.5, 3.0)))
     pose = Pose(x=float(pos[0]), y=float(pos[1]), z=float(pos[2]), roll=roll, pitch=pitch, yaw=yaw)
@@ -141,7 +142,6 @@ def _target(scene: _Scene, pos: np.ndarray, yaw: float, pitch: float, roll: floa
 
 
 def _view(scene: _Scene, rng: np.random.Generator) -> tuple[Any, float, float]:
-    from convoy.sim.geometry import CameraPose
 
     yaw = float(rng.uniform(-math.pi, math.pi))
     pitch = float(rng.uniform(-0.35, 0.25))
@@ -150,7 +150,6 @@ def _view(scene: _Scene, rng: np.random.Generator) -> tuple[Any, float, float]:
 
 
 def _third_person(scene: _Scene, cond: Conditions, rng: np.random.Generator, negative: bool, overlay: bool) -> tuple[np.ndarray, Box | None]:
-    from convoy.sim.renderer import encode_jpeg
 
     r = scene.renderer
     cam, yaw, pitch = _view(scene, rng)
@@ -188,7 +187,6 @@ def _rotation_pitch(pitch: float) -> np.ndarray:
 
 
 def _decode(jpeg: bytes) -> np.ndarray:
-    from convoy.sim.renderer import decode_jpeg
 
     return decode_jpeg(jpeg)
 
@@ -206,7 +204,6 @@ class _OU:
 
 def _first_person_sequence(scene: _Scene, cond: Conditions, rng: np.random.Generator, frames: int, fps: float):
     """Yield (image, box or None, visible fraction) for one follower-camera sequence."""
-    from convoy.sim.geometry import CameraPose
 
     r = scene.renderer
     hfov = math.radians(r.camera.hfov_deg)
@@ -269,9 +266,6 @@ def generate(
     Everything is drawn from ``numpy.random.default_rng([seed, …])``, so the same arguments give the
     same dataset. ``out`` must not already hold a dataset.
     """
-    from convoy.data import mot
-    from convoy.data.yolo import format_label
-    from convoy.sim.renderer import encode_jpeg
 
     if kind not in KINDS:
         raise ValueError(f"dataset kind must be one of {', '.join(KINDS)}, got {kind!r}")
@@ -302,7 +296,6 @@ def generate(
     sequences: list[str] = []
     scenes: dict[str, dict[str, Any]] = {}
     if kind == "first-person":
-        from convoy.sim.settings import CameraSettings
 
         camera = CameraSettings()
         n_seq = math.ceil(count / sequence_length)
@@ -353,7 +346,6 @@ def renderer_digest() -> str:
     """
     import hashlib
 
-    import convoy.sim
 
     h = hashlib.sha256()
     root = Path(convoy.sim.__file__).parent

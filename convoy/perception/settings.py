@@ -81,10 +81,6 @@ class TrackerSettings:
     )
     oru_step_s: float = setting(0.1, gt=0, le=1, doc="time step of the virtual observations replayed by ORU")
     ego_motion: bool = setting(True, doc="fold the follower's own yaw and pitch rates into the prediction")
-    hfov_deg: float = setting(
-        74.0, gt=10, lt=170, doc="camera horizontal field of view (used for ego-motion when no camera is given)"
-    )
-    aspect: float = setting(4 / 3, gt=0, doc="image width / height (used for ego-motion when no camera is given)")
 
     def __post_init__(self) -> None:
         if self.low_confidence > self.high_confidence:

@@ -98,11 +98,11 @@ def focal_from_fov(hfov_deg: float, aspect: float) -> tuple[float, float]:
     return fx, fx * aspect
 
 
-def create_tracker(settings: TrackerSettings, *, focal: tuple[float, float] | None = None) -> BoxTracker:
+def create_tracker(settings: TrackerSettings, *, focal: tuple[float, float]) -> BoxTracker:
     """The tracker named by ``settings.name``.
 
-    ``focal`` is the camera's normalised focal length ``(f_x, f_y)`` (see :func:`focal_from_fov`);
-    without it the tracker uses ``settings.hfov_deg`` and ``settings.aspect``.
+    ``focal`` is the camera's normalised focal length ``(f_x, f_y)`` (see :func:`focal_from_fov`),
+    which the tracker needs to fold the follower's own turn rates into its prediction.
     """
     try:
         factory = TRACKERS[settings.name]
@@ -134,10 +134,9 @@ def _measurement(box: Box) -> np.ndarray:
 class KalmanBoxTracker(BoxTracker):
     """The agent's tracker (see the module docstring). Costs about 30–60 µs per update."""
 
-    def __init__(self, settings: TrackerSettings | None = None, *, focal: tuple[float, float] | None = None) -> None:
-        self.settings = settings if settings is not None else TrackerSettings()
-        s = self.settings
-        self.focal = focal if focal is not None else focal_from_fov(s.hfov_deg, s.aspect)
+    def __init__(self, settings: TrackerSettings, *, focal: tuple[float, float]) -> None:
+        self.settings = settings
+        self.focal = tuple(focal)
         if not all(math.isfinite(f) and f > 0 for f in self.focal):
             raise ValueError(f"tracker focal length must be two positive numbers, got {self.focal!r}")
         self._H = np.hstack([np.eye(4), np.zeros((4, 4))])

@@ -92,7 +92,7 @@ def evaluate(
     seeds: Sequence[int] = (0, 1, 2),
 ) -> dict:
     """Run every tracker over every target of every file; the figures described in the module doc."""
-    from convoy.perception.tracker import create_tracker
+    from convoy.perception.tracker import create_tracker, focal_from_fov
 
     gap_iou: dict[str, dict[tuple[float, float], list[float]]] = {n: defaultdict(list) for n in trackers}
     all_iou: dict[str, list[float]] = {n: [] for n in trackers}
@@ -120,7 +120,7 @@ def evaluate(
                     dets[f] = [Detection(_noisy(box, scenario, rng).clipped(), 0.9)]
                 tail = int(scenario.tail_blackout_s * scenario.fps)
                 for name, ts in trackers.items():
-                    tr = create_tracker(ts)
+                    tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3))  # no own rates here
                     last_det_t = None
                     for f in range(frames[0], frames[-1] + 1 + tail):
                         t = f / scenario.fps

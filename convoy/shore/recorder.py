@@ -10,9 +10,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from convoy.agent.lockstep import FollowerStats
-from convoy.types import Box
-from convoy.wire import Telemetry, Truth
+from convoy.eval.convoy import FollowerStats
+from convoy.wire import Telemetry, WorldTruth
 
 
 class ConvoyRecorder:
@@ -20,10 +19,10 @@ class ConvoyRecorder:
 
     def __init__(self, chain: Sequence[str]) -> None:
         self.chain = list(chain)
-        self.truths: list[Truth] = []
+        self.truths: list[WorldTruth] = []
         self.telemetry: dict[tuple[str, float], Telemetry] = {}
 
-    def on_truth(self, msg: Truth) -> None:
+    def on_truth(self, msg: WorldTruth) -> None:
         self.truths.append(msg)
 
     def on_telemetry(self, msg: Telemetry) -> None:
@@ -32,18 +31,16 @@ class ConvoyRecorder:
     def summary(self) -> list[dict]:
         stats = {r: FollowerStats(r) for r in self.chain[1:]}
         for tr in sorted(self.truths, key=lambda m: m.t):
-            seen = {(b["observer"], b["target"]): b for b in tr.boxes}
+            seen = {(b.observer, b.target): b for b in tr.boxes}
             for ahead, follower in zip(self.chain, self.chain[1:]):
                 if follower not in tr.observers:
                     continue  # no frame of this follower's camera at this step (cameras have own rates)
                 truth = seen.get((follower, ahead))
                 tel = self.telemetry.get((follower, tr.t))
-                iou = None
-                if truth is not None and tel is not None and tel.track is not None:
-                    iou = Box(*tel.track[:4]).iou(Box(*truth["box"]))
+                track = tel.track if tel is not None else None
+                iou = track.box.iou(truth.box) if truth is not None and track is not None else None
                 a, b = tr.poses.get(follower), tr.poses.get(ahead)
-                dist = math.dist(a[:3], b[:3]) if a and b else math.nan
-                area = tel.errors[2] if tel is not None and tel.track is not None else None
-                stats[follower].add(tr.t, truth is not None, iou, dist, area)
+                dist = math.dist((a.x, a.y, a.z), (b.x, b.y, b.z)) if a and b else math.nan
+                stats[follower].add(tr.t, truth is not None, iou, dist, tel.errors.area if track is not None else None)
         return [s.summary() for s in stats.values()]
 

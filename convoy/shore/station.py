@@ -11,7 +11,7 @@ from typing import Any
 from convoy.shore.monitor import FleetMonitor
 from convoy.shore.recorder import ConvoyRecorder
 from convoy.transport import NetworkOptions, open_session
-from convoy.wire import Truth, WireError, decode, keys
+from convoy.wire import WireError, WorldTruth, decode, keys
 
 
 class ShoreStation:
@@ -70,7 +70,7 @@ class ShoreStation:
         if self._truth is not None:
             while (sample := self._truth.try_recv()) is not None:
                 try:
-                    self.recorder.on_truth(decode(sample.payload.to_bytes(), expect=Truth))
+                    self.recorder.on_truth(decode(sample.payload.to_bytes(), expect=WorldTruth))
                 except WireError:
                     self.monitor.invalid_unattributed += 1
 
@@ -107,7 +107,7 @@ class ShoreStation:
             tel = view.telemetry
             target = "-"
             if tel is not None and tel.track is not None:
-                target = f"{tel.track[2]:.2f}×{tel.track[3]:.2f}/{tel.track[4]:.1f}s"  # box size / staleness
+                target = f"{tel.track.box.w:.2f}×{tel.track.box.h:.2f}/{tel.track.stale_s:.1f}s"
             age = "-" if r["age_s"] is None else f"{r['age_s']:.2f}"
             health = view.state.health if view.state is not None else {}
             perception = ("failed" if health.get("perception_failed") else

@@ -13,24 +13,26 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
-from convoy.config import Topology
+from convoy.sim.settings import SimulationSettings
+from convoy.sim.world import RobotSpec, World, encode_jpeg
 from convoy.transport import NetworkOptions, open_session
 from convoy.types import Command
-from convoy.wire import CameraFrame, CommandMsg, Truth, WireError, decode, encode, keys
+from convoy.wire import BodyPose, CameraFrame, CommandMsg, TruthBox, WireError, WorldTruth, decode, encode, keys
 
 log = logging.getLogger("convoy.world")
 SENDER = "world"
 
 
 class WorldNode:
-    """Runs the world of a topology on the network until ``stop`` is set."""
+    """Runs a simulated world of ``robots`` on the network until ``stop`` is set."""
 
     def __init__(
         self,
-        topology: Topology,
+        sim: SimulationSettings,
+        robots: Sequence[RobotSpec],
         network: NetworkOptions,
         *,
         rate: float = 1.0,
@@ -38,23 +40,14 @@ class WorldNode:
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
     ) -> None:
-        from convoy.sim.world import RobotSpec, World
-
-        if topology.simulation is None:
-            from convoy.settings import ConfigError
-
-            raise ConfigError(f"{topology.source}: has no [simulation] section, so there is no world to run")
         if not rate > 0:
-            from convoy.settings import ConfigError
-
-            raise ConfigError(f"--rate must be > 0, got {rate}")
-        self.topology = topology
+            raise ValueError(f"--rate must be > 0, got {rate}")
+        self.sim = sim
         self.network = network
         self.rate = rate
         self._clock = clock
         self._wall = wall_clock
-        specs = [RobotSpec(r.id, r.rank, r.role, r.body, r.camera) for r in topology.robots]
-        self.world = World(topology.simulation, specs, seed=seed)
+        self.world = World(sim, robots, seed=seed)
         self.stop = threading.Event()
         self.invalid_commands = 0
         self.commands_applied = 0
@@ -68,14 +61,14 @@ class WorldNode:
 
     def _read_commands(self, sub: Any) -> dict[str, Command]:
         fresh: dict[str, Command] = {}
-        ids = {r.id for r in self.topology.robots}
+        ids = set(self.world.ids)
         while (sample := sub.try_recv()) is not None:
             parsed = keys.parse_robot_topic(self.network.fleet, str(sample.key_expr))
             try:
                 msg = decode(sample.payload.to_bytes(), expect=CommandMsg)
                 if parsed is None or parsed[0] not in ids or msg.sender != parsed[0]:
                     raise WireError(f"command on {sample.key_expr} from {msg.sender!r} is not that robot's")
-                fresh[parsed[0]] = Command(*msg.command)
+                fresh[parsed[0]] = msg.command
             except (WireError, ValueError) as exc:
                 self.invalid_commands += 1
                 if not self._logged_invalid:
@@ -87,11 +80,9 @@ class WorldNode:
     def run(self) -> int:
         import zenoh
 
-        from convoy.sim.world import encode_jpeg
-
         fleet = self.network.fleet
-        robots = self.topology.robots
-        physics_dt = 1.0 / self.topology.simulation.physics_hz
+        robots = self.world.robots
+        physics_dt = 1.0 / self.sim.physics_hz
         with open_session(self.network) as session:
             enc_cam = zenoh.Encoding("application/msgpack")
             cams = {r.id: session.declare_publisher(keys.robot_topic(fleet, r.id, "camera"), encoding=enc_cam)
@@ -122,18 +113,14 @@ class WorldNode:
                                             width=r.camera.width, height=r.camera.height, data=data)
                         cams[r.id].put(encode(frame))
                         self.frames_published += 1
-                        for target_id, tr in view.truth.items():
-                            boxes.append({"observer": r.id, "target": target_id,
-                                          "box": [tr.box.cx, tr.box.cy, tr.box.w, tr.box.h],
-                                          "visible": float(tr.visible_fraction), "range": float(tr.range_m)})
+                        boxes += [TruthBox(r.id, target, tr.box, float(tr.visible_fraction), float(tr.range_m))
+                                  for target, tr in view.truth.items()]
                     if observers:
-                        poses = {}
-                        for r in robots:
-                            p = self.world.pose(r.id)
-                            poses[r.id] = (p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
-                        truth_pub.put(encode(Truth(sender=SENDER, seq=self._next("truth"), t=stamp,
-                                                   poses=poses, observers=tuple(observers),
-                                                   boxes=tuple(boxes))))
+                        poses = {rid: BodyPose(p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
+                                 for rid, p in self.world.poses().items()}
+                        truth_pub.put(encode(WorldTruth(sender=SENDER, seq=self._next("truth"), t=stamp,
+                                                        poses=poses, observers=tuple(observers),
+                                                        boxes=tuple(boxes))))
             finally:
                 for e in (cmd_sub, truth_pub, *cams.values()):
                     e.undeclare()

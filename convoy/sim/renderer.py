@@ -10,7 +10,7 @@ Usable without a :class:`convoy.sim.world.World` (datasets call it directly)::
     cam = CameraPose.looking([0, 0, -6], yaw=0.0, pitch=-0.1)
     shot = r.render(cam, [Target("aqua-1", Pose(x=2.0, z=-6.2, yaw=0.5), BodySettings())], t=1.3, rng=rng)
     shot.image            # H×W×3 uint8 BGR (after JPEG when effects.jpeg), shot.jpeg its bytes
-    shot.truth["aqua-1"]  # Truth(box, visible_fraction, range_m), absent if out of view or too far
+    shot.truth["aqua-1"]  # TargetTruth(box, visible_fraction, range_m), absent if out of view or too far
     shot.labels           # H×W uint8: 0 = water/floor, i + 1 = targets[i] where it is visible
 
     r.render(cam, [], t, rng)                 # a robot-free background through the same water
@@ -72,7 +72,7 @@ _LUT_BINS = 2048  # range bins of the water tables
 
 
 @dataclass(frozen=True, slots=True)
-class Truth:
+class TargetTruth:
     """Ground truth of one robot in one image: the normalised box of its projection clipped to the
     image, the fraction of its silhouette actually visible (in the image and unoccluded), and the
     range from the camera's optical centre to the robot's centre, m."""
@@ -99,7 +99,7 @@ class Rendered:
 
     image: np.ndarray
     jpeg: bytes | None
-    truth: dict[str, Truth]
+    truth: dict[str, TargetTruth]
     labels: np.ndarray
     range_m: np.ndarray
 
@@ -111,7 +111,7 @@ class Foreground:
 
     image: np.ndarray
     alpha: np.ndarray
-    truth: dict[str, Truth]
+    truth: dict[str, TargetTruth]
 
 
 def encode_jpeg(image: np.ndarray, quality: int = 85) -> bytes:
@@ -402,7 +402,7 @@ class Renderer:
         kd_g = float(self.water.kd[1])
         return 0.9 * math.exp(-kd_g * depth) * (1.0 if depth < 15.0 else max(0.0, 1.0 - (depth - 15.0) / 5.0))
 
-    def _draw_robots(self, cam, targets, t, gain, radiance, rng_map, labels) -> tuple[dict[str, Truth], tuple[int, int]]:
+    def _draw_robots(self, cam, targets, t, gain, radiance, rng_map, labels) -> tuple[dict[str, TargetTruth], tuple[int, int]]:
         """Fill the robots into the planes; their truth, and the rows [y0, y1) they may cover."""
         h, w = self.camera.height, self.camera.width
         r_cw = cam.rotation.T
@@ -462,7 +462,7 @@ class Renderer:
         radiance[:, ys, xs] = table[:, fids] * vig
         lab = np.repeat(np.array(owner, np.uint8), sizes)[fids]
         labels[ys, xs] = lab
-        truth: dict[str, Truth] = {}
+        truth: dict[str, TargetTruth] = {}
         counts = np.bincount(lab, minlength=len(targets) + 1)
         for ti, ((x0, y0, x1, y1), dist) in boxes.items():
             if dist > self.visibility_m:
@@ -478,7 +478,7 @@ class Renderer:
             full = float(visible) if inside and not overlapped else self._silhouette_area(drawn_faces[ti], parts_all, ti, (x0, y0, x1, y1))
             frac = min(1.0, visible / max(full, 1.0))
             box = Box.from_xyxy(x0 / w, y0 / h, x1 / w, y1 / h).clipped()
-            truth[targets[ti].id] = Truth(box, frac, dist)
+            truth[targets[ti].id] = TargetTruth(box, frac, dist)
         return truth, rows
 
     def _target_parts(self, cam, tg: Target, ti: int, t: float, gain, r_cw):

@@ -6,7 +6,7 @@
     world.step({"aqua-0": Command(forward=0.6)}, dt=0.1)   # commands are held until replaced
     world.pose("aqua-1")                                    # Pose(x, y, z, roll, pitch, yaw, u, v, w, p, q, r)
     view = world.render("aqua-1")                           # View(image, truth, jpeg, stamp)
-    view.ahead("aqua-0")                                    # Truth(box, visible_fraction, range_m) | None
+    view.ahead("aqua-0")                                    # TargetTruth(box, visible_fraction, range_m) | None
 
 Robots start in a line along +x at ``sim.depth_m``, rank 0 in front at the origin, rank k at
 ``x = −k·spacing_m`` (plus an optional random sideways jitter), all heading +x. :meth:`World.step`
@@ -24,18 +24,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from convoy.sim.currents import Current
 from convoy.sim.dynamics import Body, BodyState
 from convoy.sim.geometry import Pose, camera_pose
-from convoy.sim.renderer import Renderer, Target, Truth, decode_jpeg, encode_jpeg
+from convoy.sim.renderer import Renderer, Target, TargetTruth, decode_jpeg, encode_jpeg
 from convoy.sim.settings import BodySettings, CameraSettings, SimulationSettings
 from convoy.sim.water import Water
-from convoy.types import ROLES, Command
+from convoy.types import Command
+from convoy.vocab import ROLES
 
-__all__ = ["RobotSpec", "Truth", "View", "World", "decode_jpeg", "encode_jpeg"]
+__all__ = ["RobotSpec", "TargetTruth", "View", "World", "decode_jpeg", "encode_jpeg"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,11 @@ class RobotSpec:
     role: str = "follower"
     body: BodySettings = field(default_factory=BodySettings)
     camera: CameraSettings = field(default_factory=CameraSettings)
+
+    @classmethod
+    def of(cls, robot: Any) -> RobotSpec:
+        """The world's view of a robot config (anything with ``id``, ``rank``, ``role``, ``body``, ``camera``)."""
+        return cls(robot.id, robot.rank, robot.role, robot.body, robot.camera)
 
     def __post_init__(self) -> None:
         if not self.id:
@@ -64,12 +71,12 @@ class View:
     JPEG effect is off), ``stamp`` the world time of the frame, ``seq`` the camera's frame count."""
 
     image: np.ndarray
-    truth: dict[str, Truth]
+    truth: dict[str, TargetTruth]
     jpeg: bytes | None
     stamp: float
     seq: int
 
-    def ahead(self, robot_ahead_id: str) -> Truth | None:
+    def ahead(self, robot_ahead_id: str) -> TargetTruth | None:
         """Ground truth of the given robot (normally the one ranked just ahead), or ``None``."""
         return self.truth.get(robot_ahead_id)
 

@@ -12,12 +12,14 @@ from convoy.transport.session import (
     zenoh_config,
 )
 from convoy.transport.settings import NetworkSettings
+from convoy.transport.signals import install_signal_handlers
 
 __all__ = [
     "NetworkOptions",
     "NetworkSettings",
     "add_network_arguments",
     "as_flags",
+    "install_signal_handlers",
     "multicast_port",
     "open_session",
     "options_from_args",

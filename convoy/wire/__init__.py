@@ -2,26 +2,30 @@
 
 from convoy.wire.messages import (
     SCHEMA_VERSION,
+    BodyPose,
     CameraFrame,
     CommandMsg,
     Message,
     State,
     Telemetry,
-    Truth,
+    TruthBox,
     WireError,
+    WorldTruth,
     decode,
     encode,
 )
 
 __all__ = [
     "SCHEMA_VERSION",
+    "BodyPose",
     "CameraFrame",
     "CommandMsg",
     "Message",
     "State",
     "Telemetry",
-    "Truth",
+    "TruthBox",
     "WireError",
+    "WorldTruth",
     "decode",
     "encode",
 ]

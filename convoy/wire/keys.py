@@ -8,20 +8,13 @@ wildcards or extra chunks.
 
 from __future__ import annotations
 
-import re
+from convoy.vocab import NAME_RE as _NAME
+from convoy.vocab import check_name
+
+__all__ = ["check_name"]
 
 ROOT = "convoy"
 TOPICS = ("state", "telemetry", "camera", "cmd")
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
-
-
-def check_name(kind: str, name: str) -> str:
-    """Return ``name`` if it is a valid fleet or robot name, else raise ValueError saying why."""
-    if not isinstance(name, str) or not _NAME.match(name):
-        raise ValueError(
-            f"{kind} name must be 1–64 letters, digits, '-' or '_' (starting with a letter or digit), got {name!r}"
-        )
-    return name
 
 
 def fleet_prefix(fleet: str) -> str:

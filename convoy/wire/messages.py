@@ -13,12 +13,16 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, ClassVar
 
 import msgpack
 
-SCHEMA_VERSION = 1
+from convoy.types import Box, Command, Detection, ServoErrors, Track
+from convoy.vocab import NAME_PATTERN, ROLES, WIRE_MODES
+
+SCHEMA_VERSION = 2
+"""2: every structured field is a map with named fields (boxes, commands, tracks, poses, errors)."""
 MAX_PAYLOAD = 8 * 1024 * 1024
 """Largest payload accepted (a raw 1280×720 frame fits)."""
 
@@ -120,6 +124,20 @@ def mapping(key: Check, value: Check, max_len: int) -> Check:
     return check
 
 
+def record(cls: Callable[..., Any], spec: Mapping[str, Check]) -> Check:
+    """A map with exactly the keys of ``spec``, made into ``cls(**fields)`` (its own checks become WireErrors)."""
+    fields_of = struct(spec)
+
+    def check(v: Any, path: str) -> Any:
+        values = fields_of(v, path)
+        try:
+            return cls(**values)
+        except (TypeError, ValueError) as exc:
+            raise WireError(f"{path}: {exc}") from None
+
+    return check
+
+
 def struct(spec: Mapping[str, Check]) -> Check:
     """A map with exactly the keys of ``spec``."""
 
@@ -137,13 +155,26 @@ def struct(spec: Mapping[str, Check]) -> Check:
     return check
 
 
-NAME = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+NAME = NAME_PATTERN
 ROBOT = text(64, NAME)
-MODE = choice("leading", "following", "searching", "stopped", "orphaned", "starting")
+MODE = choice(*WIRE_MODES)
 UNIT = num(-1.0, 2.0)  # normalised image coordinates, a little slack for boxes past the edge
-BOX = array(UNIT, 4, exact=4)
-COMMAND = array(num(-100.0, 100.0), 5, exact=5)
-POSE = array(num(-1e6, 1e6), 6, exact=6)
+BOX = record(Box, {"cx": UNIT, "cy": UNIT, "w": num(0.0, 3.0), "h": num(0.0, 3.0)})
+_RATE = num(-100.0, 100.0)
+COMMAND = record(Command, dict.fromkeys(("yaw_rate", "pitch_rate", "roll_rate", "forward", "vertical"), _RATE))
+
+
+def plain(v: Any) -> Any:
+    """A value as msgpack's portable types: dataclasses and named tuples as maps, tuples as arrays."""
+    if hasattr(v, "_asdict"):
+        return {k: plain(x) for k, x in v._asdict().items()}
+    if is_dataclass(v) and not isinstance(v, type):
+        return {f.name: plain(getattr(v, f.name)) for f in fields(v)}
+    if isinstance(v, (tuple, list)):
+        return [plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: plain(x) for k, x in v.items()}
+    return v
 
 
 @dataclass(frozen=True)
@@ -158,13 +189,7 @@ class Message:
     t: float
 
     def body(self) -> dict[str, Any]:
-        out = {}
-        for f in fields(self):
-            if f.name in ("sender", "seq", "t"):
-                continue
-            v = getattr(self, f.name)
-            out[f.name] = list(v) if isinstance(v, tuple) else v
-        return out
+        return {f.name: plain(getattr(self, f.name)) for f in fields(self) if f.name not in ("sender", "seq", "t")}
 
 
 @dataclass(frozen=True)
@@ -177,9 +202,7 @@ class State(Message):
     role: str = "follower"
     mode: str = "starting"
     predecessor: str | None = None
-    command: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
-    speed: float = 0.0
-    turn_rate: float = 0.0
+    command: Command = Command()  # the last command: the robot ahead's speeds for feed-forward
     target_visible: bool = False
     invalid_rx: int = 0
     health: dict[str, float] = field(default_factory=dict)
@@ -193,10 +216,10 @@ class Telemetry(Message):
 
     mode: str = "starting"
     frame_stamp: float = 0.0
-    detection: tuple[float, ...] | None = None  # (cx, cy, w, h, confidence)
-    track: tuple[float, ...] | None = None  # (cx, cy, w, h, stale_s, sigma)
-    errors: tuple[float, ...] = (0.0, 0.0, 0.0)
-    command: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    detection: Detection | None = None  # the most confident detection of the frame
+    track: Track | None = None  # the tracker's belief at the time of the command
+    errors: ServoErrors = ServoErrors()
+    command: Command = Command()
     timings_ms: dict[str, float] = field(default_factory=dict)
     counters: dict[str, int] = field(default_factory=dict)
 
@@ -219,30 +242,52 @@ class CommandMsg(Message):
 
     KIND: ClassVar[str] = "cmd"
 
-    command: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    command: Command = Command()
     mode: str = "stopped"
 
 
+@dataclass(frozen=True, slots=True)
+class BodyPose:
+    """A robot's pose in the world frame (x forward, y left, z up; m) and attitude (rad)."""
+
+    x: float
+    y: float
+    z: float
+    roll: float
+    pitch: float
+    yaw: float
+
+
+@dataclass(frozen=True, slots=True)
+class TruthBox:
+    """Where ``target`` really is in ``observer``'s camera: its box, visible fraction and range (m)."""
+
+    observer: str
+    target: str
+    box: Box
+    visible: float
+    range_m: float
+
+
 @dataclass(frozen=True)
-class Truth(Message):
+class WorldTruth(Message):
     """``sim/truth`` (world only; agents never read it): poses and ground-truth boxes."""
 
     KIND: ClassVar[str] = "truth"
 
-    poses: dict[str, tuple[float, ...]] = field(default_factory=dict)  # id -> (x, y, z, roll, pitch, yaw)
+    poses: dict[str, BodyPose] = field(default_factory=dict)
     observers: tuple[str, ...] = ()  # the robots whose camera rendered a frame stamped t
-    boxes: tuple[dict[str, Any], ...] = ()  # {observer, target, box, visible, range}
+    boxes: tuple[TruthBox, ...] = ()
 
 
 _HEALTH = mapping(text(32, NAME), num(-1e12, 1e12), 16)
+_FINITE = num(-1e6, 1e6)
 State.SPEC = {
     "rank": integer(0, 999_999),
-    "role": choice("leader", "follower"),
+    "role": choice(*ROLES),
     "mode": MODE,
     "predecessor": optional(ROBOT),
     "command": COMMAND,
-    "speed": num(-100, 100),
-    "turn_rate": num(-100, 100),
     "target_visible": flag,
     "invalid_rx": integer(0),
     "health": _HEALTH,
@@ -250,9 +295,17 @@ State.SPEC = {
 Telemetry.SPEC = {
     "mode": MODE,
     "frame_stamp": num(-1e12, 1e12),
-    "detection": optional(array(num(-1.0, 2.0), 5, exact=5)),
-    "track": optional(array(num(-1e3, 1e3), 6, exact=6)),
-    "errors": array(num(-1e3, 1e3), 3, exact=3),
+    "detection": optional(record(Detection, {"box": BOX, "confidence": num(0.0, 1.0)})),
+    "track": optional(record(Track, {
+        "box": BOX,
+        "velocity": array(num(-1e3, 1e3), 4, exact=4),
+        "stale_s": num(0.0, 1e6),
+        "sigma": num(0.0, 1e3),
+        "track_id": integer(0),
+        "confidence": num(0.0, 1.0),
+        "age_s": num(0.0, 1e9),
+    })),
+    "errors": record(ServoErrors, dict.fromkeys(("x", "y", "area"), num(-1e3, 1e3))),
     "command": COMMAND,
     "timings_ms": mapping(text(32, NAME), num(0, 1e7), 16),
     "counters": mapping(text(32, NAME), integer(0), 16),
@@ -264,16 +317,17 @@ CameraFrame.SPEC = {
     "data": blob(MAX_PAYLOAD),
 }
 CommandMsg.SPEC = {"command": COMMAND, "mode": MODE}
-Truth.SPEC = {
-    "poses": mapping(ROBOT, POSE, 256),
+WorldTruth.SPEC = {
+    "poses": mapping(ROBOT, record(BodyPose, dict.fromkeys(("x", "y", "z", "roll", "pitch", "yaw"), _FINITE)), 256),
     "observers": array(ROBOT, 256),
     "boxes": array(
-        struct({"observer": ROBOT, "target": ROBOT, "box": BOX, "visible": num(0.0, 1.0), "range": num(0.0, 1e4)}),
+        record(TruthBox, {"observer": ROBOT, "target": ROBOT, "box": BOX, "visible": num(0.0, 1.0),
+                          "range_m": num(0.0, 1e4)}),
         4096,
     ),
 }
 
-KINDS: dict[str, type[Message]] = {cls.KIND: cls for cls in (State, Telemetry, CameraFrame, CommandMsg, Truth)}
+KINDS: dict[str, type[Message]] = {cls.KIND: cls for cls in (State, Telemetry, CameraFrame, CommandMsg, WorldTruth)}
 _HEADER = {"v": integer(0, 1000), "kind": text(16), "sender": ROBOT, "seq": integer(0), "t": num(-1e12, 1e12)}
 
 

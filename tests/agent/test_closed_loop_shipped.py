@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from convoy.agent.lockstep import run_lockstep
 from convoy.config import load_topology
+from convoy.eval.convoy import simulate
 from convoy.perception.detector import REPO_WEIGHTS
 
 pytestmark = pytest.mark.skipif(not (REPO_WEIGHTS / "reduced_yolo.pt").is_file(), reason="no shipped ReducedYOLO")
@@ -30,7 +30,7 @@ def _check(summary: dict, min_track_s: float) -> None:
 
 def test_line5_convoy_holds_through_the_first_150_s():
     """Turns, a depth change, the figure eight's start, current: ~85 s of wall time on 2 cores."""
-    s = run_lockstep(load_topology(LINE5), 150.0)
+    s = simulate(load_topology(LINE5), 150.0)
     assert [f["id"] for f in s["followers"]] == ["aqua-1", "aqua-2", "aqua-3", "aqua-4"]
     _check(s, min_track_s=100.0)
 
@@ -38,4 +38,4 @@ def test_line5_convoy_holds_through_the_first_150_s():
 @pytest.mark.slow
 def test_line5_convoy_holds_for_600_s():
     """The README's figure: every follower in view ≥ 95%, gaps ≤ 3 s, mean track ≥ 120 s."""
-    _check(run_lockstep(load_topology(LINE5), 600.0), min_track_s=120.0)
+    _check(simulate(load_topology(LINE5), 600.0), min_track_s=120.0)

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import cv2
-import msgpack
 import numpy as np
 import pytest
 
+from convoy.agent.build import build_core
 from convoy.agent.core import AgentCore, AheadState
 from convoy.config import RobotConfig
 from convoy.types import Box, Command, Detection, Frame
@@ -52,8 +53,8 @@ class Script:
         return self.cmd
 
 
-def follower(detector) -> AgentCore:
-    return AgentCore(RobotConfig(id="aqua-1", rank=1, role="follower"), detector)
+def follower(detector, **config) -> AgentCore:
+    return build_core(RobotConfig(id="aqua-1", rank=1, role="follower", **config), detector=detector)
 
 
 def frame(t: float, w: int = 320, h: int = 240) -> Frame:
@@ -66,23 +67,25 @@ def jpeg(t: float = 0.0) -> bytes:
     return buf.tobytes()
 
 
-def test_follower_turns_towards_the_box_and_reports_plain_telemetry() -> None:
+def test_follower_turns_towards_the_box_and_reports_what_it_saw() -> None:
     core = follower(ScriptedDetector())
     res = None
     for k in range(10):
         res = core.step(frame(k / 15), k / 15)
     assert res.mode == "following"
     assert res.command.yaw_rate < 0  # box right of centre → turn right
-    tel = res.telemetry
-    assert tel["detection"]["box"] == pytest.approx([0.7, 0.5, 0.2, 0.1])
-    assert tel["track"]["stale_s"] == 0.0
-    assert set(tel["timings_ms"]) >= {"decode", "detect", "track", "servo"}
-    assert msgpack.unpackb(msgpack.packb(tel)) == tel
+    assert res.detection == Detection(Box(0.7, 0.5, 0.2, 0.1), 0.9) and res.detections == 1
+    assert res.track is not None and res.track.stale_s == 0.0
+    assert res.track.box.cx == pytest.approx(0.7, abs=0.01)
+    assert res.errors.x == pytest.approx(res.track.box.cx - 0.5)
+    assert set(res.timings_ms) >= {"decode", "detect", "track", "servo"}
 
 
 def test_leader_without_predecessor_runs_the_mission_from_its_first_call() -> None:
     mission = Script(Command(yaw_rate=0.1, forward=0.6))
-    core = AgentCore(RobotConfig(id="aqua-0", rank=0, role="leader"), None, mission=mission)
+    core = build_core(RobotConfig(id="aqua-0", rank=0, role="leader"))
+    assert core.detector is None and core.mission is None
+    core.mission = mission
     assert core.tick(100.0) == mission.cmd
     res = core.step(frame(100.5), 100.5)
     assert res.mode == "leading" and res.command == mission.cmd
@@ -115,10 +118,9 @@ def test_feed_forward_reaches_the_servo() -> None:
     from convoy.control.settings import FeedForwardSettings, ServoSettings
 
     servo = replace(ServoSettings(), feedforward=FeedForwardSettings(enabled=True, ramp_s=0.0))
-    cfg = RobotConfig(id="aqua-1", rank=1, role="follower", servo=servo)
     box = [Detection(Box(0.5, 0.5, 0.245, 0.245), 0.9)]  # the desired area: no area error
-    plain = AgentCore(cfg, ScriptedDetector(lambda t: box))
-    ff = AgentCore(cfg, ScriptedDetector(lambda t: box))
+    plain = follower(ScriptedDetector(lambda t: box), servo=servo)
+    ff = follower(ScriptedDetector(lambda t: box), servo=servo)
     ff.set_context(True, AheadState(forward=0.5, yaw_rate=0.0, vertical=0.0, stamp=0.0))
     assert ff.step(frame(0.0), 0.0).command.forward > plain.step(frame(0.0), 0.0).command.forward
 
@@ -160,7 +162,7 @@ def test_bad_input_is_counted_and_the_command_holds_then_stops(make_core, feed, 
         assert all(math.isfinite(v) for v in r.command.as_tuple())
         assert abs(r.command.yaw_rate) <= core.servo.settings.yaw.max_output
         assert 0 <= r.command.forward <= core.servo.settings.forward.max_output
-        assert r.telemetry.get("issue", "").startswith(counter)
+        assert (r.issue or "").startswith(counter)
     # Holds on the prediction at first (if it had a box), and is stopped 2 s after the last box.
     assert results[-1].command.is_zero() and results[-1].mode == "stopped"
     if counter in ("corrupt_frame", "wrong_size"):
@@ -175,9 +177,12 @@ def test_bad_input_is_counted_and_the_command_holds_then_stops(make_core, feed, 
 def test_good_jpeg_decodes_and_runs_the_pipeline() -> None:
     det = ScriptedDetector()
     core = follower(det)
+    ticks = itertools.count()
+    core.clock = lambda: next(ticks) * 1e-3  # every clock read is 1 ms later
     res = core.step_encoded(jpeg(), 0.0, 0.01)
-    assert det.calls == 1 and res.mode == "following" and "issue" not in res.telemetry
-    assert res.telemetry["timings_ms"]["decode"] >= 0
+    assert det.calls == 1 and res.mode == "following" and res.issue is None
+    assert res.timings_ms["decode"] == pytest.approx(1.0)
+    assert res.stamp == 0.0
 
 
 def test_out_of_order_frames_are_dropped() -> None:
@@ -185,7 +190,7 @@ def test_out_of_order_frames_are_dropped() -> None:
     core = follower(det)
     core.step(frame(1.0), 1.0)
     res = core.step(frame(0.5), 1.1)
-    assert core.counters["out_of_order"] == 1 and det.calls == 1 and res.telemetry["issue"] == "out_of_order"
+    assert core.counters["out_of_order"] == 1 and det.calls == 1 and res.issue == "out_of_order"
 
 
 def test_non_finite_now_is_rejected() -> None:

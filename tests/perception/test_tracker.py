@@ -16,6 +16,7 @@ from convoy.settings import ConfigError, build
 from convoy.types import Box, Detection
 
 SHARED = Path(__file__).resolve().parents[3] / "shared"
+FOCAL = focal_from_fov(74.0, 4 / 3)  # the simulated Aqua's camera
 
 
 def det(cx: float, cy: float = 0.5, w: float = 0.2, h: float = 0.1, conf: float = 0.9) -> Detection:
@@ -25,7 +26,7 @@ def det(cx: float, cy: float = 0.5, w: float = 0.2, h: float = 0.1, conf: float 
 @pytest.mark.parametrize("name", sorted(TRACKERS))
 def test_no_box_after_drop_after_s(name: str) -> None:
     s = TrackerSettings(name=name, drop_after_s=2.0)
-    tr = create_tracker(s)
+    tr = create_tracker(s, focal=FOCAL)
     for k in range(15):
         assert tr.update([det(0.3 + 0.01 * k)], k / 15) is not None
     last = 14 / 15
@@ -44,7 +45,7 @@ def test_no_box_after_drop_after_s(name: str) -> None:
 
 @pytest.mark.parametrize("name", sorted(TRACKERS))
 def test_time_going_backwards_raises(name: str) -> None:
-    tr = create_tracker(TrackerSettings(name=name))
+    tr = create_tracker(TrackerSettings(name=name), focal=FOCAL)
     tr.update([det(0.5)], 1.0)
     with pytest.raises(ValueError, match="backwards"):
         tr.update([det(0.5)], 0.5)
@@ -52,14 +53,14 @@ def test_time_going_backwards_raises(name: str) -> None:
 
 @pytest.mark.parametrize("name", sorted(TRACKERS))
 def test_low_confidence_alone_does_not_start_a_track(name: str) -> None:
-    tr = create_tracker(TrackerSettings(name=name))
+    tr = create_tracker(TrackerSettings(name=name), focal=FOCAL)
     assert tr.update([det(0.5, conf=0.3)], 0.0) is None
     assert tr.update([det(0.5, conf=0.6)], 0.1) is not None
 
 
 def test_unknown_tracker_name_is_rejected_with_the_allowed_names() -> None:
     with pytest.raises(ValueError, match="tracker.name must be one of hold, kalman"):
-        create_tracker(TrackerSettings(name="sort"))
+        create_tracker(TrackerSettings(name="sort"), focal=FOCAL)
 
 
 @pytest.mark.parametrize(
@@ -77,7 +78,7 @@ def test_settings_validation(table: dict, message: str) -> None:
 
 
 def test_constant_velocity_is_predicted_through_a_dropout_with_growing_sigma() -> None:
-    tr = KalmanBoxTracker(TrackerSettings(velocity_tau_s=30.0, accel_std=0.5))
+    tr = KalmanBoxTracker(TrackerSettings(velocity_tau_s=30.0, accel_std=0.5), focal=FOCAL)
     v = 0.1  # image widths per second
     for k in range(45):
         t = k / 15
@@ -99,7 +100,7 @@ def test_real_time_step_not_frame_count() -> None:
     """The same motion sampled at 5 and at 30 Hz gives the same prediction one second on."""
     preds = []
     for rate in (5, 30):
-        tr = KalmanBoxTracker(TrackerSettings(velocity_tau_s=30.0))
+        tr = KalmanBoxTracker(TrackerSettings(velocity_tau_s=30.0), focal=FOCAL)
         for k in range(2 * rate + 1):
             t = k / rate
             tr.update([det(0.3 + 0.1 * t)], t)
@@ -109,7 +110,7 @@ def test_real_time_step_not_frame_count() -> None:
 
 
 def test_low_confidence_detection_used_only_when_it_agrees() -> None:
-    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=10.0))
+    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=10.0), focal=FOCAL)
     for k in range(10):
         tr.update([det(0.5)], k / 10)
     near = tr.update([det(0.505, conf=0.3)], 1.0)
@@ -119,7 +120,7 @@ def test_low_confidence_detection_used_only_when_it_agrees() -> None:
 
 
 def test_confident_outlier_is_gated_then_reacquired() -> None:
-    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=0.3))
+    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=0.3), focal=FOCAL)
     for k in range(10):
         tr.update([det(0.3)], k / 10)
     first_id = tr.predict(0.9).track_id
@@ -132,7 +133,7 @@ def test_confident_outlier_is_gated_then_reacquired() -> None:
 
 
 def test_the_gated_detection_is_preferred_over_a_more_confident_outlier() -> None:
-    tr = KalmanBoxTracker()
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
     for k in range(10):
         tr.update([det(0.3)], k / 10)
     out = tr.update([det(0.9, conf=0.99), det(0.31, conf=0.6)], 1.0)
@@ -143,7 +144,7 @@ def test_the_gated_detection_is_preferred_over_a_more_confident_outlier() -> Non
     ("yaw", "pitch", "dx_sign", "dy_sign"), [(0.3, 0.0, 1, 0), (-0.3, 0.0, -1, 0), (0.0, 0.3, 0, 1)]
 )
 def test_own_rates_move_the_prediction(yaw: float, pitch: float, dx_sign: int, dy_sign: int) -> None:
-    tr = KalmanBoxTracker(TrackerSettings(hfov_deg=90.0, aspect=1.0))
+    tr = KalmanBoxTracker(TrackerSettings(), focal=focal_from_fov(90.0, 1.0))
     tr.update([det(0.5)], 0.0)
     tr.update([], 0.1, own_rates=(yaw, pitch))
     track = tr.predict(0.6)  # uses the last rates for the remaining 0.5 s
@@ -153,14 +154,14 @@ def test_own_rates_move_the_prediction(yaw: float, pitch: float, dx_sign: int, d
 
 
 def test_own_rates_ignored_when_ego_motion_off() -> None:
-    tr = KalmanBoxTracker(TrackerSettings(ego_motion=False))
+    tr = KalmanBoxTracker(TrackerSettings(ego_motion=False), focal=FOCAL)
     tr.update([det(0.5)], 0.0)
     assert tr.update([], 0.5, own_rates=(1.0, 1.0)).box.cx == pytest.approx(0.5)
 
 
 def test_covariance_stays_symmetric_positive_definite_over_a_noisy_run() -> None:
     rng = random.Random(3)
-    tr = KalmanBoxTracker()
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
     t = 0.0
     for _ in range(600):
         t += rng.choice((0.0, 0.01, 0.066, 0.3))
@@ -172,7 +173,7 @@ def test_covariance_stays_symmetric_positive_definite_over_a_noisy_run() -> None
 
 
 def test_reset_forgets_the_target() -> None:
-    tr = KalmanBoxTracker()
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
     tr.update([det(0.5)], 0.0)
     tr.reset()
     assert tr.predict(0.1) is None and tr.update([], 0.2) is None

@@ -9,16 +9,32 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, Truth, WireError, decode, encode, keys
+from convoy.types import Box, Command, Detection, ServoErrors, Track
+from convoy.wire import (
+    BodyPose,
+    CameraFrame,
+    CommandMsg,
+    State,
+    Telemetry,
+    TruthBox,
+    WireError,
+    WorldTruth,
+    decode,
+    encode,
+    keys,
+)
 
+BOX = Box(0.5, 0.5, 0.2, 0.1)
 VALID = [
-    State(sender="aqua-1", seq=1, t=12.5, rank=1, mode="following", predecessor="aqua-0", command=(0.1, 0, 0, 0.4, 0)),
-    Telemetry(sender="aqua-2", seq=9, t=3.0, mode="searching", detection=(0.5, 0.5, 0.2, 0.1, 0.9),
-              track=(0.5, 0.5, 0.2, 0.1, 0.3, 0.01), timings_ms={"detect": 2.5}, counters={"corrupt_frames": 1}),
+    State(sender="aqua-1", seq=1, t=12.5, rank=1, mode="following", predecessor="aqua-0",
+          command=Command(yaw_rate=0.1, forward=0.4)),
+    Telemetry(sender="aqua-2", seq=9, t=3.0, mode="searching", detection=Detection(BOX, 0.9),
+              track=Track(BOX, (0.0, 0.01, 0.0, 0.0), 0.3, 0.01, 7, 0.9, 4.5), errors=ServoErrors(0.0, 0.0, 0.1),
+              timings_ms={"detect": 2.5}, counters={"corrupt_frames": 1}),
     CameraFrame(sender="aqua-3", seq=4, t=1.0, encoding="jpeg", width=320, height=240, data=b"\xff\xd8" + b"x" * 100),
-    CommandMsg(sender="aqua-1", seq=2, t=0.5, command=(0.2, 0.0, 0.0, 0.5, -0.1), mode="following"),
-    Truth(sender="world", seq=1, t=0.0, poses={"aqua-0": (0, 0, -5, 0, 0, 0)}, observers=("aqua-1",),
-          boxes=({"observer": "aqua-1", "target": "aqua-0", "box": [0.5, 0.5, 0.3, 0.2], "visible": 1.0, "range": 1.8},)),
+    CommandMsg(sender="aqua-1", seq=2, t=0.5, command=Command(0.2, 0.0, 0.0, 0.5, -0.1), mode="following"),
+    WorldTruth(sender="world", seq=1, t=0.0, poses={"aqua-0": BodyPose(0, 0, -5, 0, 0, 0)}, observers=("aqua-1",),
+               boxes=(TruthBox("aqua-1", "aqua-0", Box(0.5, 0.5, 0.3, 0.2), 1.0, 1.8),)),
 ]
 
 
@@ -26,19 +42,29 @@ VALID = [
 def test_round_trip(msg) -> None:
     back = decode(encode(msg))
     assert type(back) is type(msg)
-    assert back.sender == msg.sender and back.seq == msg.seq and back.t == msg.t
+    assert back == msg  # typed fields come back as the same values
     assert encode(back) == encode(msg)
 
 
 def test_payload_is_plain_msgpack_any_language_can_read() -> None:
     obj = msgpack.unpackb(encode(VALID[0]), raw=False)
-    assert obj["v"] == 1 and obj["kind"] == "state" and obj["sender"] == "aqua-1" and obj["seq"] == 1
-    assert obj["predecessor"] == "aqua-0" and obj["command"] == [0.1, 0, 0, 0.4, 0]
+    assert obj["v"] == 2 and obj["kind"] == "state" and obj["sender"] == "aqua-1" and obj["seq"] == 1
+    assert obj["predecessor"] == "aqua-0"
+    assert obj["command"] == {"yaw_rate": 0.1, "pitch_rate": 0.0, "roll_rate": 0.0, "forward": 0.4, "vertical": 0.0}
+    tel = msgpack.unpackb(encode(VALID[1]), raw=False)  # named fields all the way down, no positions
+    assert tel["track"]["box"] == {"cx": 0.5, "cy": 0.5, "w": 0.2, "h": 0.1} and tel["track"]["stale_s"] == 0.3
+    assert tel["errors"] == {"x": 0.0, "y": 0.0, "area": 0.1} and tel["detection"]["confidence"] == 0.9
+    truth = msgpack.unpackb(encode(VALID[4]), raw=False)
+    assert truth["poses"]["aqua-0"]["z"] == -5.0 and truth["boxes"][0]["range_m"] == 1.8
 
 
-def _mutate(field: str, value) -> bytes:
-    obj = msgpack.unpackb(encode(VALID[0]), raw=False)
-    obj[field] = value
+def _mutate(field: str, value, msg: int = 0) -> bytes:
+    obj = msgpack.unpackb(encode(VALID[msg]), raw=False)
+    path = field.split(".")
+    node = obj
+    for part in path[:-1]:
+        node = node[part]
+    node[path[-1]] = value
     return msgpack.packb(obj)
 
 
@@ -49,11 +75,17 @@ def _mutate(field: str, value) -> bytes:
         (b"\x93\x01\x02\x03", "must be a msgpack map"),
         (_mutate("v", 99), "schema version 99"),
         (_mutate("kind", "teleport"), "unknown message kind"),
-        (_mutate("speed", math.nan), "speed: must be finite"),
-        (_mutate("speed", math.inf), "speed: must be finite"),
+        (_mutate("command.forward", math.nan), "command.forward: must be finite"),
+        (_mutate("command.yaw_rate", math.inf), "command.yaw_rate: must be finite"),
         (_mutate("rank", -1), "rank: must be an integer"),
         (_mutate("mode", "dancing"), "mode: must be one of"),
-        (_mutate("command", [0, 0, 0]), "command: must be an array of exactly 5"),
+        (_mutate("command", [0, 0, 0, 0, 0]), "command: must be a map"),
+        (_mutate("command", {"forward": 0.1}), "command: missing field 'yaw_rate'"),
+        (_mutate("track.box.w", -0.1, msg=1), "track.box.w: must be finite and in"),
+        (_mutate("track.stale_s", "old", msg=1), "track.stale_s: must be a number"),
+        (_mutate("detection.confidence", 1.5, msg=1), "detection.confidence: must be finite and in"),
+        (_mutate("errors", [0, 0, 0], msg=1), "errors: must be a map"),
+        (_mutate("boxes", [{"observer": "aqua-1"}], msg=4), "missing field 'target'"),
         (_mutate("predecessor", "a/b"), "predecessor: must be a string"),
         (_mutate("sender", "*"), "sender: must be a string"),
         (_mutate("extra", 1), "unknown field 'extra'"),
@@ -72,7 +104,7 @@ def test_expected_kind_is_enforced() -> None:
 
 def test_encode_refuses_invalid_messages() -> None:
     with pytest.raises(WireError):
-        encode(State(sender="aqua-1", seq=1, t=0.0, speed=math.nan))
+        encode(State(sender="aqua-1", seq=1, t=0.0, invalid_rx=-1))
 
 
 @settings(max_examples=2000, deadline=None)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from convoy.agent.lockstep import FollowerStats
+from convoy.eval.convoy import FollowerStats
 
 
 def feed(stats: FollowerStats, pattern: list[tuple[float, float, bool, float | None]]) -> None:
