@@ -9,8 +9,10 @@ what would be allowed. Nothing here imports anything heavy, so the shore CLI can
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
+import tomllib
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -194,7 +196,6 @@ def as_table(obj: Any) -> dict[str, Any]:
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``section.key=value`` (value in TOML syntax, bare words taken as strings)."""
-    import tomllib
 
     if "=" not in text:
         raise ConfigError(f"--set {text!r}: expected section.key=value")
@@ -211,7 +212,6 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 
 def apply_overrides(table: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
     """Return a copy of a raw TOML table with ``--set`` overrides applied (validated later)."""
-    import copy
 
     out = copy.deepcopy(table)
     for text in overrides:

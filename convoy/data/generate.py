@@ -26,6 +26,7 @@ at least ``min_visible_fraction`` of its silhouette is in the image and its box 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Callable
@@ -344,7 +345,6 @@ def renderer_digest() -> str:
 
     Recorded in every manifest: the same seed reproduces the same dataset only with the same renderer.
     """
-    import hashlib
 
 
     h = hashlib.sha256()

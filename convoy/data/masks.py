@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from convoy.data.sample import DatasetError, Sample
 from convoy.data.yolo import IMAGE_SUFFIXES
 from convoy.types import Box
@@ -36,7 +38,6 @@ def is_mask_dir(root: Path) -> bool:
 def read_masks(root: Path) -> list[Sample]:
     """One sample per image that has a mask, sorted by image name."""
     import cv2
-    import numpy as np
 
     root = Path(root)
     pairs = _pairs(root)

@@ -6,6 +6,7 @@ frames), one line per frame in which the robot is visible; frames without a line
 
 from __future__ import annotations
 
+import configparser
 from pathlib import Path
 
 from convoy.data.sample import DatasetError, Sample
@@ -36,7 +37,6 @@ def write_sequence(
 
 def read_sequence(seq_dir: Path) -> list[Sample]:
     """The frames of one MOTChallenge sequence with their boxes (normalised)."""
-    import configparser
 
     seq_dir = Path(seq_dir)
     ini = seq_dir / "seqinfo.ini"

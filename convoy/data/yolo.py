@@ -6,6 +6,7 @@ label file is an error (an unlabelled image would silently count as a negative).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable
 from pathlib import Path
@@ -71,7 +72,6 @@ def read_yolo_dir(root: Path) -> list[Sample]:
     sequences = False
     manifest = root / "manifest.json"
     if manifest.is_file():
-        import json
 
         try:
             sequences = bool(json.loads(manifest.read_text()).get("sequences", False))

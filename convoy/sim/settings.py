@@ -11,6 +11,7 @@ Every field has a default, so an empty ``[body]``, ``[camera]`` or ``[simulation
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from convoy.settings import setting
@@ -100,7 +101,6 @@ class CameraSettings:
     @property
     def focal_px(self) -> float:
         """Focal length in pixels from the horizontal field of view."""
-        import math
 
         return self.width / 2.0 / math.tan(math.radians(self.hfov_deg) / 2.0)
 
