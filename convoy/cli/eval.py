@@ -3,7 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import sys
 from pathlib import Path
+
+from convoy.data.reader import read_dataset
+from convoy.data.sample import DatasetError
+from convoy.eval.detection import breakdown, run_detector, score_run
+from convoy.eval.metrics import save_pr_curve
+from convoy.perception.backends import export_for
+from convoy.perception.detector import create
+from convoy.perception.models.weights import store_threshold
+from convoy.perception.registry import DETECTORS
+from convoy.perception.settings import DetectorSettings
 
 HELP = "score detectors on a labelled dataset: accuracy, precision, recall, IoU, LFR, FPS at the P≥0.95 threshold"
 
@@ -11,7 +24,8 @@ KEYS = ("accuracy", "precision", "recall", "iou", "lfr", "fps", "threshold")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--detector", required=True, action="append", help="registry name (repeat to compare several)")
+    p.add_argument("--detector", required=True, action="append", choices=list(DETECTORS),
+                   help="registry name (repeat to compare several)")
     p.add_argument("--weights", type=Path, action="append", default=None,
                    help="weights file per --detector, in the same order (default: the shipped ones)")
     p.add_argument("--backend", choices=("onnx", "torch"), default="onnx")
@@ -44,8 +58,6 @@ def markdown(rows: list[dict]) -> str:
 
 
 def _conditions(path: Path) -> dict:
-    import json
-
     manifest = path / "manifest.json"
     try:
         return json.loads(manifest.read_text()).get("sequence_conditions", {}) if manifest.is_file() else {}
@@ -68,11 +80,6 @@ def _frame_row(sample, truth, pred) -> dict:
 
 def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
     """Record ``row``'s threshold in the weights file and re-export its ONNX beside it."""
-    import sys
-
-    from convoy.perception.detector import export_for
-    from convoy.perception.models.weights import store_threshold
-
     rule = "given by --threshold" if args.threshold is not None else "best recall with precision ≥ 0.95 (PR curve)"
     store_threshold(pt, float(row["threshold"]), {"data": _data_desc(args.data), "rule": rule, "frames": row["frames"],
                                                   **{k: round(float(row[k]), 4) for k in ("precision", "recall", "iou", "lfr")}})
@@ -81,17 +88,6 @@ def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-    import json
-    import sys
-
-    from convoy.data.reader import read_dataset
-    from convoy.data.sample import DatasetError
-    from convoy.eval.detection import breakdown, run_detector, score_run
-    from convoy.eval.metrics import save_pr_curve
-    from convoy.perception.detector import create
-    from convoy.perception.settings import DetectorSettings
-
     weights = args.weights or []
     if weights and len(weights) != len(args.detector):
         print(f"convoy eval: give one --weights per --detector ({len(args.detector)}), got {len(weights)}", file=sys.stderr)

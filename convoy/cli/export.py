@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from pathlib import Path
+
+import numpy as np
+
+from convoy.perception.backends import OnnxBackend, TorchBackend, export_for
+from convoy.perception.models import MODELS, spec
+from convoy.perception.models.weights import load_model
 
 HELP = "export detector weights to ONNX (checked against PyTorch to 1e-4)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from convoy.perception.models import MODELS
-
     p.add_argument("--model", required=True, choices=sorted(MODELS))
     p.add_argument("--weights", required=True, type=Path, help=".pt weights written by `convoy train`")
     p.add_argument("--onnx", required=True, type=Path, help="ONNX file to write")
@@ -18,16 +24,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-    import sys
-
-    import numpy as np
-
-    from convoy.perception.backends import OnnxBackend, TorchBackend
-    from convoy.perception.detector import export_for
-    from convoy.perception.models import spec
-    from convoy.perception.models.weights import load_model
-
     try:
         model, _ = load_model(args.weights, expected=args.model)
         path = export_for(args.weights, args.model, args.onnx)

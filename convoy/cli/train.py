@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import sys
 from pathlib import Path
+
+import numpy as np
+
+from convoy.data.reader import read_dataset
+from convoy.data.sample import DatasetError
+from convoy.perception.models import MODELS, spec
+from convoy.train.augment import AugmentSettings
 
 HELP = "train a detector (reduced_yolo, tiny_yolov2, vgg16a, …) on a labelled dataset"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from convoy.perception.models import MODELS
-
     p.add_argument("--model", required=True, choices=[*sorted(MODELS), "rrolo"], help="network to train")
     p.add_argument("--data", required=True, type=Path, action="append",
                    help="dataset (YOLO dir, COCO .json, <seq>/img+groundtruth_rect.txt, MOTChallenge); repeatable")
@@ -37,16 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-    import sys
-
-    import numpy as np
-
-    from convoy.data.reader import read_dataset
-    from convoy.data.sample import DatasetError
-    from convoy.perception.models import spec
-    from convoy.train.augment import AugmentSettings
-    from convoy.train.trainer import TrainSettings, train
+    from convoy.train.trainer import TrainSettings, train  # imports torch, which `convoy --help` must not
 
     if args.model == "rrolo":
         return _rrolo(args)
@@ -80,12 +78,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _rrolo(args: argparse.Namespace) -> int:
-    import json
-    import sys
-
-    from convoy.data.reader import read_dataset
-    from convoy.data.sample import DatasetError
-    from convoy.train.rrolo import RROLOSettings, train_rrolo
+    from convoy.train.rrolo import RROLOSettings, train_rrolo  # imports torch, which `convoy --help` must not
 
     try:
         samples = [s for d in args.data for s in read_dataset(d)]

@@ -1,9 +1,11 @@
-"""One labelled image, whatever format it came from, and the error every reader raises."""
+"""One labelled image, whatever format it came from, the error every reader raises, and reading its pixels."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from convoy.types import Box
 
@@ -29,3 +31,13 @@ class Sample:
     def truth(self) -> Box | None:
         """The box the single-target metrics score against: the largest one, or None."""
         return max(self.boxes, key=lambda b: b.area, default=None)
+
+
+def load_image(path: Path) -> np.ndarray:
+    """The image at ``path`` as an H×W×3 BGR uint8 array (what a detector takes); ``DatasetError`` if unreadable."""
+    import cv2  # OpenCV only when pixels are read: listing a dataset stays light
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError(f"{path}: not a readable image")
+    return img

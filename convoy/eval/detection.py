@@ -12,8 +12,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from convoy.data.sample import Sample
-from convoy.eval.metrics import FrameOutcome, Scores, best_detection, evaluate
+from convoy.data.sample import Sample, load_image
+from convoy.eval.metrics import FrameOutcome, Scores, best_detection, evaluate, scores_at
 from convoy.perception.detector import Detector
 
 
@@ -34,8 +34,6 @@ def run_detector(
     progress: Callable[[int, int], None] | None = None,
 ) -> DetectionRun:
     """Detect on every sample (in sequence order) and keep each frame's best detection."""
-    from convoy.train.trainer import load_image
-
     frames: list[FrameOutcome] = []
     busy = 0.0
     current = None
@@ -72,8 +70,6 @@ def breakdown(
 
     Box-area groups hold only frames with the robot, so they show recall and IoU, not precision.
     """
-    from convoy.eval.metrics import scores_at
-
     groups: dict[str, list[FrameOutcome]] = {}
     for s, fr in zip(samples, frames, strict=True):
         for key in ("water", "background", "appearance"):

@@ -4,6 +4,10 @@ A backend runs one network on a float32 NCHW batch in [0, 1] (RGB) and returns i
 numpy; decoding is the detector's job, so both engines share it and agree to 1e-4. Both default to
 one intra-op thread. The ONNX Runtime session also turns thread spinning off (intra- and inter-op):
 a spinning worker burns a core between frames and starves the tracker and servo of the same robot.
+
+The ONNX files themselves are made here too: :func:`onnx_for` finds the export of exactly one
+``.pt`` (tagged with its digest) or makes it. torch, onnx and ONNX Runtime are imported by the
+functions that use them, so running a current ``.onnx`` never imports torch.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from convoy.perception.detector import WeightsError
+from convoy.perception.models import spec
+from convoy.perception.models.weights import WeightsError, file_digest, load_model
 
 INPUT_NAME = "image"
 OUTPUT_NAME = "raw"
@@ -136,3 +141,52 @@ def export_onnx(model: Any, input_size: tuple[int, int], path: Path) -> Path:
         )
     tmp.replace(path)
     return path
+
+
+def onnx_metadata(path: Path) -> dict[str, str]:
+    """The ``convoy.*`` metadata of an ONNX file ({} when unreadable)."""
+    try:
+        import onnx
+
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception:  # unreadable: the caller re-exports or reports
+        return {}
+    return {p.key: p.value for p in model.metadata_props}
+
+
+def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) -> Path:
+    """Export the ``.pt`` weights at ``pt_path`` to ONNX (tagged with the model name and the ``.pt``'s digest).
+
+    Without ``onnx_path``: beside the ``.pt`` if that folder is writable, else in ``~/.cache/convoy/onnx``.
+    """
+    import onnx
+
+    model, meta = load_model(pt_path, expected=model_name)
+    digest = file_digest(pt_path)
+    if onnx_path is None:
+        onnx_path = pt_path.with_suffix(".onnx")
+        if not os.access(onnx_path.parent, os.W_OK):
+            onnx_path = Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"
+    export_onnx(model, spec(model_name).input_size, onnx_path)
+    proto = onnx.load(str(onnx_path))
+    tags = [("convoy.model", model_name), ("convoy.source_sha256", digest)]
+    if isinstance(meta.get("threshold"), (int, float)):
+        tags.append(("convoy.threshold", repr(float(meta["threshold"]))))
+    for key, value in tags:
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    tmp = onnx_path.with_name(f"{onnx_path.name}.{os.getpid()}.tmp")  # per process: agents may export at once
+    onnx.save(proto, str(tmp))
+    tmp.replace(onnx_path)
+    return onnx_path
+
+
+def onnx_for(pt_path: Path, model_name: str) -> Path:
+    """An ONNX file exported from exactly ``pt_path``: the one beside it or in the cache if current, else a new export."""
+    digest = file_digest(pt_path)
+    for cand in (pt_path.with_suffix(".onnx"), Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"):
+        if cand.is_file():
+            meta = onnx_metadata(cand)
+            if meta.get("convoy.source_sha256") == digest and meta.get("convoy.model") == model_name:
+                return cand
+    return export_for(pt_path, model_name)

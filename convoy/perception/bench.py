@@ -46,8 +46,8 @@ def run(args: argparse.Namespace) -> list[dict]:
     import torch
 
     from convoy.perception.backends import OnnxBackend, TorchBackend, export_onnx
-    from convoy.perception.detector import _REGISTRY
     from convoy.perception.models import spec
+    from convoy.perception.registry import DETECTORS as _REGISTRY
     from convoy.perception.settings import DetectorSettings
 
     torch.set_num_threads(args.threads)

@@ -7,9 +7,11 @@ A :class:`Detector` turns one camera image into boxes with confidences::
         d.box.cx, d.box.cy, d.box.w, d.box.h, d.confidence       # normalised to the input image
 
 Built in: ``reduced_yolo`` and ``tiny_yolov2`` (YOLOv2 region heads, paper Tables I/II) and the VGG16
-variants ``vgg16a``, ``vgg16b``, ``vgg16c``, ``vgg15``, ``vgg8`` (§IV-A-1). A new detector is one
-class decorated with :func:`register`. Importing this module is light (numpy); torch, ONNX Runtime
-and OpenCV are imported when a detector is created.
+variants ``vgg16a``, ``vgg16b``, ``vgg16c``, ``vgg15``, ``vgg8`` (§IV-A-1); the others (``rrolo``,
+``mdpm``, ``model_free``) live in their own modules, and every name is in
+:data:`convoy.perception.registry.DETECTORS` (a new detector: one module plus its line there).
+Importing this module is light (numpy); torch, ONNX Runtime and OpenCV are imported when a detector
+is created, torch only for the torch backend.
 
 Weights: ``settings.weights`` empty means the shipped ``weights/<name>.pt`` next to the robot TOML
 (``<base_dir>/weights/``, then the repository's ``robots/weights/``). The ONNX backend runs the
@@ -20,29 +22,23 @@ and otherwise exports one on first use (beside the ``.pt`` when writable, else u
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 
+from convoy.perception.backends import OnnxBackend, TorchBackend, onnx_for, onnx_metadata
+from convoy.perception.models import region, spec
+from convoy.perception.models.weights import WeightsError, load_model
+from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
-from convoy.settings import ConfigError
 from convoy.types import Box, Detection
 
 REPO_WEIGHTS = Path(__file__).resolve().parents[2] / "robots" / "weights"
 """The repository's shipped weights (``robots/weights/``), the last place default weights are looked for."""
-
-EXTENSIONS = ("convoy.perception.rrolo_detector", "convoy.perception.baselines")
-"""Modules that register more detectors when imported (skipped when absent)."""
-
-
-class WeightsError(ValueError):
-    """A weights file is missing, unreadable, of another model, or does not fit the network; names the file."""
 
 
 class Detector(ABC):
@@ -66,39 +62,9 @@ class Detector(ABC):
         return None
 
 
-D = TypeVar("D", bound=type[Detector])
-
-_REGISTRY: dict[str, Callable[[DetectorSettings, Path], Detector]] = {}
-
-
-def register(name: str) -> Callable[[D], D]:
-    """Class decorator: make a detector creatable by ``name``; the class is built as ``cls(settings, base_dir)``."""
-
-    def deco(cls: D) -> D:
-        if name in _REGISTRY:
-            raise ValueError(f"detector {name!r} is already registered")
-        cls.name = name
-        _REGISTRY[name] = cls  # type: ignore[assignment]
-        return cls
-
-    return deco
-
-
-def _load_extensions() -> None:
-    import importlib
-
-    for mod in EXTENSIONS:
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
-
-
 def available() -> list[str]:
     """The names :func:`create` accepts, sorted."""
-    _load_extensions()
-    return sorted(_REGISTRY)
+    return list(DETECTORS)
 
 
 def create(settings: DetectorSettings, base_dir: Path | str = ".") -> Detector:
@@ -107,11 +73,7 @@ def create(settings: DetectorSettings, base_dir: Path | str = ".") -> Detector:
     Raises ``ConfigError`` for an unknown name (listing the known ones) and ``WeightsError`` for
     weights that are missing or do not fit.
     """
-    _load_extensions()
-    factory = _REGISTRY.get(settings.name)
-    if factory is None:
-        raise ConfigError(f"detector.name: unknown detector {settings.name!r}; known: {', '.join(sorted(_REGISTRY))}")
-    return factory(settings, Path(base_dir))
+    return DETECTORS.create(settings.name, settings, Path(base_dir))
 
 
 def check_image(image: Any) -> np.ndarray:
@@ -172,67 +134,6 @@ def resolve_weights(settings: DetectorSettings, base_dir: Path) -> Path:
     )
 
 
-def file_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def onnx_metadata(path: Path) -> dict[str, str]:
-    """The ``convoy.*`` metadata of an ONNX file ({} when unreadable)."""
-    try:
-        import onnx
-
-        model = onnx.load(str(path), load_external_data=False)
-    except Exception:  # unreadable: the caller re-exports or reports
-        return {}
-    return {p.key: p.value for p in model.metadata_props}
-
-
-def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) -> Path:
-    """Export the ``.pt`` weights at ``pt_path`` to ONNX (tagged with the model name and the ``.pt``'s digest).
-
-    Without ``onnx_path``: beside the ``.pt`` if that folder is writable, else in ``~/.cache/convoy/onnx``.
-    """
-    import onnx
-
-    from convoy.perception.backends import export_onnx
-    from convoy.perception.models import spec
-    from convoy.perception.models.weights import load_model
-
-    model, meta = load_model(pt_path, expected=model_name)
-    digest = file_digest(pt_path)
-    if onnx_path is None:
-        onnx_path = pt_path.with_suffix(".onnx")
-        if not os.access(onnx_path.parent, os.W_OK):
-            onnx_path = Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"
-    export_onnx(model, spec(model_name).input_size, onnx_path)
-    proto = onnx.load(str(onnx_path))
-    tags = [("convoy.model", model_name), ("convoy.source_sha256", digest)]
-    if isinstance(meta.get("threshold"), (int, float)):
-        tags.append(("convoy.threshold", repr(float(meta["threshold"]))))
-    for key, value in tags:
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = key, value
-    tmp = onnx_path.with_name(f"{onnx_path.name}.{os.getpid()}.tmp")  # per process: agents may export at once
-    onnx.save(proto, str(tmp))
-    tmp.replace(onnx_path)
-    return onnx_path
-
-
-def onnx_for(pt_path: Path, model_name: str) -> Path:
-    """An ONNX file exported from exactly ``pt_path``: the one beside it or in the cache if current, else a new export."""
-    digest = file_digest(pt_path)
-    for cand in (pt_path.with_suffix(".onnx"), Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"):
-        if cand.is_file():
-            meta = onnx_metadata(cand)
-            if meta.get("convoy.source_sha256") == digest and meta.get("convoy.model") == model_name:
-                return cand
-    return export_for(pt_path, model_name)
-
-
 def default_threshold(settings: DetectorSettings, meta: dict[str, Any]) -> float:
     """The confidence floor: the settings' when set, else the weights' stored threshold, else 0.5."""
     if settings.confidence is not None:
@@ -252,8 +153,6 @@ class NetworkDetector(Detector):
     head = ""
 
     def __init__(self, settings: DetectorSettings, base_dir: Path) -> None:
-        from convoy.perception.models import spec
-
         self.settings = settings
         sp = spec(self.name)
         self.input_size = sp.input_size
@@ -261,8 +160,6 @@ class NetworkDetector(Detector):
         path = resolve_weights(settings, base_dir)
         self.meta: dict[str, Any] = {}
         if settings.backend == "onnx":
-            from convoy.perception.backends import OnnxBackend
-
             if path.suffix == ".onnx":
                 meta = onnx_metadata(path)
                 if meta.get("convoy.model", self.name) != self.name:
@@ -276,9 +173,6 @@ class NetworkDetector(Detector):
             if stored is not None:
                 self.meta["threshold"] = float(stored)
         else:
-            from convoy.perception.backends import TorchBackend
-            from convoy.perception.models.weights import load_model
-
             if path.suffix == ".onnx":
                 raise WeightsError(f"{path}: the torch backend needs a .pt weights file, got an ONNX model")
             model, self.meta = load_model(path, expected=self.name)
@@ -295,8 +189,6 @@ class NetworkDetector(Detector):
     @classmethod
     def with_backend(cls, settings: DetectorSettings, backend: Any) -> NetworkDetector:
         """This detector around an already-built backend (an in-memory model while training, a bench engine)."""
-        from convoy.perception.models import spec
-
         self = cls.__new__(cls)
         sp = spec(cls.name or settings.name)
         self.settings, self.meta, self.backend, self.weights_path = settings, {}, backend, Path("<memory>")
@@ -330,14 +222,12 @@ class RegionDetector(NetworkDetector):
     head = "region"
 
     def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
-        from convoy.perception.models.region import decode, nms
-
         floor = self.threshold if confidence is None else confidence
-        boxes, scores = decode(raw)
+        boxes, scores = region.decode(raw)
         sel = np.flatnonzero(scores >= floor)
         if sel.size == 0:
             return []
-        keep = sel[nms(boxes[sel], scores[sel], self.settings.nms_iou, self.settings.max_detections)]
+        keep = sel[region.nms(boxes[sel], scores[sel], self.settings.nms_iou, self.settings.max_detections)]
         out = []
         for i in keep:
             box = Box(*(float(v) for v in boxes[i])).clipped()
@@ -360,19 +250,20 @@ class VGGDetector(NetworkDetector):
         return [Detection(box, min(max(p, 0.0), 1.0))] if box.w > 0 and box.h > 0 else []
 
 
-@register("reduced_yolo")
+@DETECTORS.register("reduced_yolo")
 class ReducedYOLODetector(RegionDetector):
     """ReducedYOLO (paper Table II): 416×416, 6×6×30, about 29 k parameters."""
 
 
-@register("tiny_yolov2")
+@DETECTORS.register("tiny_yolov2")
 class TinyYOLOv2Detector(RegionDetector):
     """TinyYOLOv2 (paper Table I): 416×416, 13×13×30, about 15.8 M parameters."""
 
 
 def _vgg(name: str) -> type[VGGDetector]:
-    cls = type(f"{name.upper()}Detector", (VGGDetector,), {"__doc__": f"The paper's {name} (224×224, one box)."})
-    return register(name)(cls)
+    doc = f"The paper's {name} (224×224, one box)."
+    cls = type(f"{name.upper()}Detector", (VGGDetector,), {"__doc__": doc, "__module__": __name__})
+    return DETECTORS.register(name)(cls)
 
 
 for _name in ("vgg16a", "vgg16b", "vgg16c", "vgg15", "vgg8"):

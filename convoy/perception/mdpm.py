@@ -34,9 +34,13 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from convoy.perception.detector import Detector
+from convoy.perception.registry import DETECTORS
+from convoy.perception.settings import DetectorSettings
 from convoy.settings import setting
 from convoy.types import Box, Detection
 
@@ -71,8 +75,8 @@ class MDPMSettings:
             raise ValueError(f"mdpm.band_hz must be (low, high) with low < high, got {self.band_hz}")
 
 
-class MDPMDetector:
-    """Detector-like: ``detect(image, t) -> list[Detection]`` over a stream of frames (stateful)."""
+class MDPMDetector(Detector):
+    """A stateful detector over a stream of frames: ``detect(image, t) -> list[Detection]``."""
 
     def __init__(self, settings: MDPMSettings | None = None) -> None:
         self.settings = settings if settings is not None else MDPMSettings()
@@ -208,3 +212,9 @@ class MDPMDetector:
         box = self._box([self._paths[i][-1] for i in ok])
         conf = min(1.0, float(np.mean(sc[ok])) / (2.0 * self.settings.min_amplitude))
         return [Detection(box, conf)]
+
+
+@DETECTORS.register("mdpm")
+def from_settings(settings: DetectorSettings, config_dir: Path) -> MDPMDetector:
+    """The ``mdpm`` detector of a robot TOML: MDPM with its default parameters (the paper's 1–3 Hz band); no weights."""
+    return MDPMDetector(MDPMSettings())

@@ -18,12 +18,17 @@ which is the weakness the paper's comparison shows).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from convoy.perception.detector import Detector, create
+from convoy.perception.registry import DETECTORS
+from convoy.perception.settings import DetectorSettings
 from convoy.settings import setting
 from convoy.types import Box, Detection
 
@@ -44,7 +49,7 @@ def _opencv_factory(name: str) -> Callable[[], Any]:
     return factories[name]
 
 
-class ModelFreeTracker:
+class ModelFreeTracker(Detector):
     """An OpenCV single-object tracker behind the detector interface (see the module docstring)."""
 
     def __init__(
@@ -100,3 +105,11 @@ class ModelFreeTracker:
         if box.w <= 0 or box.h <= 0:
             return []
         return [Detection(box, 1.0)]
+
+
+@DETECTORS.register("model_free")
+def from_settings(settings: DetectorSettings, config_dir: Path) -> ModelFreeTracker:
+    """The ``model_free`` detector of a robot TOML: OpenCV MIL, re-initialised from ReducedYOLO when it has lost
+    the target (ReducedYOLO with this robot's weights, backend and thread settings)."""
+    learned = create(dataclasses.replace(settings, name="reduced_yolo"), config_dir)
+    return ModelFreeTracker(ModelFreeSettings(), reinit_from=learned)

@@ -3,7 +3,8 @@
 Weights: ``settings.weights`` (default ``weights/rrolo.pt`` beside the robot TOML) is the RROLO
 file; the ReducedYOLO it reads features from is the default ``reduced_yolo`` weights of the same
 place, and must be the very file RROLO was trained on (checked by digest). ``settings.backend``
-runs the ReducedYOLO part; the LSTM runs in PyTorch. History is cleared by ``reset()`` and when
+runs the ReducedYOLO part; the LSTM runs in PyTorch (imported with this module, which the registry
+imports only when an ``rrolo`` detector is built). History is cleared by ``reset()`` and when
 frames are more than ``MAX_GAP_S`` apart.
 """
 
@@ -13,34 +14,31 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from convoy.perception.detector import (
     Detector,
-    WeightsError,
     check_image,
     check_time,
     create,
     default_threshold,
     default_weights_candidates,
-    file_digest,
-    register,
     resolve_weights,
 )
+from convoy.perception.models.rrolo import frame_features, load_rrolo
+from convoy.perception.models.weights import WeightsError, file_digest
+from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
 from convoy.types import Box, Detection
 
 MAX_GAP_S = 1.0
 
 
-@register("rrolo")
+@DETECTORS.register("rrolo")
 class RROLODetector(Detector):
     """Recurrent ReducedYOLO (§IV-C): one box per frame with a confidence meant to track its IoU."""
 
     def __init__(self, settings: DetectorSettings, base_dir: Path) -> None:
-        import torch
-
-        from convoy.train.rrolo import load_rrolo
-
         self.settings = settings
         path = resolve_weights(settings, base_dir)
         self.model, header = load_rrolo(path)
@@ -55,7 +53,6 @@ class RROLODetector(Detector):
         self.input_size = self.yolo.input_size
         self.meta = header.get("meta", {})
         self.threshold = default_threshold(settings, self.meta)
-        self._torch = torch
         torch.set_num_threads(settings.threads)
         self._history: deque[np.ndarray] = deque(maxlen=self.steps)
         self._last_t: float | None = None
@@ -65,8 +62,6 @@ class RROLODetector(Detector):
         self._last_t = None
 
     def detect(self, image: np.ndarray, t: float) -> list[Detection]:
-        from convoy.perception.models.rrolo import frame_features
-
         check_image(image)
         t = check_time(t)
         if self._last_t is not None and not 0 <= t - self._last_t <= MAX_GAP_S:
@@ -78,8 +73,8 @@ class RROLODetector(Detector):
             self._history.extend([feats] * self.steps)
         else:
             self._history.append(feats)
-        x = self._torch.from_numpy(np.stack(self._history)[None])
-        with self._torch.inference_mode():
+        x = torch.from_numpy(np.stack(self._history)[None])
+        with torch.inference_mode():
             out = self.model(x)[0].numpy().astype(float)
         box = Box(*out[:4]).clipped()
         if out[4] < self.threshold or box.w <= 0 or box.h <= 0:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from convoy.perception.registry import DETECTORS
 from convoy.settings import setting
 
 
@@ -11,15 +12,15 @@ from convoy.settings import setting
 class DetectorSettings:
     """``[detector]``: the detector chosen by name from the registry, its weights and how it runs.
 
-    ``name`` is a key of :func:`convoy.perception.detector.available` (``reduced_yolo``,
-    ``tiny_yolov2``, ``vgg16a`` …). An empty ``weights`` means the shipped weights of that detector,
+    ``name`` is a name in :data:`convoy.perception.registry.DETECTORS` (``reduced_yolo``,
+    ``tiny_yolov2``, ``vgg16a`` …, ``rrolo``, ``mdpm``, ``model_free``). An empty ``weights`` means the shipped weights of that detector,
     ``<robot dir>/weights/<name>.pt``; a relative path is taken relative to the robot TOML's directory.
     ``backend = "onnx"`` runs the network with ONNX Runtime (exported from the ``.pt`` file on first
     use when no ``.onnx`` file sits beside it); ``"torch"`` runs it in PyTorch. ``threads`` is the
     number of intra-op threads: 1 by default so that inference never starves the tracker and servo.
     """
 
-    name: str = setting("reduced_yolo", doc="detector registry name")
+    name: str = setting("reduced_yolo", choices=tuple(DETECTORS), doc="detector registry name")
     weights: str = setting("", doc="path to weights; empty = the shipped weights for this detector")
     backend: str = setting("onnx", choices=("torch", "onnx"), doc="inference engine")
     threads: int = setting(1, ge=1, le=64, doc="intra-op inference threads")

@@ -17,11 +17,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
-from convoy.data.sample import DatasetError, Sample
-
-FORMAT = "convoy-rrolo"
-VERSION = 1
+from convoy.data.sample import DatasetError, Sample, load_image
+from convoy.eval.metrics import FrameOutcome, evaluate
+from convoy.perception.detector import create
+from convoy.perception.models.rrolo import RROLO, frame_features, rrolo_loss, save_rrolo, windows
+from convoy.perception.models.weights import file_digest
+from convoy.perception.settings import DetectorSettings
+from convoy.types import Box, Detection
 
 
 @dataclass(frozen=True)
@@ -38,11 +42,6 @@ class RROLOSettings:
 
 def extract_features(samples: Sequence[Sample], weights: Path, threads: int = 1) -> dict[str, dict[str, np.ndarray]]:
     """Per sequence: ``features`` (T, 1086), ``boxes`` (T, 4) and ``present`` (T,) from ReducedYOLO at ``weights``."""
-    from convoy.perception.detector import create
-    from convoy.perception.models.rrolo import frame_features
-    from convoy.perception.settings import DetectorSettings
-    from convoy.train.trainer import load_image
-
     seqs: dict[str, list[Sample]] = {}
     for s in samples:
         if not s.sequence:
@@ -64,17 +63,13 @@ def extract_features(samples: Sequence[Sample], weights: Path, threads: int = 1)
 
 
 def _dataset(seqs: dict[str, dict[str, np.ndarray]], names: Sequence[str], n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from convoy.perception.models.rrolo import windows
-
     x = np.concatenate([windows(seqs[k]["features"], n) for k in names])
     y = np.concatenate([seqs[k]["boxes"] for k in names])
     p = np.concatenate([seqs[k]["present"] for k in names])
     return x, y, p
 
 
-def _frames(pred: np.ndarray, y: np.ndarray, p: np.ndarray) -> list:
-    from convoy.types import Box, Detection
-
+def _frames(pred: np.ndarray, y: np.ndarray, p: np.ndarray) -> list[FrameOutcome]:
     frames = []
     for out, box, pres in zip(pred, y, p, strict=True):
         truth = Box(*(float(v) for v in box)) if pres else None
@@ -82,42 +77,6 @@ def _frames(pred: np.ndarray, y: np.ndarray, p: np.ndarray) -> list:
         det = Detection(b, float(out[4])) if b.w > 0 and b.h > 0 else None
         frames.append((truth, det))
     return frames
-
-
-def save_rrolo(path: Path, model: Any, rs: RROLOSettings, features_sha: str, meta: dict) -> None:
-    import torch
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    blob = {"format": FORMAT, "version": VERSION, "model": "rrolo", "steps": rs.steps, "layers": rs.layers,
-            "features_sha256": features_sha, "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
-            "meta": meta}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
-
-
-def load_rrolo(path: Path) -> tuple[Any, dict[str, Any]]:
-    """The RROLO module (eval mode) and the file's header (steps, layers, features_sha256, meta)."""
-    import torch
-
-    from convoy.perception.detector import WeightsError
-    from convoy.perception.models.rrolo import RROLO
-
-    path = Path(path)
-    if not path.is_file():
-        raise WeightsError(f"{path}: RROLO weights file not found")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a bad file
-        raise WeightsError(f"{path}: not a readable weights file ({type(exc).__name__})") from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT or blob.get("version") != VERSION:
-        raise WeightsError(f"{path}: not a convoy RROLO weights file (format {FORMAT!r} v{VERSION})")
-    model = RROLO(layers=int(blob["layers"]))
-    try:
-        model.load_state_dict(blob["state_dict"])
-    except RuntimeError as exc:
-        raise WeightsError(f"{path}: state dict does not fit RROLO z={blob['layers']}: {str(exc)[:160]}") from None
-    return model.eval(), {k: v for k, v in blob.items() if k != "state_dict"}
 
 
 def train_rrolo(
@@ -130,12 +89,6 @@ def train_rrolo(
     clock: Callable[[], float] = time.monotonic,
 ) -> dict[str, Any]:
     """Train RROLO z=``layers``, n=``steps`` on the sequences of ``samples``; the best epoch goes to ``out``."""
-    import torch
-
-    from convoy.eval.metrics import evaluate
-    from convoy.perception.detector import file_digest
-    from convoy.perception.models.rrolo import RROLO, rrolo_loss
-
     torch.set_num_threads(rs.threads)
     t0 = clock()
     seqs = extract_features(samples, features_from, rs.threads)
@@ -176,7 +129,7 @@ def train_rrolo(
         improved = score > best
         if improved:
             best, best_epoch = score, epoch
-            save_rrolo(out, model, rs, sha, {"trained": {**asdict(rs), "features_from": str(features_from),
+            save_rrolo(out, model, rs.steps, sha, {"trained": {**asdict(rs), "features_from": str(features_from),
                                                          "train_sequences": len(train_names), "val_sequences": len(val_names)},
                                              "epoch": epoch, "val": scores, "threshold": scores["threshold"],
                                              "train_seconds": round(clock() - t0, 1)})

@@ -21,8 +21,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
-from convoy.data.sample import DatasetError, Sample
+from convoy.data.sample import DatasetError, Sample, load_image
+from convoy.eval.metrics import best_detection, evaluate
+from convoy.perception.backends import TorchBackend
+from convoy.perception.detector import to_blob
+from convoy.perception.models import spec
+from convoy.perception.models.losses import RegionLoss
+from convoy.perception.models.vgg import load_imagenet, vgg_loss
+from convoy.perception.models.weights import load_model, save_weights
+from convoy.perception.registry import DETECTORS
+from convoy.perception.settings import DetectorSettings
 from convoy.train.augment import AugmentSettings, augment
 
 
@@ -71,20 +81,9 @@ def split(samples: Sequence[Sample], fraction: float, seed: int) -> tuple[list[S
     return train, val
 
 
-def load_image(path: Path) -> np.ndarray:
-    import cv2
-
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DatasetError(f"{path}: not a readable image")
-    return img
-
-
 def _batch(
     samples: Sequence[Sample], size: tuple[int, int], rng: np.random.Generator, aug: AugmentSettings
 ) -> tuple[np.ndarray, list[tuple]]:
-    from convoy.perception.detector import to_blob
-
     images, boxes = [], []
     for s in samples:
         img, bxs = augment(load_image(s.image), s.boxes, size, rng, aug)
@@ -117,15 +116,8 @@ class _Progress:
 
 def evaluate_model(model: Any, model_name: str, samples: Sequence[Sample], batch: int = 16) -> tuple[dict, list]:
     """The paper's metrics of an in-memory torch model on ``samples`` (no augmentation); (scores, frames)."""
-    import torch
-
-    from convoy.eval.metrics import best_detection, evaluate
-    from convoy.perception.backends import TorchBackend
-    from convoy.perception.detector import _REGISTRY
-    from convoy.perception.settings import DetectorSettings
-
     threads = torch.get_num_threads()
-    det = _REGISTRY[model_name].with_backend(DetectorSettings(name=model_name, confidence=0.0), TorchBackend(model, threads))
+    det = DETECTORS[model_name].with_backend(DetectorSettings(name=model_name, confidence=0.0), TorchBackend(model, threads))
     frames = []
     for i in range(0, len(samples), batch):
         chunk = samples[i : i + batch]
@@ -154,13 +146,6 @@ def train(
     clock: Callable[[], float] = time.monotonic,
 ) -> dict[str, Any]:
     """Train ``ts.model`` on ``samples``; returns the run summary (history, best epoch, best scores)."""
-    import torch
-
-    from convoy.perception.models import spec
-    from convoy.perception.models.losses import RegionLoss
-    from convoy.perception.models.vgg import load_imagenet, vgg_loss
-    from convoy.perception.models.weights import save_weights
-
     torch.set_num_threads(ts.threads)
     sp = spec(ts.model)
     if val_samples is None:
@@ -180,8 +165,6 @@ def train(
         n = load_imagenet(model, Path(ts.imagenet))
         init = f"ImageNet VGG16 convs from {ts.imagenet} ({n} tensors), frozen as the paper says"
     if ts.init_from:
-        from convoy.perception.models.weights import load_model
-
         start, _meta = load_model(Path(ts.init_from), expected=ts.model)
         model.load_state_dict(start.state_dict())
         init = f"fine-tuned from {ts.init_from}"

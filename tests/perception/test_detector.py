@@ -8,15 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from convoy.perception.detector import (
-    WeightsError,
-    available,
-    create,
-    file_digest,
-    onnx_metadata,
-)
+from convoy.perception.backends import onnx_metadata
+from convoy.perception.detector import available, create
 from convoy.perception.models import spec
-from convoy.perception.models.weights import save_weights
+from convoy.perception.models.weights import WeightsError, file_digest, save_weights
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError, build
 

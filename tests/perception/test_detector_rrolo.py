@@ -11,10 +11,10 @@ import torch
 
 from convoy.data.generate import generate
 from convoy.data.reader import read_dataset
-from convoy.perception.detector import WeightsError, create
+from convoy.perception.detector import create
 from convoy.perception.models import spec
 from convoy.perception.models.rrolo import INPUT, RROLO, frame_features, rrolo_loss, windows
-from convoy.perception.models.weights import save_weights
+from convoy.perception.models.weights import WeightsError, save_weights
 from convoy.perception.settings import DetectorSettings
 from convoy.train.rrolo import RROLOSettings, train_rrolo
 from convoy.types import Box, Detection

@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from convoy.perception.detector import REPO_WEIGHTS, create, file_digest, onnx_metadata
-from convoy.perception.models.weights import read_weights
+from convoy.perception.backends import onnx_metadata
+from convoy.perception.detector import REPO_WEIGHTS, create
+from convoy.perception.models.weights import file_digest, read_weights
 from convoy.perception.settings import DetectorSettings
 
 PT = REPO_WEIGHTS / "reduced_yolo.pt"

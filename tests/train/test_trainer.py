@@ -12,8 +12,9 @@ import torch
 from convoy.cli.main import main
 from convoy.data.generate import generate
 from convoy.data.reader import read_dataset
-from convoy.perception.detector import create, file_digest, onnx_metadata
-from convoy.perception.models.weights import read_weights
+from convoy.perception.backends import onnx_metadata
+from convoy.perception.detector import create
+from convoy.perception.models.weights import file_digest, read_weights
 from convoy.perception.settings import DetectorSettings
 from convoy.train.trainer import TrainSettings, split, train
 

@@ -17,22 +17,31 @@ Loss (the paper's equation, one sample; summed over the batch and halved like ``
 
 with I = 1 when the robot is in the last frame and IoU = 0 when it is not. (The released code
 takes no square root of x and y; the paper's formula does; we follow the paper.)
+
+Weights file (``format = "convoy-rrolo"``, ``version = 1``): ``{"format", "version", "model": "rrolo",
+"steps", "layers", "features_sha256": digest of the ReducedYOLO .pt it learnt from, "state_dict",
+"meta"}``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
+from convoy.perception.models.weights import WeightsError, _write, read_weights
 from convoy.types import Detection
 
 FEATURES = 1080
 BOX_VALUES = 6
 INPUT = FEATURES + BOX_VALUES
 COORD, OBJ, NOOBJ = 5.0, 1.0, 0.5
+FORMAT = "convoy-rrolo"
+VERSION = 1
 
 
 def frame_features(raw: np.ndarray, detections: Sequence[Detection]) -> np.ndarray:
@@ -100,3 +109,23 @@ def rrolo_loss(pred: torch.Tensor, gt: torch.Tensor, present: torch.Tensor) -> t
     conf = (iou - pred[:, 4]) ** 2
     per = present * (COORD * coord + OBJ * conf) + (1 - present) * NOOBJ * conf
     return per.sum() / 2
+
+
+def save_rrolo(path: Path, model: RROLO, steps: int, features_sha256: str, meta: dict[str, Any]) -> None:
+    """Write ``model`` (trained on windows of ``steps`` frames of the ReducedYOLO with that digest) to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _write(path, {"format": FORMAT, "version": VERSION, "model": "rrolo", "steps": steps, "layers": model.layers,
+                  "features_sha256": features_sha256,
+                  "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()}, "meta": meta})
+
+
+def load_rrolo(path: Path) -> tuple[RROLO, dict[str, Any]]:
+    """The RROLO module (eval mode) and the file's header (steps, layers, features_sha256, meta)."""
+    blob = read_weights(path, FORMAT, VERSION)
+    model = RROLO(layers=int(blob["layers"]))
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as exc:
+        raise WeightsError(f"{path}: state dict does not fit RROLO z={blob['layers']}: {str(exc)[:160]}") from None
+    return model.eval(), {k: v for k, v in blob.items() if k != "state_dict"}

@@ -1,25 +1,41 @@
-"""The detector weights file: one ``torch.save`` dict, checked on load so a bad file fails clearly.
+"""Weights files: one ``torch.save`` dict, checked on load so a bad file fails clearly.
 
-Format (``format = "convoy-detector"``, ``version = 1``)::
+Format of a detector network (``format = "convoy-detector"``, ``version = 1``)::
 
     {"format", "version", "model": registry name, "input_size": [w, h],
      "state_dict": {name: tensor}, "meta": {free-form: how it was trained, its threshold, scores}}
 
-Loading uses ``torch.load(weights_only=True)``, so a file can hold no code.
+(RROLO's own format is in :mod:`.rrolo`.) Loading uses ``torch.load(weights_only=True)``, so a file
+can hold no code. torch is imported inside the functions that read or write tensors: the ONNX
+Runtime path needs :class:`WeightsError` and :func:`file_digest` from here without importing torch.
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import torch
-
-from convoy.perception.detector import WeightsError
 from convoy.perception.models import spec
+
+if TYPE_CHECKING:
+    import torch
 
 FORMAT = "convoy-detector"
 VERSION = 1
+
+
+class WeightsError(ValueError):
+    """A weights file is missing, unreadable, of another model, or does not fit the network; names the file."""
+
+
+def file_digest(path: Path) -> str:
+    """The sha256 of the file at ``path`` (hex), which ties an ONNX export or RROLO to its ``.pt``."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict[str, Any] | None = None) -> None:
@@ -41,6 +57,8 @@ def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict
 
 def _write(path: Path, blob: dict[str, Any]) -> None:
     """``torch.save`` via a temporary file, so a reader never sees half a file."""
+    import torch
+
     tmp = path.with_name(path.name + ".tmp")
     torch.save(blob, tmp)
     tmp.replace(path)
@@ -64,8 +82,10 @@ def store_threshold(path: Path, threshold: float, source: dict[str, Any]) -> Non
     _write(Path(path), blob)
 
 
-def read_weights(path: Path) -> dict[str, Any]:
-    """The checked contents of a weights file; ``WeightsError`` naming the file when it is not one."""
+def read_weights(path: Path, fmt: str = FORMAT, version: int = VERSION) -> dict[str, Any]:
+    """The checked contents of a weights file of format ``fmt``; ``WeightsError`` naming the file when it is not one."""
+    import torch
+
     path = Path(path)
     if not path.is_file():
         raise WeightsError(f"{path}: weights file not found")
@@ -73,10 +93,10 @@ def read_weights(path: Path) -> dict[str, Any]:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # a truncated or foreign file raises many different types inside torch
         raise WeightsError(f"{path}: not a readable weights file ({type(exc).__name__}: {str(exc)[:120]})") from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise WeightsError(f"{path}: not a convoy detector weights file (expected format {FORMAT!r})")
-    if blob.get("version") != VERSION:
-        raise WeightsError(f"{path}: weights format version {blob.get('version')!r}, this convoy reads {VERSION}")
+    if not isinstance(blob, dict) or blob.get("format") != fmt:
+        raise WeightsError(f"{path}: not a convoy weights file of format {fmt!r}")
+    if blob.get("version") != version:
+        raise WeightsError(f"{path}: weights format version {blob.get('version')!r}, this convoy reads {version}")
     if not isinstance(blob.get("state_dict"), dict) or not isinstance(blob.get("model"), str):
         raise WeightsError(f"{path}: weights file lacks a model name or state dict")
     return blob
