@@ -26,7 +26,7 @@ published description (the paper's §IV-D and ``notes/paper-code.md`` §7), not 
 
 The paper found the Aqua's flipper signature weak and irregular (its Table III: IoU 0.25, recall
 0.26, but a low localisation failure rate and the highest FPS); this implementation is the
-baseline, fps-parameterised so it works at any camera rate.
+baseline, fps-parameterised so it works at any camera rate. A robot TOML names it ``mdpm``.
 """
 
 from __future__ import annotations

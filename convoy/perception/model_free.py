@@ -13,7 +13,8 @@ initialised with :meth:`init` (a first box, e.g. the ground truth of the first f
 the paper's comparison do) or, if ``reinit_from`` is given, from any detector's confident box
 whenever it has lost the target. It reports a box with confidence 1 while OpenCV says the
 target is tracked, and nothing after OpenCV reports a failure (MIL rarely does: it drifts instead,
-which is the weakness the paper's comparison shows).
+which is the weakness the paper's comparison shows). A robot TOML names it ``model_free``
+(:func:`from_settings`: re-initialised from ReducedYOLO).
 """
 
 from __future__ import annotations
@@ -109,7 +110,6 @@ class ModelFreeTracker(Detector):
 
 @DETECTORS.register("model_free")
 def from_settings(settings: DetectorSettings, config_dir: Path) -> ModelFreeTracker:
-    """The ``model_free`` detector of a robot TOML: OpenCV MIL, re-initialised from ReducedYOLO when it has lost
-    the target (ReducedYOLO with this robot's weights, backend and thread settings)."""
+    """MIL re-initialised from ReducedYOLO with this robot's weights, backend and thread settings."""
     learned = create(dataclasses.replace(settings, name="reduced_yolo"), config_dir)
     return ModelFreeTracker(ModelFreeSettings(), reinit_from=learned)

@@ -75,7 +75,7 @@ class Registry(Mapping[str, Callable[..., Any]]):
     def create(self, name: str, *args: Any, **kwargs: Any) -> Any:
         """``self[name](*args, **kwargs)``; an unknown name is a ``ConfigError`` listing the known ones."""
         if name not in self._modules:
-            raise ConfigError(f"{self.kind}.name: unknown {self.kind} {name!r}; known: {', '.join(self)}")
+            raise ConfigError(f"{self.kind}.name must be one of {', '.join(self)}, got {name!r}")
         return self[name](*args, **kwargs)
 
 

@@ -37,7 +37,7 @@ def test_available_lists_the_papers_detectors():
 
 
 def test_unknown_detector_is_a_config_error_listing_known_ones(weights_dir):
-    with pytest.raises(ConfigError, match="unknown detector 'yolo9000'; known: .*reduced_yolo"):
+    with pytest.raises(ConfigError, match="detector.name must be one of .*reduced_yolo.*, got 'yolo9000'"):
         create(DetectorSettings(name="yolo9000"), weights_dir)
 
 

@@ -28,7 +28,7 @@ def test_the_papers_detectors_and_baselines_are_registered():
 
 
 def test_unknown_name_is_a_config_error_listing_the_known_ones():
-    with pytest.raises(ConfigError, match="detector.name: unknown detector 'yolo9000'; known: mdpm, model_free, "):
+    with pytest.raises(ConfigError, match="detector.name must be one of mdpm, model_free, .*, got 'yolo9000'"):
         DETECTORS.create("yolo9000", DetectorSettings(), ".")
     with pytest.raises(KeyError):
         DETECTORS["yolo9000"]
