@@ -13,17 +13,23 @@ initialised with :meth:`init` (a first box, e.g. the ground truth of the first f
 the paper's comparison do) or, if ``reinit_from`` is given, from any detector's confident box
 whenever it has lost the target. It reports a box with confidence 1 while OpenCV says the
 target is tracked, and nothing after OpenCV reports a failure (MIL rarely does: it drifts instead,
-which is the weakness the paper's comparison shows).
+which is the weakness the paper's comparison shows). A robot TOML names it ``model_free``
+(:func:`from_settings`: re-initialised from ReducedYOLO).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from convoy.perception.detector import Detector, create
+from convoy.perception.registry import DETECTORS
+from convoy.perception.settings import DetectorSettings
 from convoy.settings import setting
 from convoy.types import Box, Detection
 
@@ -44,7 +50,7 @@ def _opencv_factory(name: str) -> Callable[[], Any]:
     return factories[name]
 
 
-class ModelFreeTracker:
+class ModelFreeTracker(Detector):
     """An OpenCV single-object tracker behind the detector interface (see the module docstring)."""
 
     def __init__(
@@ -100,3 +106,10 @@ class ModelFreeTracker:
         if box.w <= 0 or box.h <= 0:
             return []
         return [Detection(box, 1.0)]
+
+
+@DETECTORS.register("model_free")
+def from_settings(settings: DetectorSettings, config_dir: Path) -> ModelFreeTracker:
+    """MIL re-initialised from ReducedYOLO with this robot's weights, backend and thread settings."""
+    learned = create(dataclasses.replace(settings, name="reduced_yolo"), config_dir)
+    return ModelFreeTracker(ModelFreeSettings(), reinit_from=learned)

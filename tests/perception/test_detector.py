@@ -8,15 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from convoy.perception.detector import (
-    WeightsError,
-    available,
-    create,
-    file_digest,
-    onnx_metadata,
-)
+from convoy.perception.backends import onnx_metadata
+from convoy.perception.detector import available, create
 from convoy.perception.models import spec
-from convoy.perception.models.weights import save_weights
+from convoy.perception.models.weights import WeightsError, file_digest, save_weights
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError, build
 
@@ -42,7 +37,7 @@ def test_available_lists_the_papers_detectors():
 
 
 def test_unknown_detector_is_a_config_error_listing_known_ones(weights_dir):
-    with pytest.raises(ConfigError, match="unknown detector 'yolo9000'; known: .*reduced_yolo"):
+    with pytest.raises(ConfigError, match="detector.name must be one of .*reduced_yolo.*, got 'yolo9000'"):
         create(DetectorSettings(name="yolo9000"), weights_dir)
 
 
