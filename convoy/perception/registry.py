@@ -97,3 +97,6 @@ DETECTORS = Registry(
     },
 )
 """Every detector by name: factories ``(settings: DetectorSettings, config_dir: Path) -> Detector``."""
+
+TRACKERS = Registry("tracker", {"kalman": "convoy.perception.tracker", "hold": "convoy.perception.tracker"})
+"""Every box tracker by name: factories ``(settings: TrackerSettings, *, focal: (f_x, f_y)) -> BoxTracker``."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from convoy.perception.registry import DETECTORS
+from convoy.perception.registry import DETECTORS, TRACKERS
 from convoy.settings import setting
 
 
@@ -44,7 +44,7 @@ class TrackerSettings:
     damped hard (``velocity_tau_s``) and measurements trusted.
     """
 
-    name: str = setting("kalman", doc="tracker from the registry: kalman (filtered) or hold (last box, a baseline)")
+    name: str = setting("kalman", choices=tuple(TRACKERS), doc="tracker from the registry: kalman (filtered) or hold (last box, a baseline)")
     drop_after_s: float = setting(
         2.0, gt=0, le=60, doc="drop the track this long after the last accepted detection (the paper's 2 s)"
     )

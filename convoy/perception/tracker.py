@@ -34,10 +34,11 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
+from convoy.perception.registry import TRACKERS
 from convoy.perception.settings import TrackerSettings
 from convoy.types import Box, Detection, Track
 
@@ -74,22 +75,6 @@ class BoxTracker(ABC):
         """Forget the target (the next confident detection starts a new track)."""
 
 
-TRACKERS: dict[str, Callable[..., BoxTracker]] = {}
-"""Tracker factories by name; each is called as ``factory(settings, focal=...)``."""
-
-
-def register_tracker(name: str) -> Callable[[type[BoxTracker]], type[BoxTracker]]:
-    """Class decorator adding a tracker to :data:`TRACKERS` under ``name``."""
-
-    def deco(cls: type[BoxTracker]) -> type[BoxTracker]:
-        if name in TRACKERS:
-            raise ValueError(f"tracker {name!r} is already registered ({TRACKERS[name]!r})")
-        TRACKERS[name] = cls
-        return cls
-
-    return deco
-
-
 def focal_from_fov(hfov_deg: float, aspect: float) -> tuple[float, float]:
     """Normalised focal lengths ``(f_x, f_y)``: pixels per radian over image width and height."""
     if not 0 < hfov_deg < 180 or aspect <= 0:
@@ -104,11 +89,7 @@ def create_tracker(settings: TrackerSettings, *, focal: tuple[float, float]) -> 
     ``focal`` is the camera's normalised focal length ``(f_x, f_y)`` (see :func:`focal_from_fov`),
     which the tracker needs to fold the follower's own turn rates into its prediction.
     """
-    try:
-        factory = TRACKERS[settings.name]
-    except KeyError:
-        raise ValueError(f"tracker.name must be one of {', '.join(sorted(TRACKERS))}, got {settings.name!r}") from None
-    return factory(settings, focal=focal)
+    return TRACKERS.create(settings.name, settings, focal=focal)
 
 
 def _check_time(t: float, last: float | None) -> None:
@@ -130,7 +111,7 @@ def _measurement(box: Box) -> np.ndarray:
     return np.array([box.cx, box.cy, math.log(max(box.w, MIN_SIZE)), math.log(max(box.h, MIN_SIZE))])
 
 
-@register_tracker("kalman")
+@TRACKERS.register("kalman")
 class KalmanBoxTracker(BoxTracker):
     """The agent's tracker (see the module docstring). Costs about 30–60 µs per update."""
 
@@ -358,7 +339,7 @@ class KalmanBoxTracker(BoxTracker):
         return self._track(x, P, t)
 
 
-@register_tracker("hold")
+@TRACKERS.register("hold")
 class HoldLastTracker(BoxTracker):
     """Baseline: report the last confident detection unchanged until ``drop_after_s`` without one."""
 
