@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from convoy.files import write_atomic
 from convoy.types import Box
 
 GENERATOR_VERSION = 1
@@ -342,7 +343,7 @@ def generate(
         "stats": {**stats, "fraction_without_robot": round(stats["without_robot"] / max(1, stats["images"]), 4)},
         "command": command,
     }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    write_atomic(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
     return manifest
 
 

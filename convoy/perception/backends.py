@@ -8,7 +8,6 @@ a spinning worker burns a core between frames and starves the tracker and servo 
 
 from __future__ import annotations
 
-import os
 import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
@@ -16,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from convoy.files import atomic_path
 from convoy.perception.detector import WeightsError
 
 INPUT_NAME = "image"
@@ -118,11 +118,9 @@ def export_onnx(model: Any, input_size: tuple[int, int], path: Path) -> Path:
     import torch
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     w, h = input_size
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # per process: agents may export at once
     model = model.eval()
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), atomic_path(path) as tmp:  # per process: agents may export at once
         warnings.simplefilter("ignore")
         torch.onnx.export(
             model,
@@ -134,5 +132,4 @@ def export_onnx(model: Any, input_size: tuple[int, int], path: Path) -> Path:
             dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}},
             opset_version=OPSET,
         )
-    tmp.replace(path)
     return path

@@ -30,6 +30,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from convoy.files import atomic_path
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError
 from convoy.types import Box, Detection
@@ -216,9 +217,8 @@ def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) ->
     for key, value in tags:
         entry = proto.metadata_props.add()
         entry.key, entry.value = key, value
-    tmp = onnx_path.with_name(f"{onnx_path.name}.{os.getpid()}.tmp")  # per process: agents may export at once
-    onnx.save(proto, str(tmp))
-    tmp.replace(onnx_path)
+    with atomic_path(onnx_path) as tmp:  # per process: agents may export at once
+        onnx.save(proto, str(tmp))
     return onnx_path
 
 

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from convoy.data.sample import DatasetError, Sample
+from convoy.files import atomic_path
 
 FORMAT = "convoy-rrolo"
 VERSION = 1
@@ -87,13 +88,11 @@ def _frames(pred: np.ndarray, y: np.ndarray, p: np.ndarray) -> list:
 def save_rrolo(path: Path, model: Any, rs: RROLOSettings, features_sha: str, meta: dict) -> None:
     import torch
 
-    path.parent.mkdir(parents=True, exist_ok=True)
     blob = {"format": FORMAT, "version": VERSION, "model": "rrolo", "steps": rs.steps, "layers": rs.layers,
             "features_sha256": features_sha, "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
             "meta": meta}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save(blob, tmp)
 
 
 def load_rrolo(path: Path) -> tuple[Any, dict[str, Any]]:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from convoy.data.sample import DatasetError, Sample
+from convoy.files import atomic_path, write_atomic
 from convoy.train.augment import AugmentSettings, augment
 
 
@@ -264,12 +265,10 @@ def train(
                 "train_seconds": round(state["train_s"], 1),
             }
             save_weights(out, ts.model, model, meta)
-        checkpoint.parent.mkdir(parents=True, exist_ok=True)
-        tmp = checkpoint.with_name(checkpoint.name + ".tmp")
-        torch.save({"settings": asdict(ts), "model": model.state_dict(), "optimizer": opt.state_dict(),
-                    "torch_rng": torch.get_rng_state(), "state": state}, tmp)
-        tmp.replace(checkpoint)
-        (checkpoint.parent / "history.json").write_text(json.dumps(state["history"], indent=1))
+        with atomic_path(checkpoint) as tmp:
+            torch.save({"settings": asdict(ts), "model": model.state_dict(), "optimizer": opt.state_dict(),
+                        "torch_rng": torch.get_rng_state(), "state": state}, tmp)
+        write_atomic(checkpoint.parent / "history.json", json.dumps(state["history"], indent=1))
         log(f"epoch {epoch}/{ts.epochs} loss {train_loss:.4f} val " + " ".join(f"{k}={v}" for k, v in row.items() if k not in ("epoch", "loss"))
             + (" *best" if improved else ""))
     return {"best_epoch": state["best_epoch"], "best_score": state["best_score"], "history": state["history"], "out": str(out),

@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from convoy.files import atomic_path
 from convoy.perception.detector import WeightsError
 from convoy.perception.models import spec
 
@@ -26,7 +27,6 @@ def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict
     """Write ``model``'s state dict with its name and metadata to ``path`` (atomically, via a temp file)."""
     sp = spec(model_name)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     blob = {
         "format": FORMAT,
@@ -41,9 +41,8 @@ def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict
 
 def _write(path: Path, blob: dict[str, Any]) -> None:
     """``torch.save`` via a temporary file, so a reader never sees half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save(blob, tmp)
 
 
 def store_threshold(path: Path, threshold: float, source: dict[str, Any]) -> None:
