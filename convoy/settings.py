@@ -13,7 +13,8 @@ import dataclasses
 import math
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -24,6 +25,22 @@ class ConfigError(ValueError):
 
     The message is one line: ``<file>: <key> <what is wrong>, got <value>``.
     """
+
+
+class UsageError(ConfigError):
+    """A command was used wrongly (bad arguments, unreadable input data, a file that does not fit).
+
+    ``convoy.cli.main`` alone reports it, and any :class:`ConfigError`: ``convoy <cmd>: <message>``, exit code 2.
+    """
+
+
+@contextmanager
+def usage_errors(*kinds: type[Exception]) -> Iterator[None]:
+    """Re-raise an exception of one of ``kinds`` raised inside the block as a :class:`UsageError`, same message."""
+    try:
+        yield
+    except kinds as exc:
+        raise UsageError(str(exc)) from exc
 
 
 def setting(

@@ -34,16 +34,14 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from convoy.data.sample import DatasetError
+    from convoy.settings import usage_errors
 
     if args.action == "info":
         from convoy.data.reader import detect_format, read_dataset
 
-        try:
+        with usage_errors(DatasetError):
             fmt = detect_format(args.path)
             samples = read_dataset(args.path, fmt)
-        except DatasetError as exc:
-            print(f"convoy dataset: {exc}", file=sys.stderr)
-            return 2
         with_robot = sum(1 for s in samples if s.boxes)
         seqs = sorted({s.sequence for s in samples if s.sequence})
         print(json.dumps({"path": str(args.path), "format": fmt, "images": len(samples), "with_robot": with_robot,
@@ -53,13 +51,10 @@ def run(args: argparse.Namespace) -> int:
     if args.kind == "convoy":
         from convoy.data.convoy_views import generate_convoy_views
 
-        try:
+        with usage_errors(ValueError):
             m = generate_convoy_views(args.count, args.seed, args.out, args.conditions or "train",
                                       seconds_per_sequence=args.sequence_seconds, every=args.every,
                                       appearances=tuple(args.appearance or ()))
-        except ValueError as exc:
-            print(f"convoy dataset: {exc}", file=sys.stderr)
-            return 2
         print(json.dumps({"out": str(args.out), **{k: m[k] for k in ("images", "sequences", "boxes", "water")}}))
         return 0
 
@@ -80,12 +75,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"\r{done}/{total} images" if tty else f"{done}/{total} images", end="" if tty else "\n",
                   file=sys.stderr, flush=True)
 
-    try:
+    with usage_errors(ValueError):
         manifest = generate(args.kind, args.count, args.seed, args.out, cond, sequence_length=args.sequence_length,
                             command=command, progress=progress)
-    except ValueError as exc:
-        print(f"convoy dataset: {exc}", file=sys.stderr)
-        return 2
     if tty:
         print(file=sys.stderr)
     print(json.dumps({"out": str(args.out), **manifest["stats"]}))

@@ -83,7 +83,6 @@ def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import json
-    import sys
 
     from convoy.data.reader import read_dataset
     from convoy.data.sample import DatasetError
@@ -91,19 +90,15 @@ def run(args: argparse.Namespace) -> int:
     from convoy.eval.metrics import save_pr_curve
     from convoy.perception.detector import create
     from convoy.perception.settings import DetectorSettings
+    from convoy.settings import UsageError, usage_errors
 
     weights = args.weights or []
     if weights and len(weights) != len(args.detector):
-        print(f"convoy eval: give one --weights per --detector ({len(args.detector)}), got {len(weights)}", file=sys.stderr)
-        return 2
+        raise UsageError(f"give one --weights per --detector ({len(args.detector)}), got {len(weights)}")
     if args.store_threshold and (len(args.detector) != 1 or not weights or weights[0].suffix != ".pt"):
-        print("convoy eval: --store-threshold needs one --detector and its --weights .pt file", file=sys.stderr)
-        return 2
-    try:
+        raise UsageError("--store-threshold needs one --detector and its --weights .pt file")
+    with usage_errors(DatasetError):
         samples = [s for d in args.data for s in read_dataset(d)]
-    except DatasetError as exc:
-        print(f"convoy eval: {exc}", file=sys.stderr)
-        return 2
     if args.every > 1:
         samples = samples[:: args.every]
     if args.limit:
@@ -112,12 +107,9 @@ def run(args: argparse.Namespace) -> int:
     for i, name in enumerate(args.detector):
         settings = DetectorSettings(name=name, weights=str(weights[i]) if weights else "", backend=args.backend,
                                     threads=args.threads, confidence=0.0)
-        try:
+        with usage_errors(ValueError):
             det = create(settings, Path.cwd())
             run_ = run_detector(det, samples, fps=args.fps)
-        except (ValueError, DatasetError) as exc:
-            print(f"convoy eval: {exc}", file=sys.stderr)
-            return 2
         scores, row = score_run(run_, args.threshold)
         row = {"detector": name, "backend": args.backend, "data": _data_desc(args.data), **row}
         if args.breakdown:
@@ -129,11 +121,8 @@ def run(args: argparse.Namespace) -> int:
             path = args.pr_curve if len(args.detector) == 1 else args.pr_curve.with_name(f"{args.pr_curve.stem}-{name}{args.pr_curve.suffix}")
             save_pr_curve(run_.frames, path, f"{name} on {' + '.join(d.name for d in args.data)}", dataclasses.replace(scores))
     if args.store_threshold:
-        try:
+        with usage_errors(ValueError, OSError):
             _store(args, weights[0], rows[0])
-        except (ValueError, OSError) as exc:
-            print(f"convoy eval: {exc}", file=sys.stderr)
-            return 2
     if args.format == "json":
         print(json.dumps(rows[0] if len(rows) == 1 else rows))
     else:

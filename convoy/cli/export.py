@@ -27,16 +27,14 @@ def run(args: argparse.Namespace) -> int:
     from convoy.perception.detector import export_for
     from convoy.perception.models import spec
     from convoy.perception.models.weights import load_model
+    from convoy.settings import usage_errors
 
-    try:
+    with usage_errors(ValueError):
         model, _ = load_model(args.weights, expected=args.model)
         path = export_for(args.weights, args.model, args.onnx)
         w, h = spec(args.model).input_size
         x = np.random.default_rng(0).random((2, 3, h, w), dtype=np.float32)
         diff = float(np.abs(TorchBackend(model, 1).run(x) - OnnxBackend(path, 1).run(x)).max())
-    except ValueError as exc:
-        print(f"convoy export: {exc}", file=sys.stderr)
-        return 2
     print(json.dumps({"model": args.model, "onnx": str(path), "max_abs_diff": diff, "tolerance": args.tolerance}))
     if diff > args.tolerance:
         print(f"convoy export: ONNX output differs from torch by {diff:.2e} > {args.tolerance:.0e}", file=sys.stderr)

@@ -4,6 +4,10 @@ Each subcommand lives in its own module ``convoy.cli.<name>`` exposing ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``. Those modules import only light things at
 module level (argparse, the settings types); heavy work (torch, the renderer, Zenoh sessions)
 happens inside ``run``, so ``convoy shore`` starts fast and never imports torch.
+
+A subcommand reports bad usage or configuration by raising :class:`~convoy.settings.ConfigError` (or
+its :class:`~convoy.settings.UsageError`); :func:`main` is the one place that prints it, as the one
+line ``convoy <cmd>: <message>``, and returns exit code 2.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, mod in _available().items():
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
         mod.add_arguments(p)
-        p.set_defaults(_run=mod.run)
+        p.set_defaults(_run=mod.run, _prog=p.prog)
     return parser
 
 
@@ -58,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except ConfigError as exc:
-        print(f"convoy {args.command}: {exc}", file=sys.stderr)
+        print(f"{args._prog}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

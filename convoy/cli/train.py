@@ -38,20 +38,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import json
-    import sys
 
     import numpy as np
 
     from convoy.data.reader import read_dataset
-    from convoy.data.sample import DatasetError
     from convoy.perception.models import spec
+    from convoy.settings import usage_errors
     from convoy.train.augment import AugmentSettings
     from convoy.train.trainer import TrainSettings, train
 
     if args.model == "rrolo":
         return _rrolo(args)
     vgg = spec(args.model).head == "vgg"
-    try:
+    with usage_errors(ValueError):
         samples = [s for d in args.data for s in read_dataset(d)]
         val = read_dataset(args.val) if args.val else None
         if args.limit and len(samples) > args.limit:
@@ -72,29 +71,22 @@ def run(args: argparse.Namespace) -> int:
         ck = args.checkpoint or Path("runs") / "train" / args.out.stem / "last.ckpt"
         summary = train(ts, samples, args.out, ck, val_samples=val, resume=args.resume,
                         data_desc=" ".join(str(d) for d in args.data) + (f" (limit {args.limit})" if args.limit else ""))
-    except (DatasetError, ValueError) as exc:
-        print(f"convoy train: {exc}", file=sys.stderr)
-        return 2
     print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
     return 0
 
 
 def _rrolo(args: argparse.Namespace) -> int:
     import json
-    import sys
 
     from convoy.data.reader import read_dataset
-    from convoy.data.sample import DatasetError
+    from convoy.settings import usage_errors
     from convoy.train.rrolo import RROLOSettings, train_rrolo
 
-    try:
+    with usage_errors(ValueError):
         samples = [s for d in args.data for s in read_dataset(d)]
         rs = RROLOSettings(steps=args.steps, layers=args.layers, epochs=args.epochs, batch=args.batch or 16,
                            lr=args.lr or 1e-4, seed=args.seed, val_fraction=args.val_fraction if args.val_fraction != 0.1 else 0.15,
                            threads=args.threads)
         summary = train_rrolo(rs, samples, args.features_from, args.out)
-    except (DatasetError, ValueError) as exc:
-        print(f"convoy train: {exc}", file=sys.stderr)
-        return 2
     print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
     return 0
