@@ -15,6 +15,8 @@ import math
 import time
 from pathlib import Path
 
+from convoy.bench.stats import percentile
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -46,14 +48,6 @@ def _frames(cfg, n: int) -> list[bytes]:
         r = renderer.render(pose, [Target("ahead", Pose(x=0.0, z=-6.0), cfg.body)], k / cam.rate_hz, rng)
         out.append(r.jpeg if r.jpeg is not None else encode_jpeg(r.image, cam.jpeg_quality))
     return out
-
-
-def _pct(values: list[float], q: float) -> float:
-    s = sorted(values)
-    if not s:
-        return float("nan")
-    i = min(len(s) - 1, max(0, math.ceil(q / 100 * len(s)) - 1))
-    return round(s[i], 3)
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -103,10 +97,10 @@ def run(args: argparse.Namespace) -> dict:
         "backend": cfg.detector.backend,
         "image": f"{cfg.camera.width}x{cfg.camera.height}",
         "steps": len(steps),
-        "step_p50_ms": _pct(steps, 50),
-        "step_p99_ms": _pct(steps, 99),
+        "step_p50_ms": round(percentile(steps, 50), 3),
+        "step_p99_ms": round(percentile(steps, 99), 3),
     }
     for name, vals in stages.items():
-        result[f"{name}_p50_ms"] = _pct(vals, 50)
-        result[f"{name}_p99_ms"] = _pct(vals, 99)
+        result[f"{name}_p50_ms"] = round(percentile(vals, 50), 3)
+        result[f"{name}_p99_ms"] = round(percentile(vals, 99), 3)
     return result

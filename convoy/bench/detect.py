@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from convoy.bench.stats import percentile
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from convoy.perception.models import MODELS
@@ -75,8 +77,8 @@ def run(args: argparse.Namespace) -> list[dict]:
                     "threads": args.threads,
                     "input": f"{w}x{h}",
                     "fps": round(float(1.0 / times.mean()), 2),
-                    "p50_ms": round(float(np.percentile(times, 50) * 1e3), 3),
-                    "p99_ms": round(float(np.percentile(times, 99) * 1e3), 3),
+                    "p50_ms": round(percentile(times, 50) * 1e3, 3),
+                    "p99_ms": round(percentile(times, 99) * 1e3, 3),
                     "runs": int(times.size),
                     "detect_fps": round(float(1.0 / dtimes.mean()), 2),
                     "params": int(sum(p.numel() for p in model.parameters())),

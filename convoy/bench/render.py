@@ -13,6 +13,8 @@ import argparse
 import os
 import time
 
+from convoy.bench.stats import percentile
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=10_000, help="frames to render (default 10000)")
@@ -63,8 +65,8 @@ def run(args: argparse.Namespace) -> dict:
     ts = np.array(times)
     return {
         "render_fps": round(float(len(ts) / ts.sum()), 1),
-        "render_ms_p50": round(float(np.percentile(ts, 50) * 1e3), 2),
-        "render_ms_p95": round(float(np.percentile(ts, 95) * 1e3), 2),
+        "render_ms_p50": round(percentile(ts, 50) * 1e3, 2),
+        "render_ms_p95": round(percentile(ts, 95) * 1e3, 2),
         "render_rss_mb": round(_rss_mb(), 1),
         "render_rss_start_mb": round(float(rss_start), 1),
         "frames": len(ts),

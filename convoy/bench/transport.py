@@ -21,17 +21,12 @@ import time
 import uuid
 from pathlib import Path
 
+from convoy.bench.stats import percentile
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", type=int, default=20)
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window after the fleet is up")
-
-
-def _percentile(values: list[float], q: float) -> float:
-    if not values:
-        return float("nan")
-    s = sorted(values)
-    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -96,8 +91,8 @@ def run(args: argparse.Namespace) -> dict:
         "seconds": args.seconds,
         "states_received": received,
         "state_rate_hz_per_robot": round(received / max(1, len(seqs)) / args.seconds, 2),
-        "state_hop_p50_ms": round(_percentile(hops, 50), 3),
-        "state_hop_p99_ms": round(_percentile(hops, 99), 3),
+        "state_hop_p50_ms": round(percentile(hops, 50), 3),
+        "state_hop_p99_ms": round(percentile(hops, 99), 3),
         "state_hop_max_ms": round(max(hops), 3) if hops else None,
         "shore_loss_ratio": round(1 - received / expected, 6) if expected else None,
         "cpu_count": os.cpu_count(),

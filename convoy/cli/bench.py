@@ -9,18 +9,14 @@ import sys
 
 HELP = "run a benchmark and print its figures"
 
-TARGETS = {
-    "transport": "convoy.transport.bench",
-    "render": "convoy.sim.bench",
-    "detect": "convoy.perception.bench",
-    "agent": "convoy.agent.bench",
-    "tracker": "convoy.perception.tracker_bench",
-}
+TARGETS = ("transport", "render", "detect", "agent", "tracker")
+"""Modules of :mod:`convoy.bench`, one per target."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="target", metavar="TARGET", required=True)
-    for name, modname in TARGETS.items():
+    for name in TARGETS:
+        modname = f"convoy.bench.{name}"
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
@@ -30,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         bp = sub.add_parser(name, help=mod.__doc__.strip().splitlines()[0] if mod.__doc__ else name)
         bp.add_argument("--format", choices=("json", "table"), default="table")
         mod.add_arguments(bp)
-        bp.set_defaults(_bench=mod.run)
+        bp.set_defaults(_bench=mod.run, _prog=bp.prog)
 
 
 def _table(result: object) -> str:

@@ -180,7 +180,7 @@ def test_reset_forgets_the_target() -> None:
 
 @pytest.mark.skipif(not (SHARED / "data/diver-trajectories/valid").is_dir(), reason="shared data absent")
 def test_on_real_diver_trajectories_never_reports_a_box_past_drop_after_s() -> None:
-    from convoy.perception.tracker_bench import Scenario, evaluate
+    from convoy.bench.tracker import Scenario, evaluate
 
     paths = sorted((SHARED / "data/diver-trajectories/valid").glob("pool_scuba_00*_A.txt"))[:2]
     base = TrackerSettings()
