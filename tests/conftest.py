@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
 import sys
-import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from convoy.process import Supervisor
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
@@ -49,48 +49,27 @@ def free_port_block(n: int) -> int:
 
 
 class Processes:
-    """Starts `convoy` subprocesses and guarantees they are all gone at teardown."""
+    """Starts `convoy` subprocesses (logs in ``tmp``) and guarantees they are all gone at teardown."""
 
     def __init__(self, tmp: Path) -> None:
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.supervisor = Supervisor(cwd=ROOT, grace=8.0)
+        self.procs = self.supervisor.procs
         self.tmp = tmp
 
     def start(self, name: str, *args: str, env: dict | None = None) -> subprocess.Popen:
-        log = open(self.tmp / f"{name}.log", "wb")
-        proc = subprocess.Popen(convoy_argv(*args), cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                                env={**os.environ, **(env or {})})
-        self.procs[name] = proc
-        return proc
+        return self.supervisor.start(name, convoy_argv(*args), env=env, log=self.tmp / f"{name}.log")
 
     def log(self, name: str) -> str:
         return (self.tmp / f"{name}.log").read_text(errors="replace")
 
     def stop(self, name: str, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
-        proc = self.procs[name]
-        if proc.poll() is None:
-            proc.send_signal(sig)
-        try:
-            return proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-            raise AssertionError(f"{name} did not exit within {timeout} s of signal {sig}") from None
+        rc = self.supervisor.stop(name, sig, timeout)
+        if name in self.supervisor.forced:
+            raise AssertionError(f"{name} did not exit within {timeout} s of signal {sig}")
+        return rc
 
     def close(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                try:
-                    os.kill(proc.pid, signal.SIGCONT)
-                except ProcessLookupError:
-                    pass
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 8
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+        self.supervisor.stop_all()
 
 
 @pytest.fixture

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -22,6 +20,7 @@ import uuid
 from pathlib import Path
 
 from convoy.bench.stats import percentile
+from convoy.process import Supervisor
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -49,17 +48,15 @@ def run(args: argparse.Namespace) -> dict:
                 hops.append((arrival - msg.t) * 1000.0)
                 seqs.setdefault(msg.sender, []).append(msg.seq)
 
-    procs = []
-    with tempfile.TemporaryDirectory() as tmp, open_session(NetworkOptions(fleet=fleet)) as session:
+    with tempfile.TemporaryDirectory() as tmp, open_session(NetworkOptions(fleet=fleet)) as session, \
+            Supervisor(grace=10.0) as sup:
         sub = session.declare_subscriber(keys.all_robots(fleet, "state"), on_state)
         try:
             for i in range(args.robots):
                 cfg = Path(tmp) / f"r{i}.toml"
                 cfg.write_text(f'id = "r{i}"\nrank = {i}\nrole = "{"leader" if i == 0 else "follower"}"\n')
-                procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "convoy.cli.main", "agent", "--config", str(cfg), "--fleet", fleet,
-                     "--perception", "off"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                    env=dict(os.environ)))
+                sup.start(f"r{i}", [sys.executable, "-m", "convoy.cli.main", "agent", "--config", str(cfg),
+                                    "--fleet", fleet, "--perception", "off"])
             # Wait until every robot is heard, then measure a clean window.
             deadline = time.monotonic() + 60
             measuring.set()
@@ -76,13 +73,6 @@ def run(args: argparse.Namespace) -> dict:
             measuring.clear()
         finally:
             sub.undeclare()
-            for p in procs:
-                p.send_signal(signal.SIGINT)
-            for p in procs:
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
     received = sum(len(v) for v in seqs.values())
     expected = sum(max(v) - min(v) + 1 for v in seqs.values() if v)
     return {

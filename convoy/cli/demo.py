@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 import uuid
 from pathlib import Path
+
+from convoy.process import Supervisor
 
 HELP = "run the demo: world + three robots + live shore dashboard, then a per-follower summary"
 DEFAULT_TOPOLOGY = Path(__file__).resolve().parents[2] / "topology" / "demo.toml"
@@ -48,13 +47,9 @@ def run(args: argparse.Namespace) -> int:
                                      no_world=False, shore=False, log_level="INFO")
     children = plan(launch_args)
     logdir = Path(tempfile.mkdtemp(prefix="convoy-demo-"))
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    procs = {}
+    sup = Supervisor(grace=8.0)
     for c in children:
-        log = open(logdir / f"{c.name}.log", "wb")
-        procs[c.name] = subprocess.Popen(c.argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        sup.start(c.name, c.argv, log=logdir / f"{c.name}.log")
     net = topo.network
     opts = shore_network(net.shape, fleet, host=net.host, base_port=net.base_port, hub=net.hub_endpoint,
                          lease_ms=net.lease_ms)
@@ -72,36 +67,21 @@ def run(args: argparse.Namespace) -> int:
                 live = Live(station.render(), refresh_per_second=4)
                 live.start()
             try:
-                while not stop.is_set():
+                for exited in sup.watch(args.duration):
                     station.poll()
-                    for name, p in procs.items():
-                        if name not in died and p.poll() is not None:
-                            died[name] = p.returncode
+                    died.update(exited)
                     if live is not None:
                         footer = Text(f"demo fleet {fleet} · {time.monotonic() - t0:5.0f} s · logs in {logdir} · Ctrl-C to stop"
                                       + (f" · exited: {died}" if died else ""))
                         live.update(Group(station.render(), footer))
-                    if args.duration and time.monotonic() - t0 >= args.duration:
-                        break
-                    if len(died) == len(procs):
-                        break
-                    stop.wait(0.1)
             finally:
                 if live is not None:
                     live.stop()
                 station.poll()
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for name, p in procs.items():
-            try:
-                p.wait(timeout=8)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-            if p.returncode not in (0, None) and name not in died:
-                died[name] = p.returncode
+        for name, rc in sup.stop_all().items():
+            if rc != 0 and name not in died:
+                died[name] = rc
     if recorder.truths:
         start = min(t.t for t in recorder.truths) + args.warmup
         recorder.truths = [t for t in recorder.truths if t.t >= start]

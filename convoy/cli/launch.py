@@ -3,21 +3,19 @@
 One process per robot (``convoy agent``), plus the hub router for the hub shape, the world when
 the topology has a ``[simulation]`` section and a shore dashboard when it says ``shore = true``.
 Each child's output is prefixed with its name; Ctrl-C (or SIGTERM, or ``--duration``) stops them
-all with SIGINT, then SIGKILL after a grace period; any child that dies on its own is reported
-with its exit code. The exit code is 0 if every child exited cleanly, else 1.
+all with SIGINT, then SIGTERM after a grace period and SIGKILL (``convoy.process``); any child that
+dies on its own is reported with its exit code. The exit code is 0 if every child exited cleanly, else 1.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import signal
-import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from convoy.process import Supervisor
 
 HELP = "start every process of a topology (agents, world, router), prefixing their output"
 
@@ -30,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--perception", choices=("auto", "off"), default="auto", help="passed to every agent")
     p.add_argument("--no-world", action="store_true", help="do not start the simulated world")
     p.add_argument("--shore", action="store_true", help="also start a shore dashboard")
-    p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT and SIGKILL at shutdown")
+    p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT and SIGTERM at shutdown")
     p.add_argument("--log-level", default="INFO", help="passed to every agent")
 
 
@@ -38,8 +36,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 class Child:
     name: str
     argv: list[str]
-    proc: subprocess.Popen | None = None
-    reported: bool = False
 
 
 def plan(args: argparse.Namespace) -> list[Child]:
@@ -84,10 +80,9 @@ def plan(args: argparse.Namespace) -> list[Child]:
     return children
 
 
-def _pump(child: Child, width: int) -> None:
-    assert child.proc is not None and child.proc.stdout is not None
-    prefix = f"[{child.name:<{width}}] "
-    for line in child.proc.stdout:
+def _pump(name: str, stream, width: int) -> None:
+    prefix = f"[{name:<{width}}] "
+    for line in stream:
         sys.stdout.write(prefix + line.decode(errors="replace"))
         sys.stdout.flush()
 
@@ -95,50 +90,28 @@ def _pump(child: Child, width: int) -> None:
 def run(args: argparse.Namespace) -> int:
     children = plan(args)
     width = max(len(c.name) for c in children)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    sup = Supervisor(grace=args.grace)
     pumps = []
     for c in children:
-        c.proc = subprocess.Popen(c.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
-                                  start_new_session=True)
-        t = threading.Thread(target=_pump, args=(c, width), daemon=True)
+        proc = sup.start(c.name, c.argv, env={"PYTHONUNBUFFERED": "1"}, pipe=True)
+        t = threading.Thread(target=_pump, args=(c.name, proc.stdout, width), daemon=True)
         t.start()
         pumps.append(t)
-        print(f"[launch] started {c.name} (pid {c.proc.pid})", flush=True)
-    t0 = time.monotonic()
+        print(f"[launch] started {c.name} (pid {proc.pid})", flush=True)
     failed = False
-    while not stop.is_set():
-        for c in children:
-            rc = c.proc.poll() if c.proc else None
-            if rc is not None and not c.reported:
-                c.reported = True
-                failed |= rc != 0
-                print(f"[launch] {c.name} exited on its own with code {rc}", flush=True)
-        if all(c.reported for c in children):
-            break
-        if args.duration and time.monotonic() - t0 >= args.duration:
-            break
-        stop.wait(0.1)
+    reported = set()
+    for exited in sup.watch(args.duration):
+        for name, rc in exited.items():
+            reported.add(name)
+            failed |= rc != 0
+            print(f"[launch] {name} exited on its own with code {rc}", flush=True)
+    codes = sup.stop_all()
     for c in children:
-        if c.proc and c.proc.poll() is None:
-            c.proc.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + args.grace
-    for c in children:
-        if c.proc is None:
-            continue
-        try:
-            rc = c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            c.proc.kill()
-            rc = c.proc.wait()
+        if c.name in sup.forced:
             print(f"[launch] {c.name} did not stop within {args.grace} s; killed", flush=True)
-        if not c.reported:
-            c.reported = True
-            if rc != 0:
-                failed = True
-                print(f"[launch] {c.name} exited with code {rc}", flush=True)
+        if c.name not in reported and codes[c.name] != 0:
+            failed = True
+            print(f"[launch] {c.name} exited with code {codes[c.name]}", flush=True)
     for t in pumps:
         t.join(timeout=1.0)
     print(f"[launch] all {len(children)} processes stopped" + (" (some failed)" if failed else ""), flush=True)
