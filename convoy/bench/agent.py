@@ -3,7 +3,7 @@
 Renders ``--frames`` follower-camera frames of the robot ahead (the simulator's renderer, robot
 1.5–2.2 m ahead at varied bearings), encodes them as the world would (JPEG), then times
 ``AgentCore.step_encoded`` over ``--steps`` steps cycling through them, after ``--warmup`` steps.
-The detector is the robot's (``robots/aqua-1.toml``: the shipped ReducedYOLO), forced to one thread;
+The detector is the robot's (the shipped ``robots/aqua-1.toml``: the shipped ReducedYOLO), forced to one thread;
 ``--detector none`` measures the pipeline without it. Reports p50/p99 of the whole step and of
 each stage, in milliseconds (target: step p99 ≤ 8 ms).
 """
@@ -16,12 +16,11 @@ import time
 from pathlib import Path
 
 from convoy.bench.stats import percentile
-
-ROOT = Path(__file__).resolve().parents[2]
+from convoy.files import shipped
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", type=Path, default=ROOT / "robots" / "aqua-1.toml", help="robot TOML")
+    p.add_argument("--robot", type=Path, default=shipped("robots") / "aqua-1.toml", help="robot TOML (default: the shipped aqua-1)")
     p.add_argument("--detector", default="", help="detector name override; 'none' skips detection")
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--steps", type=int, default=400)

@@ -1,6 +1,7 @@
 """Box tracker on real diver trajectories with dropouts, noise and inserted gaps (mean IoU in gaps).
 
-The trajectories (``../shared/data/diver-trajectories``, 320×240 px boxes of divers filmed from an
+The trajectories (``--data``; default ``$CONVOY_DIVER_TRAJECTORIES``, else
+``../shared/data/diver-trajectories`` from the current directory; 320×240 px boxes of divers filmed from an
 underwater robot, IRVLab, MIT licence) are real target motion as a robot's camera saw it. Each
 target's boxes become detections with noise added (centre ``noise`` box sizes, log size ``noise``),
 30 % of them dropped at random, and gaps of 0.2–2 s (no detection at all) inserted between visible
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import random
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
@@ -22,12 +24,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from convoy.perception.settings import TrackerSettings
-from convoy.settings import apply_overrides, build
+from convoy.settings import UsageError, apply_overrides, build
 from convoy.types import Box, Detection
 
 IMAGE_SIZE = (320, 240)
 GAP_BINS = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
-DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "diver-trajectories"
+DATA_ENV = "CONVOY_DIVER_TRAJECTORIES"
+DEFAULT_DATA = Path("..") / "shared" / "data" / "diver-trajectories"
+"""Where ``--data`` defaults to when ``$CONVOY_DIVER_TRAJECTORIES`` is unset: relative to the current directory."""
 
 
 def load_trajectories(path: Path) -> dict[int, dict[int, Box]]:
@@ -163,7 +167,8 @@ def evaluate(
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=Path, default=DEFAULT_DATA, help="the diver-trajectories folder")
+    p.add_argument("--data", type=Path, default=None,
+                   help=f"the diver-trajectories folder (default: ${DATA_ENV}, else {DEFAULT_DATA} from the current directory)")
     p.add_argument("--split", choices=("valid", "train"), default="valid")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate assumed for the files (unstated by the source)")
     p.add_argument("--seeds", type=int, default=3)
@@ -174,10 +179,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    folder = args.data / args.split
+    folder = (args.data or Path(os.environ.get(DATA_ENV) or DEFAULT_DATA)) / args.split
     paths = sorted(folder.glob("*.txt"))
     if not paths:
-        raise SystemExit(f"convoy bench tracker: no trajectory files in {folder} (pass --data)")
+        raise UsageError(f"no trajectory files in {folder} (pass --data or set ${DATA_ENV})")
     base = build(TrackerSettings, apply_overrides({}, args.set), source="--set")
     trackers = {name: replace(base, name=name) for name in args.trackers.split(",") if name}
     sc = Scenario(fps=args.fps, drop=args.drop, noise=args.noise)

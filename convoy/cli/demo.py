@@ -18,10 +18,11 @@ import time
 import uuid
 from pathlib import Path
 
+from convoy.files import shipped
 from convoy.process import Supervisor
 
 HELP = "run the demo: world + three robots + live shore dashboard, then a per-follower summary"
-DEFAULT_TOPOLOGY = Path(__file__).resolve().parents[2] / "topology" / "demo.toml"
+DEFAULT_TOPOLOGY = shipped("topology") / "demo.toml"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

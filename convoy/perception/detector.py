@@ -30,13 +30,16 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from convoy.files import atomic_path
+from convoy.files import atomic_path, shipped
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError
 from convoy.types import Box, Detection
 
-REPO_WEIGHTS = Path(__file__).resolve().parents[2] / "robots" / "weights"
-"""The repository's shipped weights (``robots/weights/``), the last place default weights are looked for."""
+REPO_WEIGHTS = shipped("robots") / "weights"
+"""The shipped weights (``robots/weights/``, installed as package data), the last place default weights are looked for."""
+
+WEIGHTS_ENV = "CONVOY_WEIGHTS"
+"""Folders (``os.pathsep``-separated) searched for default weights after the robot's own and before the shipped ones."""
 
 EXTENSIONS = ("convoy.perception.rrolo_detector", "convoy.perception.baselines")
 """Modules that register more detectors when imported (skipped when absent)."""
@@ -145,8 +148,14 @@ def to_blob(images: Sequence[np.ndarray], size: tuple[int, int]) -> np.ndarray:
 
 
 def default_weights_candidates(name: str, base_dir: Path) -> list[Path]:
-    """Where the default weights of detector ``name`` are looked for, in order."""
-    out = [base_dir / "weights" / f"{name}.pt", base_dir / "robots" / "weights" / f"{name}.pt", REPO_WEIGHTS / f"{name}.pt"]
+    """Where the default weights of detector ``name`` are looked for, in order.
+
+    The robot TOML's folder (``<dir>/weights/``, ``<dir>/robots/weights/``), then each folder in
+    ``$CONVOY_WEIGHTS``, then the shipped weights (:data:`REPO_WEIGHTS`).
+    """
+    env = [Path(d).expanduser() for d in os.environ.get(WEIGHTS_ENV, "").split(os.pathsep) if d]
+    out = [base_dir / "weights", base_dir / "robots" / "weights", *env, REPO_WEIGHTS]
+    out = [d / f"{name}.pt" for d in out]
     seen: list[Path] = []
     for p in out:
         if p.resolve() not in [s.resolve() for s in seen]:
