@@ -28,10 +28,7 @@ class ConfigError(ValueError):
 
 
 class UsageError(ConfigError):
-    """A command was used wrongly (bad arguments, unreadable input data, a file that does not fit).
-
-    ``convoy.cli.main`` alone reports it, and any :class:`ConfigError`: ``convoy <cmd>: <message>``, exit code 2.
-    """
+    """A command was used wrongly (bad arguments or input); ``convoy.cli.main`` reports it: ``convoy <cmd>: …``, exit 2."""
 
 
 @contextmanager

@@ -1,21 +1,14 @@
-"""The one percentile of every benchmark.
+"""The one percentile of every benchmark: numpy's linear interpolation (``numpy.percentile``'s default).
 
-``percentile(values, q)`` is numpy's default (linear interpolation between the two nearest ranks,
-``numpy.percentile(..., method="linear")``), the definition behind the README's renderer and
-detector figures. An empty list gives NaN. (Before ``convoy.bench`` the transport and agent benches
-took a nearest-rank value instead, one rounding the rank and one the ceiling of ``q·n``; on their
-hundreds to thousands of samples the figures differ by well under the run-to-run spread.)
+It is the definition behind the README's renderer and detector figures; the transport and agent
+benches took nearest-rank values before (a difference well inside their run-to-run spread).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 
-def percentile(values: Sequence[float] | np.ndarray, q: float) -> float:
+def percentile(values, q: float) -> float:
     """The ``q``-th percentile (0–100) of ``values``, linearly interpolated; NaN when there are none."""
-    if len(values) == 0:
-        return float("nan")
-    return float(np.percentile(np.asarray(values, dtype=float), q))
+    return float(np.percentile(np.asarray(values, dtype=float), q)) if len(values) else float("nan")

@@ -29,12 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         bp.set_defaults(_bench=mod.run, _prog=bp.prog)
 
 
-def _table(result: object) -> str:
-    rows = result if isinstance(result, list) else [result]
-    out = []
-    for row in rows:
-        out.append("  ".join(f"{k}={v}" for k, v in row.items()))
-    return "\n".join(out)
+def _table(result: dict | list[dict]) -> str:
+    return "\n".join("  ".join(f"{k}={v}" for k, v in row.items()) for row in (result if isinstance(result, list) else [result]))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -148,14 +148,9 @@ def to_blob(images: Sequence[np.ndarray], size: tuple[int, int]) -> np.ndarray:
 
 
 def default_weights_candidates(name: str, base_dir: Path) -> list[Path]:
-    """Where the default weights of detector ``name`` are looked for, in order.
-
-    The robot TOML's folder (``<dir>/weights/``, ``<dir>/robots/weights/``), then each folder in
-    ``$CONVOY_WEIGHTS``, then the shipped weights (:data:`REPO_WEIGHTS`).
-    """
+    """Where the default weights of detector ``name`` are looked for: the robot's folder, ``$CONVOY_WEIGHTS``, shipped."""
     env = [Path(d).expanduser() for d in os.environ.get(WEIGHTS_ENV, "").split(os.pathsep) if d]
-    out = [base_dir / "weights", base_dir / "robots" / "weights", *env, REPO_WEIGHTS]
-    out = [d / f"{name}.pt" for d in out]
+    out = [d / f"{name}.pt" for d in (base_dir / "weights", base_dir / "robots" / "weights", *env, REPO_WEIGHTS)]
     seen: list[Path] = []
     for p in out:
         if p.resolve() not in [s.resolve() for s in seen]:
