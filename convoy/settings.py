@@ -15,7 +15,8 @@ import math
 import tomllib
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -26,6 +27,19 @@ class ConfigError(ValueError):
 
     The message is one line: ``<file>: <key> <what is wrong>, got <value>``.
     """
+
+
+class UsageError(ConfigError):
+    """A command was used wrongly (bad arguments or input); ``convoy.cli.main`` reports it: ``convoy <cmd>: …``, exit 2."""
+
+
+@contextmanager
+def usage_errors(*kinds: type[Exception]) -> Iterator[None]:
+    """Re-raise an exception of one of ``kinds`` raised inside the block as a :class:`UsageError`, same message."""
+    try:
+        yield
+    except kinds as exc:
+        raise UsageError(str(exc)) from exc
 
 
 def setting(

@@ -39,6 +39,7 @@ import numpy as np
 import convoy.sim
 from convoy.data import mot
 from convoy.data.yolo import format_label
+from convoy.files import write_atomic
 from convoy.sim.geometry import CameraPose, Pose
 from convoy.sim.renderer import Renderer, Target, decode_jpeg, encode_jpeg
 from convoy.sim.settings import BodySettings, CameraSettings, EffectSettings
@@ -336,7 +337,7 @@ def generate(
         "stats": {**stats, "fraction_without_robot": round(stats["without_robot"] / max(1, stats["images"]), 4)},
         "command": command,
     }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    write_atomic(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
     return manifest
 
 

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from convoy.files import atomic_path
 from convoy.perception.models import spec
 from convoy.perception.models.weights import WeightsError, file_digest, load_model
 
@@ -123,11 +124,9 @@ def export_onnx(model: Any, input_size: tuple[int, int], path: Path) -> Path:
     import torch
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     w, h = input_size
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # per process: agents may export at once
     model = model.eval()
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), atomic_path(path) as tmp:  # per process: agents may export at once
         warnings.simplefilter("ignore")
         torch.onnx.export(
             model,
@@ -139,7 +138,6 @@ def export_onnx(model: Any, input_size: tuple[int, int], path: Path) -> Path:
             dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}},
             opset_version=OPSET,
         )
-    tmp.replace(path)
     return path
 
 
@@ -175,9 +173,8 @@ def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) ->
     for key, value in tags:
         entry = proto.metadata_props.add()
         entry.key, entry.value = key, value
-    tmp = onnx_path.with_name(f"{onnx_path.name}.{os.getpid()}.tmp")  # per process: agents may export at once
-    onnx.save(proto, str(tmp))
-    tmp.replace(onnx_path)
+    with atomic_path(onnx_path) as tmp:  # per process: agents may export at once
+        onnx.save(proto, str(tmp))
     return onnx_path
 
 

@@ -23,6 +23,7 @@ and otherwise exports one on first use (beside the ``.pt`` when writable, else u
 from __future__ import annotations
 
 import math
+import os
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from convoy.files import shipped
 from convoy.perception.backends import OnnxBackend, TorchBackend, onnx_for, onnx_metadata
 from convoy.perception.models import region, spec
 from convoy.perception.models.weights import WeightsError, load_model
@@ -37,8 +39,11 @@ from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
 from convoy.types import Box, Detection
 
-REPO_WEIGHTS = Path(__file__).resolve().parents[2] / "robots" / "weights"
-"""The repository's shipped weights (``robots/weights/``), the last place default weights are looked for."""
+REPO_WEIGHTS = shipped("robots") / "weights"
+"""The shipped weights (``robots/weights/``, installed as package data), the last place default weights are looked for."""
+
+WEIGHTS_ENV = "CONVOY_WEIGHTS"
+"""Folders (``os.pathsep``-separated) searched for default weights after the robot's own and before the shipped ones."""
 
 
 class Detector(ABC):
@@ -106,8 +111,9 @@ def to_blob(images: Sequence[np.ndarray], size: tuple[int, int]) -> np.ndarray:
 
 
 def default_weights_candidates(name: str, base_dir: Path) -> list[Path]:
-    """Where the default weights of detector ``name`` are looked for, in order."""
-    out = [base_dir / "weights" / f"{name}.pt", base_dir / "robots" / "weights" / f"{name}.pt", REPO_WEIGHTS / f"{name}.pt"]
+    """Where the default weights of detector ``name`` are looked for: the robot's folder, ``$CONVOY_WEIGHTS``, shipped."""
+    env = [Path(d).expanduser() for d in os.environ.get(WEIGHTS_ENV, "").split(os.pathsep) if d]
+    out = [d / f"{name}.pt" for d in (base_dir / "weights", base_dir / "robots" / "weights", *env, REPO_WEIGHTS)]
     seen: list[Path] = []
     for p in out:
         if p.resolve() not in [s.resolve() for s in seen]:

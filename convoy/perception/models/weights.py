@@ -16,6 +16,7 @@ import hashlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from convoy.files import atomic_path
 from convoy.perception.models import spec
 
 if TYPE_CHECKING:
@@ -42,7 +43,6 @@ def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict
     """Write ``model``'s state dict with its name and metadata to ``path`` (atomically, via a temp file)."""
     sp = spec(model_name)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     blob = {
         "format": FORMAT,
@@ -59,9 +59,8 @@ def _write(path: Path, blob: dict[str, Any]) -> None:
     """``torch.save`` via a temporary file, so a reader never sees half a file."""
     import torch
 
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save(blob, tmp)
 
 
 def store_threshold(path: Path, threshold: float, source: dict[str, Any]) -> None:

@@ -3,7 +3,7 @@
 Renders ``--frames`` follower-camera frames of the robot ahead (the simulator's renderer, robot
 1.5–2.2 m ahead at varied bearings), encodes them as the world would (JPEG), then times
 ``AgentCore.step_encoded`` over ``--steps`` steps cycling through them, after ``--warmup`` steps.
-The detector is the robot's (``robots/aqua-1.toml``: the shipped ReducedYOLO), forced to one thread;
+The detector is the robot's (the shipped ``robots/aqua-1.toml``: the shipped ReducedYOLO), forced to one thread;
 ``--detector none`` measures the pipeline without it. Reports p50/p99 of the whole step and of
 each stage, in milliseconds (target: step p99 ≤ 8 ms).
 """
@@ -15,11 +15,12 @@ import math
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from convoy.bench.stats import percentile
+from convoy.files import shipped
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", type=Path, default=ROOT / "robots" / "aqua-1.toml", help="robot TOML")
+    p.add_argument("--robot", type=Path, default=shipped("robots") / "aqua-1.toml", help="robot TOML (default: the shipped aqua-1)")
     p.add_argument("--detector", default="", help="detector name override; 'none' skips detection")
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--steps", type=int, default=400)
@@ -46,14 +47,6 @@ def _frames(cfg, n: int) -> list[bytes]:
         r = renderer.render(pose, [Target("ahead", Pose(x=0.0, z=-6.0), cfg.body)], k / cam.rate_hz, rng)
         out.append(r.jpeg if r.jpeg is not None else encode_jpeg(r.image, cam.jpeg_quality))
     return out
-
-
-def _pct(values: list[float], q: float) -> float:
-    s = sorted(values)
-    if not s:
-        return float("nan")
-    i = min(len(s) - 1, max(0, math.ceil(q / 100 * len(s)) - 1))
-    return round(s[i], 3)
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -103,12 +96,12 @@ def run(args: argparse.Namespace) -> dict:
         "backend": cfg.detector.backend,
         "image": f"{cfg.camera.width}x{cfg.camera.height}",
         "steps": len(steps),
-        "step_p50_ms": _pct(steps, 50),
-        "step_p99_ms": _pct(steps, 99),
+        "step_p50_ms": round(percentile(steps, 50), 3),
+        "step_p99_ms": round(percentile(steps, 99), 3),
     }
     for name, vals in stages.items():
-        result[f"{name}_p50_ms"] = _pct(vals, 50)
-        result[f"{name}_p99_ms"] = _pct(vals, 99)
+        result[f"{name}_p50_ms"] = round(percentile(vals, 50), 3)
+        result[f"{name}_p99_ms"] = round(percentile(vals, 99), 3)
     return result
 
 

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -21,17 +19,13 @@ import time
 import uuid
 from pathlib import Path
 
+from convoy.bench.stats import percentile
+from convoy.process import Supervisor
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", type=int, default=20)
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window after the fleet is up")
-
-
-def _percentile(values: list[float], q: float) -> float:
-    if not values:
-        return float("nan")
-    s = sorted(values)
-    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -54,17 +48,15 @@ def run(args: argparse.Namespace) -> dict:
                 hops.append((arrival - msg.t) * 1000.0)
                 seqs.setdefault(msg.sender, []).append(msg.seq)
 
-    procs = []
-    with tempfile.TemporaryDirectory() as tmp, open_session(NetworkOptions(fleet=fleet)) as session:
+    with tempfile.TemporaryDirectory() as tmp, open_session(NetworkOptions(fleet=fleet)) as session, \
+            Supervisor(grace=10.0) as sup:
         sub = session.declare_subscriber(keys.all_robots(fleet, "state"), on_state)
         try:
             for i in range(args.robots):
                 cfg = Path(tmp) / f"r{i}.toml"
                 cfg.write_text(f'id = "r{i}"\nrank = {i}\nrole = "{"leader" if i == 0 else "follower"}"\n')
-                procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "convoy.cli.main", "agent", "--config", str(cfg), "--fleet", fleet,
-                     "--perception", "off"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                    env=dict(os.environ)))
+                sup.start(f"r{i}", [sys.executable, "-m", "convoy.cli.main", "agent", "--config", str(cfg),
+                                    "--fleet", fleet, "--perception", "off"])
             # Wait until every robot is heard, then measure a clean window.
             deadline = time.monotonic() + 60
             measuring.set()
@@ -81,13 +73,6 @@ def run(args: argparse.Namespace) -> dict:
             measuring.clear()
         finally:
             sub.undeclare()
-            for p in procs:
-                p.send_signal(signal.SIGINT)
-            for p in procs:
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
     received = sum(len(v) for v in seqs.values())
     expected = sum(max(v) - min(v) + 1 for v in seqs.values() if v)
     return {
@@ -96,8 +81,8 @@ def run(args: argparse.Namespace) -> dict:
         "seconds": args.seconds,
         "states_received": received,
         "state_rate_hz_per_robot": round(received / max(1, len(seqs)) / args.seconds, 2),
-        "state_hop_p50_ms": round(_percentile(hops, 50), 3),
-        "state_hop_p99_ms": round(_percentile(hops, 99), 3),
+        "state_hop_p50_ms": round(percentile(hops, 50), 3),
+        "state_hop_p99_ms": round(percentile(hops, 99), 3),
         "state_hop_max_ms": round(max(hops), 3) if hops else None,
         "shore_loss_ratio": round(1 - received / expected, 6) if expected else None,
         "cpu_count": os.cpu_count(),
