@@ -4,7 +4,7 @@ The same :class:`~convoy.agent.core.AgentCore` as the networked convoy, built by
 :func:`~convoy.agent.build.build_core`, but no network and no wall clock: at each camera period the
 leader's core ticks its mission, each follower's camera is rendered, its core steps on the JPEG
 bytes (with the robot ahead's command as feed-forward state), and the commands go back into the
-world. Deterministic for a given seed. ``convoy sim`` (:mod:`convoy.eval.convoy`), the convoy-view
+world. Deterministic for a given seed. ``convoy sim`` (:mod:`convoy.eval.simulate`), the convoy-view
 data generator and the closed-loop tests all step this one harness::
 
     run = Lockstep.from_topology(topology)

@@ -12,11 +12,20 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from pathlib import Path
 
+import numpy as np
+
+from convoy.agent.build import build_core
 from convoy.bench.stats import percentile
+from convoy.config import load_robot
 from convoy.files import shipped
+from convoy.perception.detector import WeightsError, create
+from convoy.sim.geometry import Pose, camera_pose
+from convoy.sim.renderer import Renderer, Target, encode_jpeg
+from convoy.sim.water import Water
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,11 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _frames(cfg, n: int) -> list[bytes]:
-    import numpy as np
 
-    from convoy.sim.geometry import Pose, camera_pose
-    from convoy.sim.renderer import Renderer, Target, encode_jpeg
-    from convoy.sim.water import Water
 
     cam = cfg.camera
     renderer = Renderer(cam, Water.of_type("II"), seed=1)
@@ -50,11 +55,8 @@ def _frames(cfg, n: int) -> list[bytes]:
 
 
 def run(args: argparse.Namespace) -> dict:
-    import os
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from convoy.agent.build import build_core
-    from convoy.config import load_robot
 
     overrides = list(args.set)
     if args.detector and args.detector != "none":
@@ -69,7 +71,6 @@ def run(args: argparse.Namespace) -> dict:
             torch.set_num_threads(1)
         except ImportError:
             pass
-        from convoy.perception.detector import WeightsError, create
 
         try:
             detector = create(cfg.detector, base_dir=args.robot.parent)

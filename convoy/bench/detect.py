@@ -18,10 +18,13 @@ from typing import Any
 import numpy as np
 
 from convoy.bench.stats import percentile
+from convoy.perception.backends import OnnxBackend, TorchBackend, export_onnx
+from convoy.perception.models import MODELS, spec
+from convoy.perception.registry import DETECTORS as _REGISTRY
+from convoy.perception.settings import DetectorSettings
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from convoy.perception.models import MODELS
 
     p.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS), metavar="MODEL")
     p.add_argument("--backends", nargs="+", default=["onnx", "torch"], choices=["onnx", "torch"])
@@ -47,10 +50,6 @@ def _time(fn: Callable[[], Any], seconds: float, min_runs: int, clock: Callable[
 def run(args: argparse.Namespace) -> list[dict]:
     import torch
 
-    from convoy.perception.backends import OnnxBackend, TorchBackend, export_onnx
-    from convoy.perception.models import spec
-    from convoy.perception.registry import DETECTORS as _REGISTRY
-    from convoy.perception.settings import DetectorSettings
 
     torch.set_num_threads(args.threads)
     rows = []

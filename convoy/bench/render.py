@@ -13,7 +13,13 @@ import argparse
 import os
 import time
 
+import numpy as np
+
 from convoy.bench.stats import percentile
+from convoy.settings import ConfigError
+from convoy.sim.settings import BACKGROUNDS, WATER_TYPES, SimulationSettings
+from convoy.sim.world import RobotSpec, World
+from convoy.types import Command
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,12 +38,7 @@ def _rss_mb() -> float:
 def run(args: argparse.Namespace) -> dict:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import cv2
-    import numpy as np
 
-    from convoy.settings import ConfigError
-    from convoy.sim.settings import BACKGROUNDS, WATER_TYPES, SimulationSettings
-    from convoy.sim.world import RobotSpec, World
-    from convoy.types import Command
 
     if args.frames < 1:
         raise ConfigError(f"--frames must be ≥ 1, got {args.frames}")

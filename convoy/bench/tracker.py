@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from convoy.perception.settings import TrackerSettings
+from convoy.perception.tracker import create_tracker, focal_from_fov
 from convoy.settings import UsageError, apply_overrides, build
 from convoy.types import Box, Detection
 
@@ -96,7 +97,6 @@ def evaluate(
     seeds: Sequence[int] = (0, 1, 2),
 ) -> dict:
     """Run every tracker over every target of every file; the figures described in the module doc."""
-    from convoy.perception.tracker import create_tracker, focal_from_fov
 
     gap_iou: dict[str, dict[tuple[float, float], list[float]]] = {n: defaultdict(list) for n in trackers}
     all_iou: dict[str, list[float]] = {n: [] for n in trackers}

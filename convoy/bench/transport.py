@@ -21,6 +21,8 @@ from pathlib import Path
 
 from convoy.bench.stats import percentile
 from convoy.process import Supervisor
+from convoy.transport import NetworkOptions, open_session
+from convoy.wire import State, decode, keys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,8 +33,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict:
     import zenoh
 
-    from convoy.transport import NetworkOptions, open_session
-    from convoy.wire import State, decode, keys
 
     fleet = f"bench{uuid.uuid4().hex[:8]}"
     lock = threading.Lock()

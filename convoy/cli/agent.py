@@ -5,9 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from convoy.transport.session import add_network_arguments
-
-HELP = "run one robot's agent: membership, the chain, perception and control"
+from convoy.agent.build import core_builder
+from convoy.agent.camera import LocalCamera, parse_source
+from convoy.agent.node import AgentNode
+from convoy.cli.logs import setup_logging
+from convoy.config import load_robot, load_topology
+from convoy.transport import install_signal_handlers
+from convoy.transport.session import add_network_arguments, options_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,12 +27,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from convoy.agent.build import core_builder
-    from convoy.agent.node import AgentNode
-    from convoy.cli.logs import setup_logging
-    from convoy.config import load_robot, load_topology
-    from convoy.transport import install_signal_handlers
-    from convoy.transport.session import options_from_args
 
     setup_logging(args.log_level)
     robot = load_robot(args.config, args.set)
@@ -38,7 +36,6 @@ def run(args: argparse.Namespace) -> int:
     if args.perception == "auto":
         factory = core_builder(robot, args.config.parent, topology.simulation if topology else None)
     camera = None
-    from convoy.agent.camera import LocalCamera, parse_source
 
     kind, arg = parse_source(args.camera)
     if kind != "zenoh":

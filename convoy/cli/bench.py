@@ -7,8 +7,6 @@ import importlib
 import json
 import sys
 
-HELP = "run a benchmark and print its figures"
-
 TARGETS = ("transport", "render", "detect", "agent", "tracker")
 """Modules of :mod:`convoy.bench`, one per target."""
 

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from pathlib import Path
 
+from convoy.data.convoy_views import generate_convoy_views
+from convoy.data.generate import conditions_named, generate
+from convoy.data.reader import detect_format, read_dataset
+from convoy.data.sample import DatasetError
+from convoy.settings import usage_errors
 from convoy.sim.settings import APPEARANCES
-
-HELP = "generate a labelled dataset (third-person, overlay, first-person) or summarise an existing one"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,14 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-    import sys
 
-    from convoy.data.sample import DatasetError
-    from convoy.settings import usage_errors
 
     if args.action == "info":
-        from convoy.data.reader import detect_format, read_dataset
 
         with usage_errors(DatasetError):
             fmt = detect_format(args.path)
@@ -49,7 +49,6 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
     if args.kind == "convoy":
-        from convoy.data.convoy_views import generate_convoy_views
 
         with usage_errors(ValueError):
             m = generate_convoy_views(args.count, args.seed, args.out, args.conditions or "train",
@@ -58,7 +57,6 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"out": str(args.out), **{k: m[k] for k in ("images", "sequences", "boxes", "water")}}))
         return 0
 
-    from convoy.data.generate import conditions_named, generate
 
     table = args.conditions or ("test" if args.kind == "first-person" else "train")  # generate()'s own default
     cond = conditions_named(table, **({"appearances": tuple(args.appearance)} if args.appearance else {}))

@@ -18,10 +18,14 @@ import time
 import uuid
 from pathlib import Path
 
+from convoy.cli.launch import plan
+from convoy.config import load_topology
 from convoy.files import shipped
 from convoy.process import Supervisor
+from convoy.shore.recorder import ConvoyRecorder
+from convoy.shore.station import ShoreStation
+from convoy.transport import shore_network
 
-HELP = "run the demo: world + three robots + live shore dashboard, then a per-follower summary"
 DEFAULT_TOPOLOGY = shipped("topology") / "demo.toml"
 
 
@@ -36,11 +40,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from convoy.cli.launch import plan
-    from convoy.config import load_topology
-    from convoy.shore.recorder import ConvoyRecorder
-    from convoy.shore.station import ShoreStation
-    from convoy.transport import shore_network
 
     topo = load_topology(args.topology, args.set)
     fleet = f"demo-{uuid.uuid4().hex[:8]}"

@@ -19,8 +19,6 @@ from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import UsageError, usage_errors
 
-HELP = "score detectors on a labelled dataset: accuracy, precision, recall, IoU, LFR, FPS at the P≥0.95 threshold"
-
 KEYS = ("accuracy", "precision", "recall", "iou", "lfr", "fps", "threshold")
 
 

@@ -14,8 +14,6 @@ from convoy.perception.models import MODELS, spec
 from convoy.perception.models.weights import load_model
 from convoy.settings import usage_errors
 
-HELP = "export detector weights to ONNX (checked against PyTorch to 1e-4)"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, choices=sorted(MODELS))

@@ -15,9 +15,9 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+from convoy.config import load_topology
 from convoy.process import Supervisor
-
-HELP = "start every process of a topology (agents, world, router), prefixing their output"
+from convoy.transport import as_flags, robot_network, shore_network
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,8 +40,6 @@ class Child:
 
 def plan(args: argparse.Namespace) -> list[Child]:
     """The processes to start, in order (router, world, agents, shore)."""
-    from convoy.config import load_topology
-    from convoy.transport import as_flags, robot_network, shore_network
 
     topo = load_topology(args.topology, args.set)
     fleet = args.fleet or topo.fleet

@@ -1,9 +1,9 @@
 """The ``convoy`` command: one console script, subcommands by name.
 
-Each subcommand lives in its own module ``convoy.cli.<name>`` exposing ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> int``. Those modules import only light things at
-module level (argparse, the settings types); heavy work (torch, the renderer, Zenoh sessions)
-happens inside ``run``, so ``convoy shore`` starts fast and never imports torch.
+Each subcommand lives in its own module ``convoy.cli.<name>`` exposing ``add_arguments(parser)`` and
+``run(args) -> int``; its one-line help is in :data:`COMMANDS`. Only the module of the command being
+run is imported, so ``convoy shore`` never pays for torch or OpenCV, and ``convoy --help`` imports
+none of them.
 
 A subcommand reports bad usage or configuration by raising :class:`~convoy.settings.ConfigError` (or
 its :class:`~convoy.settings.UsageError`); :func:`main` is the one place that prints it, as the one
@@ -18,47 +18,41 @@ import sys
 
 from convoy.settings import ConfigError
 
-COMMANDS = (
-    "agent",
-    "shore",
-    "launch",
-    "router",
-    "world",
-    "render",
-    "sim",
-    "demo",
-    "dataset",
-    "train",
-    "export",
-    "eval",
-    "bench",
-)
+COMMANDS = {
+    "agent": "run one robot's agent: membership, the chain, perception and control",
+    "shore": "watch a fleet: live table of the chain, or --once --format json",
+    "launch": "start every process of a topology (agents, world, router), prefixing their output",
+    "router": "run a Zenoh router (the hub of a hub-shaped convoy)",
+    "world": "simulate every robot of a topology: camera frames out, commands in, ground truth on sim/truth",
+    "render": "render a robot's camera frames in the simulated world (PNG frames + contact sheet)",
+    "sim": "run a simulated convoy in lockstep (same agent code, no network) and print per-follower figures",
+    "demo": "run the demo: world + three robots + live shore dashboard, then a per-follower summary",
+    "dataset": "generate a labelled dataset (third-person, overlay, first-person) or summarise an existing one",
+    "train": "train a detector (reduced_yolo, tiny_yolov2, vgg16a, …) on a labelled dataset",
+    "export": "export detector weights to ONNX (checked against PyTorch to 1e-4)",
+    "eval": "score detectors on a labelled dataset: accuracy, precision, recall, IoU, LFR, FPS at the P≥0.95 threshold",
+    "bench": "run a benchmark and print its figures",
+}
+"""Every subcommand and its one-line help."""
 
 
-def _available() -> dict[str, object]:
-    mods = {}
-    for name in COMMANDS:
-        try:
-            mods[name] = importlib.import_module(f"convoy.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"convoy.cli.{name}":
-                raise
-    return mods
-
-
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand; only ``command``'s module is imported and given its arguments."""
     parser = argparse.ArgumentParser(prog="convoy", description="Underwater multi-robot convoying over Zenoh.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, mod in _available().items():
-        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
-        mod.add_arguments(p)
-        p.set_defaults(_run=mod.run, _prog=p.prog)
+    for name, text in COMMANDS.items():
+        p = sub.add_parser(name, help=text, description=text)
+        if name == command:
+            mod = importlib.import_module(f"convoy.cli.{name}")
+            mod.add_arguments(p)
+            p.set_defaults(_run=mod.run, _prog=p.prog)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    command = next((a for a in argv if not a.startswith("-")), None)
+    args = build_parser(command).parse_args(argv)
     try:
         return int(args._run(args) or 0)
     except ConfigError as exc:

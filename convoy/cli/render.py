@@ -10,7 +10,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-HELP = "render a robot's camera frames in the simulated world (PNG frames + contact sheet)"
+import numpy as np
+
+from convoy.config import load_topology
+from convoy.settings import ConfigError
+from convoy.sim.geometry import CameraPose, Pose
+from convoy.sim.mission import Mission
+from convoy.sim.pursuit import pursuit_command
+from convoy.sim.renderer import Renderer, Target
+from convoy.sim.settings import BodySettings, CameraSettings
+from convoy.sim.water import Water
+from convoy.sim.world import RobotSpec, World
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -46,9 +56,6 @@ def _draw_truth(img, truth):
 
 def simulate(topology, robot_id: str, seconds: float):
     """Yield (time, View) for the robot's camera at its frame rate while the convoy swims."""
-    from convoy.sim.mission import Mission
-    from convoy.sim.pursuit import pursuit_command
-    from convoy.sim.world import RobotSpec, World
 
     sim = topology.simulation
     specs = [RobotSpec(r.id, r.rank, r.role, r.body, r.camera) for r in topology.robots]
@@ -67,7 +74,6 @@ def simulate(topology, robot_id: str, seconds: float):
 
 def contact_sheet(images, columns: int = 4):
     """Tile equally sized images into one image, row by row (blank cells black)."""
-    import numpy as np
 
     h, w = images[0].shape[:2]
     rows = (len(images) + columns - 1) // columns
@@ -81,12 +87,7 @@ def contact_sheet(images, columns: int = 4):
 def water_sheet(path: Path, seed: int = 3) -> None:
     """One row per water type, columns: seafloor, reef, open and surface scenes with robots ahead."""
     import cv2
-    import numpy as np
 
-    from convoy.sim.geometry import CameraPose, Pose
-    from convoy.sim.renderer import Renderer, Target
-    from convoy.sim.settings import BodySettings, CameraSettings
-    from convoy.sim.water import Water
 
     cam_s = CameraSettings()
     scenes = [
@@ -114,8 +115,6 @@ def water_sheet(path: Path, seed: int = 3) -> None:
 def run(args: argparse.Namespace) -> int:
     import cv2
 
-    from convoy.config import load_topology
-    from convoy.settings import ConfigError
 
     if args.water_sheet:
         water_sheet(Path(args.water_sheet))

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import threading
+from pathlib import Path
 
-HELP = "run a Zenoh router (the hub of a hub-shaped convoy)"
+from convoy.transport import NetworkOptions, install_signal_handlers, open_session
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -15,9 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
-    from convoy.transport import NetworkOptions, install_signal_handlers, open_session
 
     opts = NetworkOptions(
         fleet="router",

@@ -6,9 +6,8 @@ import argparse
 import json
 import time
 
-from convoy.transport.session import add_network_arguments
-
-HELP = "watch a fleet: live table of the chain, or --once --format json"
+from convoy.shore.station import ShoreStation
+from convoy.transport.session import add_network_arguments, options_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,8 +32,6 @@ def _table(snapshot: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from convoy.shore.station import ShoreStation
-    from convoy.transport.session import options_from_args
 
     opts = options_from_args(args)
     with ShoreStation(opts) as station:

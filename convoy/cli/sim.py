@@ -5,9 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
-HELP = "run a simulated convoy in lockstep (same agent code, no network) and print per-follower figures"
+from convoy.config import load_topology
+from convoy.eval.simulate import simulate
+from convoy.settings import ConfigError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,11 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import time
 
-    from convoy.config import load_topology
-    from convoy.eval.convoy import simulate
-    from convoy.settings import ConfigError
 
     if not args.duration > 0:
         raise ConfigError(f"--duration must be > 0, got {args.duration}")

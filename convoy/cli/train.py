@@ -13,8 +13,8 @@ from convoy.data.reader import read_dataset
 from convoy.perception.models import MODELS, spec
 from convoy.settings import usage_errors
 from convoy.train.augment import AugmentSettings
-
-HELP = "train a detector (reduced_yolo, tiny_yolov2, vgg16a, …) on a labelled dataset"
+from convoy.train.rrolo import RROLOSettings, train_rrolo
+from convoy.train.trainer import TrainSettings, train
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,7 +43,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from convoy.train.trainer import TrainSettings, train  # imports torch, which `convoy --help` must not
 
     if args.model == "rrolo":
         return _rrolo(args)
@@ -74,7 +73,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _rrolo(args: argparse.Namespace) -> int:
-    from convoy.train.rrolo import RROLOSettings, train_rrolo  # imports torch, which `convoy --help` must not
 
     with usage_errors(ValueError):
         samples = [s for d in args.data for s in read_dataset(d)]

@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from convoy.cli.logs import setup_logging
+from convoy.config import load_topology
 from convoy.settings import ConfigError
-from convoy.transport.session import add_network_arguments
-
-HELP = "simulate every robot of a topology: camera frames out, commands in, ground truth on sim/truth"
+from convoy.sim.node import WorldNode
+from convoy.sim.world import RobotSpec
+from convoy.transport import install_signal_handlers
+from convoy.transport.session import add_network_arguments, options_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,12 +24,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from convoy.cli.logs import setup_logging
-    from convoy.config import load_topology
-    from convoy.sim.node import WorldNode
-    from convoy.sim.world import RobotSpec
-    from convoy.transport import install_signal_handlers
-    from convoy.transport.session import options_from_args
 
     setup_logging(args.log_level)
     if not args.rate > 0:

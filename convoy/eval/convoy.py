@@ -4,18 +4,14 @@ A *track* is the paper's (§VI): a run of true-positive frames with at most ``ma
 (3 s) of interruption. :class:`FollowerStats` accumulates, per camera frame, whether the robot
 ahead was in view (ground truth), whether the agent's box was a true positive (IoU ≥ 0.5 with the
 true box), the distance to the robot ahead and the servo's area error; :meth:`FollowerStats.summary`
-gives the figures ``convoy sim`` prints (:func:`simulate` runs the lockstep convoy and collects
-them) and the demo's shore recorder joins from the network. Pure but for :func:`simulate`: times are
-passed in.
+gives the figures ``convoy sim`` prints (:func:`convoy.eval.simulate.simulate`) and the demo's
+shore recorder joins from the network. Pure: times are passed in.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
-
-from convoy.agent.lockstep import FollowerFrame, Lockstep
 
 
 @dataclass
@@ -82,37 +78,3 @@ class FollowerStats:
 
 # --------------------------------------------------------------------------------------------------
 # The lockstep convoy: the same agent cores as the networked convoy, one process, no Zenoh.
-
-    def add_frame(self, frame: FollowerFrame) -> None:
-        """One follower frame of the lockstep harness (its true box, its track, range and area error)."""
-        track, truth = frame.result.track, frame.truth
-        iou = track.box.iou(truth.box) if track is not None and truth is not None else None
-        area = frame.result.errors.area if track is not None else None
-        self.add(frame.t, truth is not None, iou, frame.distance_m, area)
-
-
-def simulate(topology, duration_s: float, *, detector: str | None = None, seed: int | None = None,
-             feed_forward: bool | None = None, progress: Callable[[float], None] | None = None) -> dict:
-    """Run a topology's convoy in lockstep for ``duration_s`` simulated seconds; its figures.
-
-    See :meth:`convoy.agent.lockstep.Lockstep.from_topology` for ``detector``, ``seed`` and
-    ``feed_forward``. ``progress(t)`` is called once per simulated second.
-    """
-    run = Lockstep.from_topology(topology, detector=detector, seed=seed, feed_forward=feed_forward)
-    stats = {core.config.id: FollowerStats(core.config.id) for core in run.cores[1:]}
-    steps = int(round(duration_s / run.period))
-    next_progress = 1.0
-    for _ in range(steps):
-        t = run.time
-        for frame in run.step():
-            stats[frame.robot].add_frame(frame)
-        if progress is not None and t >= next_progress:
-            progress(t)
-            next_progress += 1.0
-    return {
-        "topology": topology.name,
-        "duration_s": round(steps * run.period, 3),
-        "seed": run.world.seed,
-        "detector": detector or topology.robots[-1].detector.name,
-        "followers": [s.summary() for s in stats.values()],
-    }

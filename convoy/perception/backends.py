@@ -12,6 +12,7 @@ functions that use them, so running a current ``.onnx`` never imports torch.
 
 from __future__ import annotations
 
+import copy
 import os
 import warnings
 from abc import ABC, abstractmethod
@@ -43,7 +44,6 @@ def fold_batch_norm(model: Any) -> Any:
 
     Same outputs to float rounding, one op fewer per layer; what ONNX Runtime does to the exported graph.
     """
-    import copy
 
     from torch import nn
     from torch.nn.utils.fusion import fuse_conv_bn_eval

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from convoy.config import load_topology
-from convoy.eval.convoy import simulate
+from convoy.eval.simulate import simulate
 from convoy.perception.detector import REPO_WEIGHTS
 
 pytestmark = pytest.mark.skipif(not (REPO_WEIGHTS / "reduced_yolo.pt").is_file(), reason="no shipped ReducedYOLO")

@@ -77,7 +77,7 @@ def test_listing_names_and_running_onnx_never_import_torch():
         "from convoy.cli.main import build_parser\n"
         "from convoy.perception.detector import REPO_WEIGHTS, create\n"
         "from convoy.perception.settings import DetectorSettings\n"
-        "build_parser()\n"
+        "build_parser('eval')\n"
         "assert 'torch' not in sys.modules, 'listing'\n"
         "create(DetectorSettings(), REPO_WEIGHTS.parent)\n"
         "assert 'torch' not in sys.modules, 'onnx detector'\n"

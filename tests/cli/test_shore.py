@@ -13,7 +13,7 @@ from tests.conftest import ROOT, convoy_argv
 
 def test_shore_never_imports_torch() -> None:
     code = (
-        "import sys; from convoy.cli.main import build_parser; build_parser();"
+        "import sys; from convoy.cli.main import build_parser; build_parser('shore');"
         "import convoy.shore.station, convoy.shore.monitor, convoy.transport, convoy.wire, convoy.config;"
         "bad = [m for m in ('torch', 'onnxruntime', 'cv2') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)"
     )
