@@ -195,19 +195,6 @@ def check(obj: Any, *, source: str = "<settings>") -> None:
         _check_range(getattr(obj, f.name), f.metadata, f.name, source)
 
 
-def as_table(obj: Any) -> dict[str, Any]:
-    """The settings as a plain TOML-like table (tuples as lists), the inverse of :func:`build`."""
-
-    def conv(v: Any) -> Any:
-        if dataclasses.is_dataclass(v):
-            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
-        if isinstance(v, tuple):
-            return [conv(x) for x in v]
-        return v
-
-    return conv(obj)
-
-
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``section.key=value`` (value in TOML syntax, bare words taken as strings)."""
 

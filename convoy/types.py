@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 
@@ -142,7 +141,8 @@ class Command:
         return not any(self.as_tuple())
 
 
-class ServoErrors(NamedTuple):
+@dataclass(frozen=True, slots=True)
+class ServoErrors:
     """The visual servo's errors for one box (image fractions): ``x = cx − ½`` drives the yaw,
     ``y = cy − ½`` the vertical speed, ``area`` (log or linear range error) the forward speed."""
 

@@ -110,7 +110,6 @@ class AgentCore:
         self._mission_t0: float | None = None
         self.last_command = Command.zero()
         self.mode = "leading" if self.role == "leader" else "stopped"
-        self.last_track: Track | None = None
 
     # -- context ---------------------------------------------------------------------------------
     def set_context(self, has_predecessor: bool, ahead_state: AheadState | None = None) -> None:
@@ -174,7 +173,6 @@ class AgentCore:
             return self._result(StepResult(cmd, "leading"))
         self.tracker.reset()
         self.servo.reset()
-        self.last_track = None
         return self._result(StepResult(Command.zero(), "orphaned"))
 
     def _step_image(self, image: np.ndarray, stamp: float, now: float, timings: dict[str, float]) -> StepResult:
@@ -241,7 +239,6 @@ class AgentCore:
         issue: str | None,
         stamp: float | None,
     ) -> StepResult:
-        self.last_track = track
         timings_ms = {k: round(float(v), 4) for k, v in timings.items()}
         return self._result(StepResult(out.command, out.mode, best, n, track, out.errors, out.saturated, stamp,
                                        timings_ms, issue))

@@ -16,10 +16,10 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 from convoy import types
-from convoy.agent.core import StepResult
+from convoy.agent.core import AgentCore, StepResult
 from convoy.config import RobotConfig
 from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
@@ -30,20 +30,6 @@ from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, WireError, de
 log = logging.getLogger("convoy.agent")
 
 STATE_PERIOD_S = 0.1
-
-
-class Pipeline(Protocol):
-    """What the node needs of the agent core (see :class:`convoy.agent.core.AgentCore`)."""
-
-    mode: str
-
-    def set_context(self, has_predecessor: bool, ahead_state: Any) -> None: ...
-
-    def step_encoded(self, data: bytes, stamp: float, now: float) -> StepResult: ...
-
-    def step(self, frame: types.Frame, now: float) -> StepResult: ...
-
-    def tick(self, now: float) -> types.Command: ...
 
 
 @dataclass
@@ -80,7 +66,7 @@ class AgentNode:
         self,
         robot: RobotConfig,
         network: NetworkOptions,
-        pipeline_factory: Callable[[], Pipeline] | None = None,
+        pipeline_factory: Callable[[], AgentCore] | None = None,
         *,
         wall_clock: Callable[[], float] = time.time,
         mono_clock: Callable[[], float] = time.monotonic,
@@ -91,7 +77,7 @@ class AgentNode:
         self.fleet = network.fleet
         self._factory = pipeline_factory
         self._camera = camera  # a LocalCamera (video file or device) instead of the camera key
-        self._pipeline: Pipeline | None = None
+        self._pipeline: AgentCore | None = None
         self._pipeline_error: str | None = None
         self._wall = wall_clock
         self._mono = mono_clock
@@ -108,7 +94,7 @@ class AgentNode:
         self.target_visible = False
 
     @property
-    def pipeline(self) -> Pipeline | None:
+    def pipeline(self) -> AgentCore | None:
         """The agent core once it has been built (None while its model loads, or if it failed)."""
         return self._pipeline
 
@@ -290,7 +276,7 @@ class AgentNode:
         self.counters.ok("camera")
         return msg
 
-    def _on_local_frame(self, pipe: Pipeline, local: tuple[Any, float], now: float, tele_pub: Any) -> None:
+    def _on_local_frame(self, pipe: AgentCore, local: tuple[Any, float], now: float, tele_pub: Any) -> None:
         image, stamp = local
         try:
             frame = types.Frame(image, stamp)
@@ -299,7 +285,7 @@ class AgentNode:
             return
         self._publish_step(pipe, pipe.step(frame, now), self._wall() - (now - stamp), tele_pub)
 
-    def _on_frame(self, pipe: Pipeline, data: bytes, now: float, tele_pub: Any) -> None:
+    def _on_frame(self, pipe: AgentCore, data: bytes, now: float, tele_pub: Any) -> None:
         msg = self._validate_frame(data)
         if msg is None:
             return
@@ -308,12 +294,12 @@ class AgentNode:
         stamp = now - max(0.0, self._wall() - msg.t)
         self._publish_step(pipe, pipe.step_encoded(msg.data, stamp, now), msg.t, tele_pub)
 
-    def _publish_step(self, pipe: Pipeline, result: StepResult, frame_stamp: float, tele_pub: Any) -> None:
+    def _publish_step(self, pipe: AgentCore, result: StepResult, frame_stamp: float, tele_pub: Any) -> None:
         """Take a pipeline step's command and publish its telemetry (``frame_stamp``: wall clock)."""
         self.command = result.command
         self.target_visible = result.track is not None
         msg = telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(), frame_stamp, result,
-                                getattr(pipe, "counters", {}))
+                                pipe.counters)
         tele_pub.put(encode(msg))
 
 

@@ -19,8 +19,6 @@ from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import UsageError, usage_errors
 
-KEYS = ("accuracy", "precision", "recall", "iou", "lfr", "fps", "threshold")
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detector", required=True, action="append", choices=list(DETECTORS),

@@ -197,7 +197,8 @@ class VisualServo:
             for pid in (self.yaw, self.vertical, self.forward):
                 pid.derivative = 0.0
                 pid.last_error = None
-        ex, ey, ea = self.errors(track)
+        errors = self.errors(track)
+        ex, ey, ea = errors.x, errors.y, errors.area
         self._last_ex = ex
 
         # Staged loss handling: full gains while fresh, then fade to zero at stop_after_s.
@@ -251,4 +252,4 @@ class VisualServo:
             forward = 0.0  # at once, not slewed: the paper's rule
         cmd = Command(yaw_rate=yaw, forward=forward, vertical=vertical)
         self._last_cmd = cmd
-        return ServoOutput(cmd, ServoErrors(ex, ey, ea), "following", (yaw_sat, vert_sat, fwd_sat))
+        return ServoOutput(cmd, errors, "following", (yaw_sat, vert_sat, fwd_sat))

@@ -67,11 +67,6 @@ class Detector(ABC):
         return None
 
 
-def available() -> list[str]:
-    """The names :func:`create` accepts, sorted."""
-    return list(DETECTORS)
-
-
 def create(settings: DetectorSettings, base_dir: Path | str = ".") -> Detector:
     """The detector ``settings.name`` with its weights resolved against ``base_dir`` (the robot TOML's folder).
 

@@ -139,11 +139,6 @@ class KalmanBoxTracker(BoxTracker):
         self._frozen: tuple[np.ndarray, np.ndarray, float] | None = None  # (x, P, t) at the first miss
         self._posterior: tuple[np.ndarray, np.ndarray] = (np.zeros(8), np.eye(8))
 
-    @property
-    def active(self) -> bool:
-        """Whether a track exists (it may be coasting)."""
-        return self._x is not None
-
     # -- model -----------------------------------------------------------------------------------
     def _transition(self, x: np.ndarray, P: np.ndarray, dt: float, rates: tuple[float, float]):
         """Predict ``(x, P)`` forward by ``dt`` under the damped constant-velocity model."""

@@ -155,11 +155,6 @@ class World:
         """Every robot's pose, by id."""
         return {r.id: b.pose() for r, b in zip(self.robots, self._bodies, strict=True)}
 
-    def place(self, robot_id: str, pose: Pose) -> None:
-        """Put a robot at ``pose`` (position and attitude; velocities zeroed), e.g. to set up a test."""
-        b = self._bodies[self._i(robot_id)]
-        b.state = BodyState(position=pose.position.astype(float), roll=pose.roll, pitch=pose.pitch, yaw=pose.yaw)
-
     def renderer(self, robot_id: str) -> Renderer:
         """The renderer of a robot's camera (shared by robots with equal camera settings)."""
         cam = self.robots[self._i(robot_id)].camera

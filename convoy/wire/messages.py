@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar
 
 import msgpack
@@ -164,19 +164,6 @@ _RATE = num(-100.0, 100.0)
 COMMAND = record(Command, dict.fromkeys(("yaw_rate", "pitch_rate", "roll_rate", "forward", "vertical"), _RATE))
 
 
-def plain(v: Any) -> Any:
-    """A value as msgpack's portable types: dataclasses and named tuples as maps, tuples as arrays."""
-    if hasattr(v, "_asdict"):
-        return {k: plain(x) for k, x in v._asdict().items()}
-    if is_dataclass(v) and not isinstance(v, type):
-        return {f.name: plain(getattr(v, f.name)) for f in fields(v)}
-    if isinstance(v, (tuple, list)):
-        return [plain(x) for x in v]
-    if isinstance(v, dict):
-        return {k: plain(x) for k, x in v.items()}
-    return v
-
-
 @dataclass(frozen=True)
 class Message:
     """Header fields every message carries."""
@@ -189,7 +176,7 @@ class Message:
     t: float
 
     def body(self) -> dict[str, Any]:
-        return {f.name: plain(getattr(self, f.name)) for f in fields(self) if f.name not in ("sender", "seq", "t")}
+        return {k: v for k, v in asdict(self).items() if k not in ("sender", "seq", "t")}
 
 
 @dataclass(frozen=True)

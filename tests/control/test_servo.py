@@ -207,7 +207,7 @@ def test_commands_are_always_finite_and_within_limits(s: ServoSettings, steps) -
         assert abs(c.vertical) <= s.vertical.max_output + 1e-12
         assert 0.0 <= c.forward <= s.forward.max_output + 1e-12
         assert c.pitch_rate == 0 and c.roll_rate == 0
-        assert all(math.isfinite(e) for e in out.errors)
+        assert all(math.isfinite(e) for e in (out.errors.x, out.errors.y, out.errors.area))
         if tr is None and not s.search.enabled:
             assert c.is_zero()
         if tr is not None and tr.stale_s >= s.stop_after_s and not s.search.enabled:

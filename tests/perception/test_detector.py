@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from convoy.perception.backends import onnx_metadata
-from convoy.perception.detector import available, create
+from convoy.perception.detector import create
 from convoy.perception.models import spec
 from convoy.perception.models.weights import WeightsError, file_digest, save_weights
+from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError, build
 
@@ -33,7 +34,7 @@ def _image(h: int = 240, w: int = 320) -> np.ndarray:
 
 
 def test_available_lists_the_papers_detectors():
-    assert {"reduced_yolo", "tiny_yolov2", "vgg16a", "vgg16b", "vgg16c", "vgg15", "vgg8"} <= set(available())
+    assert {"reduced_yolo", "tiny_yolov2", "vgg16a", "vgg16b", "vgg16c", "vgg15", "vgg8"} <= set(DETECTORS)
 
 
 def test_unknown_detector_is_a_config_error_listing_known_ones(weights_dir):
