@@ -7,9 +7,11 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -94,3 +96,18 @@ def shore_once(fleet: str, *extra: str, timeout: float = 30.0) -> dict:
     out = run_convoy("shore", "--fleet", fleet, "--once", "--format", "json", *extra, timeout=timeout)
     assert out.returncode in (0, 1), out.stderr
     return json.loads(out.stdout)
+
+
+def wait_until(condition: Callable[[], Any], timeout: float, what: str = "condition", interval: float = 0.01) -> tuple[float, Any]:
+    """Poll ``condition()`` until it returns something true; ``(seconds it took, that value)``.
+
+    Tests wait on what they need, never for a fixed time; past ``timeout`` the test fails naming ``what``.
+    """
+    t0 = time.monotonic()
+    while True:
+        value = condition()
+        if value:
+            return time.monotonic() - t0, value
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"{what} not reached within {timeout} s (last: {value!r})")
+        time.sleep(interval)

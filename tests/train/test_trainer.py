@@ -38,7 +38,9 @@ def test_train_writes_loadable_weights_with_metadata(tmp_path, data):
     assert meta["trained"]["model"] == "reduced_yolo" and meta["trained"]["seed"] == 0
     assert set(meta["val"]) >= {"precision", "recall", "iou", "lfr", "threshold"}
     det = create(DetectorSettings(weights=str(tmp_path / "w.pt"), backend="torch"), tmp_path)
-    assert isinstance(det.detect(np.zeros((240, 320, 3), np.uint8), 0.0), list)
+    dets = det.detect(np.zeros((240, 320, 3), np.uint8), 0.0)  # whatever one epoch learnt, the output is valid
+    assert all(0 <= d.confidence <= 1 and 0 <= d.box.w <= 1.5 and 0 <= d.box.h <= 1.5 for d in dets)
+    assert det.threshold == pytest.approx(meta["val"]["threshold"])
     assert json.loads((tmp_path / "ck" / "history.json").read_text())[0]["epoch"] == 1
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from convoy.shore.station import ShoreStation
 from convoy.transport import NetworkOptions
-from tests.conftest import ROOT, Processes, shore_once
+from tests.conftest import ROOT, Processes, shore_once, wait_until
 
 pytestmark = pytest.mark.zenoh
 
@@ -25,15 +25,18 @@ def start_agent(procs: Processes, fleet: str, robot: str, *net: str) -> None:
 
 
 def wait_for(station: ShoreStation, pred: Callable[[dict], bool], timeout: float) -> tuple[float, dict]:
-    t0 = time.monotonic()
-    snap: dict = {}
-    while time.monotonic() - t0 < timeout:
+    """Poll the shore until its snapshot satisfies ``pred``; (seconds it took, that snapshot)."""
+    last: dict = {}
+
+    def check() -> dict | None:
         station.poll()
-        snap = station.monitor.snapshot(time.monotonic())
-        if pred(snap):
-            return time.monotonic() - t0, snap
-        time.sleep(0.01)
-    raise AssertionError(f"not reached within {timeout} s; last snapshot: {snap}")
+        last["snap"] = station.monitor.snapshot(time.monotonic())
+        return last["snap"] if pred(last["snap"]) else None
+
+    try:
+        return wait_until(check, timeout, "shore snapshot")
+    except AssertionError:
+        raise AssertionError(f"not reached within {timeout} s; last snapshot: {last.get('snap')}") from None
 
 
 def pred_of(snap: dict, robot: str) -> str | None:
@@ -45,10 +48,11 @@ def pred_of(snap: dict, robot: str) -> str | None:
 
 def test_five_agents_in_random_order_form_the_chain(procs: Processes, fleet: str) -> None:
     order = ROBOTS[:]
-    random.Random(fleet).shuffle(order)
+    rng = random.Random(20261216)  # a fixed shuffle: a failure replays with the same order and gaps
+    rng.shuffle(order)
     for robot in order:
         start_agent(procs, fleet, robot)
-        time.sleep(random.uniform(0.05, 0.3))
+        time.sleep(rng.uniform(0.05, 0.3))  # staggered starts, part of the scenario
     last_start = time.monotonic()
     snap = shore_once(fleet, "--expect", "5", "--timeout", "3")
     took = time.monotonic() - last_start
@@ -92,11 +96,25 @@ def test_relink_after_kill_freeze_and_restart(procs: Processes, fleet: str) -> N
 
 
 def test_orphaned_follower_holds_still(procs: Processes, fleet: str) -> None:
-    start_agent(procs, fleet, "aqua-3")
+    # With perception on: the core is built and ticking, and still every command must be zero.
+    procs.start("aqua-3", "agent", "--config", str(ROOT / "robots" / "aqua-3.toml"), "--fleet", fleet)
     with ShoreStation(NetworkOptions(fleet=fleet)) as station:
-        _, snap = wait_for(station, lambda s: any(r["mode"] for r in s["robots"]), 5.0)
-        assert snap["robots"][0]["mode"] == "orphaned"
-        assert snap["robots"][0]["predecessor"] is None
+        def ready() -> bool:
+            station.poll()
+            view = station.monitor.robots.get("aqua-3")
+            return view is not None and view.state is not None and view.state.health.get("perception_ready") == 1.0
+        wait_until(ready, 60.0, "aqua-3's perception ready")
+        seen = []
+
+        def ten_states() -> bool:
+            station.poll()
+            state = station.monitor.robots["aqua-3"].state
+            if not seen or state.seq != seen[-1].seq:
+                seen.append(state)
+            return len(seen) >= 10
+        wait_until(ten_states, 5.0, "ten states of aqua-3")
+    assert {s.mode for s in seen} == {"orphaned"} and {s.predecessor for s in seen} == {None}
+    assert all(s.command.is_zero() for s in seen), [s.command for s in seen if not s.command.is_zero()]
 
 
 def test_two_fleets_never_see_each_other(procs: Processes, fleet: str) -> None:
@@ -112,6 +130,5 @@ def test_two_fleets_never_see_each_other(procs: Processes, fleet: str) -> None:
     # Stop fleet B entirely: fleet A is untouched and B's shore sees nobody.
     for robot in ROBOTS[:3]:
         assert procs.stop(robot + "-b") == 0
-    time.sleep(0.3)
-    assert shore_once(other, "--wait", "1.0")["robots"] == []
+    wait_until(lambda: shore_once(other, "--wait", "0.5")["robots"] == [], 5.0, "fleet B gone from its shore")
     assert shore_once(fleet, "--expect", "3", "--timeout", "5")["chain"] == ROBOTS[:3]
