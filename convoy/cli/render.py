@@ -1,7 +1,7 @@
 """``convoy render``: write the frames one robot's camera sees in a topology's world, and a contact sheet.
 
-The leader swims the topology's mission; the other robots follow on ground truth
-(:mod:`convoy.sim.pursuit`, the simulator's stand-in for a good servo), in lockstep at the camera rate.
+The leader swims the topology's mission; the other robots follow with their own agent cores steered
+by the oracle detector (the true box with noise), in the lockstep harness at the camera rate.
 ``--water-sheet FILE`` instead writes one contact sheet across Jerlov water types and backgrounds.
 """
 
@@ -12,15 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
+from convoy.agent.lockstep import Lockstep
 from convoy.config import load_topology
 from convoy.settings import ConfigError
 from convoy.sim.geometry import CameraPose, Pose
-from convoy.sim.mission import Mission
-from convoy.sim.pursuit import pursuit_command
 from convoy.sim.renderer import Renderer, Target
 from convoy.sim.settings import BodySettings, CameraSettings
 from convoy.sim.water import Water
-from convoy.sim.world import RobotSpec, World
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -55,21 +53,13 @@ def _draw_truth(img, truth):
 
 
 def simulate(topology, robot_id: str, seconds: float):
-    """Yield (time, View) for the robot's camera at its frame rate while the convoy swims."""
-
-    sim = topology.simulation
-    specs = [RobotSpec(r.id, r.rank, r.role, r.body, r.camera) for r in topology.robots]
-    world = World(sim, specs)
-    mission = Mission(sim.mission, seed=sim.seed)
-    cam = topology.robot(robot_id).camera
-    dt = 1.0 / cam.rate_hz
-    order = [s.id for s in world.robots]
-    while world.time < seconds - 1e-9:
-        cmds = {order[0]: mission.command(world.time)}
-        for ahead, me in zip(order, order[1:], strict=False):
-            cmds[me] = pursuit_command(world.pose(me), world.pose(ahead), sim.spacing_m)
-        world.step(cmds, dt)
-        yield world.time, world.render(robot_id)
+    """Yield (time, View) for the robot's camera at the convoy's frame rate while the convoy swims."""
+    run = Lockstep.from_topology(topology, detector="oracle")
+    leader = run.cores[0].config.id == robot_id
+    while run.time < seconds - 1e-9:
+        t = run.time
+        views = {f.robot: f.view for f in run.step()}
+        yield t, run.world.render(robot_id) if leader else views[robot_id]
 
 
 def contact_sheet(images, columns: int = 4):
