@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         procs[c.name] = subprocess.Popen(c.argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     net = topo.network
     opts = shore_network(net.shape, fleet, host=net.host, base_port=net.base_port, hub=net.hub_endpoint,
-                         lease_ms=net.lease_ms)
+                         lease_ms=net.lease_ms, debounce_ms=net.debounce_ms or None)
     recorder = ConvoyRecorder([r.id for r in topo.robots])
     died: dict[str, int] = {}
     t0 = time.monotonic()

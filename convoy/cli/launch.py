@@ -50,7 +50,8 @@ def plan(args: argparse.Namespace) -> list[Child]:
     topo = load_topology(args.topology, args.set)
     fleet = args.fleet or topo.fleet
     net = topo.network
-    common = dict(host=net.host, base_port=net.base_port, hub=net.hub_endpoint, lease_ms=net.lease_ms)
+    common = dict(host=net.host, base_port=net.base_port, hub=net.hub_endpoint, lease_ms=net.lease_ms,
+                  debounce_ms=net.debounce_ms or None)
     exe = [sys.executable, "-m", "convoy.cli.main"]
     sets = [a for s in args.set for a in ("--set", s)]
     children = []

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -20,11 +21,20 @@ from typing import TYPE_CHECKING
 
 from convoy.settings import ConfigError
 from convoy.wire.keys import check_name
+from convoy.wire.messages import MAX_PAYLOAD
 
 if TYPE_CHECKING:  # zenoh is imported lazily so that `convoy --help` stays instant
     import zenoh
 
 MODES = ("peer", "client", "router")
+MAX_MESSAGE_SIZE = MAX_PAYLOAD + 64 * 1024
+"""``transport/link/rx/max_message_size`` of every session: the largest payload the wire contract
+accepts plus room for Zenoh's headers. Zenoh's default (1 GiB) would let one sample allocate that much."""
+DEFAULT_LEASE_MS = 1000
+DEBOUNCE_FRACTION = 0.5
+"""Default debounce of the roster as a fraction of the lease (see ``NetworkOptions.debounce_s``)."""
+LEASE_RANGE_MS = (100, 60000)  # as ``network.lease_ms`` allows
+KEEP_ALIVE_RANGE = (1, 100)
 
 
 @dataclass(frozen=True)
@@ -37,7 +47,14 @@ class NetworkOptions:
     mode: str | None = None
     zenoh_config: Path | None = None
     cfg: tuple[str, ...] = field(default=())
-    lease_ms: int = 1000
+    lease_ms: int = DEFAULT_LEASE_MS
+    debounce_ms: int | None = None
+
+    @property
+    def debounce_s(self) -> float:
+        """How long a robot's token must be gone before it leaves a roster (default: half the lease)."""
+        ms = self.lease_ms * DEBOUNCE_FRACTION if self.debounce_ms is None else self.debounce_ms
+        return ms / 1000.0
 
     @property
     def is_default(self) -> bool:
@@ -57,6 +74,8 @@ def add_network_arguments(parser: argparse.ArgumentParser, fleet_required: bool 
     g.add_argument("--mode", choices=MODES, help="Zenoh session mode (default peer)")
     g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a Zenoh JSON5 config file, flags applied on top")
     g.add_argument("--cfg", action="append", default=[], metavar="KEY:JSON5", help="any Zenoh config key (repeatable)")
+    g.add_argument("--debounce-ms", type=int, default=None, metavar="MS",
+                   help="a robot leaves the roster after its token is gone this long (default: half the lease)")
 
 
 def options_from_args(args: argparse.Namespace, fleet: str | None = None) -> NetworkOptions:
@@ -72,6 +91,11 @@ def options_from_args(args: argparse.Namespace, fleet: str | None = None) -> Net
     for item in args.cfg:
         if ":" not in item:
             raise ConfigError(f"--cfg {item!r}: expected KEY:JSON5 value, e.g. transport/link/tx/lease:2000")
+    lease_ms = _cfg_int(args.cfg, "transport/link/tx/lease", LEASE_RANGE_MS, DEFAULT_LEASE_MS)
+    _cfg_int(args.cfg, "transport/link/tx/keep_alive", KEEP_ALIVE_RANGE, 4)
+    debounce_ms = getattr(args, "debounce_ms", None)
+    if debounce_ms is not None and not 0 <= debounce_ms <= LEASE_RANGE_MS[1]:
+        raise ConfigError(f"--debounce-ms must be in [0, {LEASE_RANGE_MS[1]}], got {debounce_ms}")
     return NetworkOptions(
         fleet=name,
         connect=tuple(args.connect),
@@ -79,12 +103,45 @@ def options_from_args(args: argparse.Namespace, fleet: str | None = None) -> Net
         mode=args.mode,
         zenoh_config=args.zenoh_config,
         cfg=tuple(args.cfg),
+        lease_ms=lease_ms,
+        debounce_ms=debounce_ms,
     )
+
+
+def _cfg_int(cfg: tuple[str, ...] | list[str], key: str, allowed: tuple[int, int], default: int) -> int:
+    """The value a ``--cfg KEY:VALUE`` gives ``key`` (the last one wins), checked like a setting."""
+    value = default
+    for item in cfg:
+        k, _, raw = item.partition(":")
+        if k.strip().strip("/") != key:
+            continue
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw
+        if isinstance(value, bool) or not isinstance(value, int) or not allowed[0] <= value <= allowed[1]:
+            raise ConfigError(f"--cfg {key}: must be an integer in [{allowed[0]}, {allowed[1]}], got {raw.strip()[:40]!r}")
+    return value
+
+
+def _zenoh_config_error(path: Path | None, exc: Exception) -> ConfigError:
+    """One line for a Zenoh config file that does not parse (Zenoh's own message spans several)."""
+    text = str(exc)
+    where = re.search(r"-->\s*(\d+):(\d+)", text)
+    what = re.search(r"=\s*(.+?)(?:\s+at\s+/\S+)?\.?\s*$", text)
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    detail = what.group(1) if what else (lines[0] if lines else type(exc).__name__)
+    pos = f"line {where.group(1)}, column {where.group(2)}: " if where else ""
+    return ConfigError(f"--zenoh-config {path}: not a valid Zenoh config: {pos}{detail[:200]}")
 
 
 def as_flags(opts: NetworkOptions) -> list[str]:
     """The command-line flags that reproduce ``opts`` (the launcher passes them to child processes)."""
     out = ["--fleet", opts.fleet]
+    if opts.lease_ms != DEFAULT_LEASE_MS and not any(c.startswith("transport/link/tx/lease:") for c in opts.cfg):
+        out += ["--cfg", f"transport/link/tx/lease:{opts.lease_ms}"]
+    if opts.debounce_ms is not None:
+        out += ["--debounce-ms", str(opts.debounce_ms)]
     for e in opts.connect:
         out += ["--connect", e]
     for e in opts.listen:
@@ -105,7 +162,7 @@ def zenoh_config(opts: NetworkOptions) -> zenoh.Config:
     try:
         conf = zenoh.Config.from_file(str(opts.zenoh_config)) if opts.zenoh_config else zenoh.Config()
     except Exception as exc:
-        raise ConfigError(f"--zenoh-config {opts.zenoh_config}: {exc}") from None
+        raise _zenoh_config_error(opts.zenoh_config, exc) from None
 
     def put(key: str, value: object) -> None:
         try:
@@ -138,6 +195,7 @@ def zenoh_config(opts: NetworkOptions) -> zenoh.Config:
     put("transport/link/tx/lease", opts.lease_ms)
     put("transport/link/tx/keep_alive", 4)
     put("transport/shared_memory/enabled", False)
+    put("transport/link/rx/max_message_size", MAX_MESSAGE_SIZE)
     for item in opts.cfg:
         key, _, value = item.partition(":")
         try:
@@ -163,9 +221,10 @@ def open_session(opts: NetworkOptions) -> zenoh.Session:
         raise ConfigError(f"cannot open a Zenoh session on {where}: {exc}") from None
 
 
-def robot_network(shape: str, fleet: str, index: int, *, host: str, base_port: int, hub: str, lease_ms: int) -> NetworkOptions:
+def robot_network(shape: str, fleet: str, index: int, *, host: str, base_port: int, hub: str, lease_ms: int,
+                  debounce_ms: int | None = None) -> NetworkOptions:
     """The options of robot number ``index`` (0 = head) of a convoy in the given network shape."""
-    opts = NetworkOptions(fleet=fleet, lease_ms=lease_ms)
+    opts = NetworkOptions(fleet=fleet, lease_ms=lease_ms, debounce_ms=debounce_ms)
     if shape == "local":
         return opts
     if shape == "mesh":
@@ -176,9 +235,10 @@ def robot_network(shape: str, fleet: str, index: int, *, host: str, base_port: i
     raise ConfigError(f"network.shape must be local, mesh or hub, got {shape!r}")
 
 
-def shore_network(shape: str, fleet: str, *, host: str, base_port: int, hub: str, lease_ms: int) -> NetworkOptions:
+def shore_network(shape: str, fleet: str, *, host: str, base_port: int, hub: str, lease_ms: int,
+                  debounce_ms: int | None = None) -> NetworkOptions:
     """Where the shore station links: any peer (local), the head robot only (mesh), the hub (hub)."""
-    opts = NetworkOptions(fleet=fleet, lease_ms=lease_ms)
+    opts = NetworkOptions(fleet=fleet, lease_ms=lease_ms, debounce_ms=debounce_ms)
     if shape == "local":
         return opts
     if shape == "mesh":

@@ -10,16 +10,18 @@ from __future__ import annotations
 
 import re
 
+from convoy.wire.summary import summarize
+
 ROOT = "convoy"
 TOPICS = ("state", "telemetry", "camera", "cmd")
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}\Z")  # \Z: "$" would accept a trailing newline
 
 
 def check_name(kind: str, name: str) -> str:
     """Return ``name`` if it is a valid fleet or robot name, else raise ValueError saying why."""
     if not isinstance(name, str) or not _NAME.match(name):
         raise ValueError(
-            f"{kind} name must be 1–64 letters, digits, '-' or '_' (starting with a letter or digit), got {name!r}"
+            f"{kind} name must be 1–64 letters, digits, '-' or '_' (starting with a letter or digit), got {summarize(name)}"
         )
     return name
 
@@ -38,13 +40,21 @@ def alive_all(fleet: str) -> str:
     return f"{fleet_prefix(fleet)}/alive/*/*"
 
 
+_RANK = re.compile(r"^(0|[1-9][0-9]{0,5})\Z")
+
+
 def parse_alive(fleet: str, key: str) -> tuple[int, str] | None:
-    """(rank, robot) of a liveliness key of this fleet, or None if the key is not one."""
+    """(rank, robot) of a canonical liveliness key of this fleet, or None if the key is not one.
+
+    Canonical is exactly what :func:`alive` writes: the rank in decimal without leading zeros or
+    signs (``alive/01/aqua-1`` and ``alive/000001/aqua-1`` are not aliases of ``alive/1/aqua-1``),
+    and a robot id that passes the name rule.
+    """
     parts = str(key).split("/")
     if len(parts) != 5 or parts[:3] != [ROOT, fleet, "alive"]:
         return None
     rank, robot = parts[3], parts[4]
-    if not rank.isdigit() or len(rank) > 6 or not _NAME.match(robot):
+    if not _RANK.match(rank) or not _NAME.match(robot):
         return None
     return int(rank), robot
 

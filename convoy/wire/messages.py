@@ -18,6 +18,8 @@ from typing import Any, ClassVar
 
 import msgpack
 
+from convoy.wire.summary import summarize
+
 SCHEMA_VERSION = 1
 MAX_PAYLOAD = 8 * 1024 * 1024
 """Largest payload accepted (a raw 1280×720 frame fits)."""
@@ -31,10 +33,7 @@ Check = Callable[[Any, str], Any]
 
 
 def _fail(path: str, what: str, value: Any) -> WireError:
-    text = repr(value)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return WireError(f"{path}: {what}, got {text}")
+    return WireError(f"{path}: {what}, got {summarize(value)}")
 
 
 def num(lo: float = -1e9, hi: float = 1e9) -> Check:
@@ -137,7 +136,7 @@ def struct(spec: Mapping[str, Check]) -> Check:
     return check
 
 
-NAME = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+NAME = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}\Z"
 ROBOT = text(64, NAME)
 MODE = choice("leading", "following", "searching", "stopped", "orphaned", "starting")
 UNIT = num(-1.0, 2.0)  # normalised image coordinates, a little slack for boxes past the edge
@@ -291,8 +290,19 @@ def encode(msg: Message) -> bytes:
 def decode(data: bytes | bytearray | memoryview, expect: type[Message] | None = None) -> Message:
     """Parse and validate a payload; raise :class:`WireError` for anything invalid.
 
-    ``expect`` restricts the accepted kind (a state key carrying a command is an error).
+    ``expect`` restricts the accepted kind (a state key carrying a command is an error). Whatever
+    goes wrong while validating (``RecursionError`` on deep nesting, ``MemoryError``, a bug in a
+    check) is a :class:`WireError` too: decoding can only fail one way.
     """
+    try:
+        return _decode(data, expect)
+    except WireError:
+        raise
+    except Exception as exc:
+        raise WireError(f"payload could not be validated: {type(exc).__name__}") from None
+
+
+def _decode(data: bytes | bytearray | memoryview, expect: type[Message] | None) -> Message:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise WireError(f"payload must be bytes, got {type(data).__name__}")
     if len(data) > MAX_PAYLOAD:
