@@ -31,6 +31,7 @@ import numpy as np
 from convoy.control.servo import AheadState, ServoOutput, VisualServo
 from convoy.perception.tracker import BoxTracker, create_tracker, focal_from_fov
 from convoy.types import Command, Detection, Frame, Track
+from convoy.wire.images import image_size
 
 __all__ = ["AgentCore", "AheadState", "StepResult", "COUNTERS"]
 
@@ -126,9 +127,19 @@ class AgentCore:
 
     # -- steps -----------------------------------------------------------------------------------
     def step_encoded(self, data: bytes, stamp: float, now: float) -> StepResult:
-        """Decode an encoded frame (JPEG or PNG) with OpenCV and :meth:`step` it."""
+        """Decode an encoded frame (JPEG or PNG) with OpenCV and :meth:`step` it.
+
+        The size its header declares is checked against the camera first: a frame of any other size
+        (an image bomb of 10000×10000 included) is never decoded."""
         import cv2
 
+        size = image_size(data)
+        if size is not None and size != self.frame_size:
+            self.counters["wrong_size"] += 1
+            return self._no_frame(now, "wrong_size", {"decode": 0.0})
+        if size is None:
+            self.counters["corrupt_frame"] += 1
+            return self._no_frame(now, "corrupt_frame", {"decode": 0.0})
         t0 = self.clock()
         image = None
         try:

@@ -5,8 +5,11 @@ liveliness changes re-build the roster and re-link to the robot ahead; the prede
 feeds the pipeline's feed-forward; the newest camera frame goes through the pipeline (detector →
 tracker → servo, :mod:`convoy.agent.core`, which knows nothing of Zenoh). Every 1/10 s the node
 publishes its state and its command. Malformed messages are counted per kind, logged once per
-kind, and dropped. The liveliness token is declared before the detector is loaded, so a robot
-joins the chain at once and its perception warms up in the background.
+kind, and dropped; any exception from one sample is counted the same way and the loop goes on.
+The liveliness token is declared before the detector is loaded, so a robot joins the chain at once
+and its perception warms up in the background. Frames are decoded and detected on a worker thread
+(:mod:`convoy.agent.perception_worker`) so that state and commands keep their 10 Hz whatever a
+frame costs; every queue is bounded (drop-oldest, counted).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from convoy import types
+from convoy.agent.perception_worker import PerceptionWorker
 from convoy.config import RobotConfig
 from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
@@ -30,6 +34,9 @@ from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, WireError, de
 log = logging.getLogger("convoy.agent")
 
 STATE_PERIOD_S = 0.1
+ALIVE_QUEUE = 4096  # liveliness events waiting to be read (drop-oldest beyond: a token flood)
+AHEAD_QUEUE = 1024  # states of the robot ahead waiting to be read (10 Hz normally: 100 s of them)
+TICK_WAIT_S = 0.02  # longest the 10 Hz tick waits for the perception step in progress
 
 
 class Pipeline(Protocol):
@@ -97,7 +104,7 @@ class AgentNode:
         self._mono = mono_clock
         self.stop = threading.Event()
         self.wake = threading.Event()  # set by every arriving sample; set it after ``stop`` to end the loop at once
-        self.roster = Roster()
+        self.roster = Roster(network.debounce_s)
         self.predecessor: Member | None = None
         self.counters = Counters()
         self.ahead: AheadState | None = None
@@ -106,6 +113,9 @@ class AgentNode:
         self.relinks = 0
         self.links = 0
         self.target_visible = False
+        self.queue_dropped = 0
+        self.ticks_skipped = 0
+        self._pipe_lock = threading.Lock()  # the pipeline is stepped by the worker and ticked by the loop
 
     # ----------------------------------------------------------------- decisions (pure)
     @property
@@ -141,6 +151,7 @@ class AgentNode:
                 "links": float(self.links),
                 "perception_ready": float(self._pipeline is not None),
                 "perception_failed": float(self._pipeline_error is not None),
+                "queue_dropped": float(self.queue_dropped),
             },
         )
 
@@ -159,7 +170,7 @@ class AgentNode:
         with open_session(self.network) as session:
             token = session.liveliness().declare_token(keys.alive(fleet, self.robot.rank, me))
             wake = self.wake
-            alive_in = Inbox(wake)
+            alive_in = Inbox(wake, maxlen=ALIVE_QUEUE)
             alive_sub = session.liveliness().declare_subscriber(keys.alive_all(fleet), alive_in, history=True)
             enc = zenoh.Encoding("application/msgpack")
             state_pub = session.declare_publisher(keys.robot_topic(fleet, me, "state"), encoding=enc)
@@ -174,38 +185,37 @@ class AgentNode:
                 self._camera.notify = wake.set
             if self._factory is not None:
                 threading.Thread(target=self._load_pipeline, name=f"{me}-perception", daemon=True).start()
+            worker = PerceptionWorker(f"{me}-frames", self._perceive, lambda exc: self.counters.bad("camera", exc))
             next_state = next_links = self._mono()
             try:
                 while not self.stop.is_set():
-                    # Sleep until a sample arrives or the next 10 Hz tick is due.
-                    wake.wait(max(0.0, min(next_state, next_links) - self._mono()))
+                    # Sleep until a sample arrives, the next 10 Hz tick is due or a departed robot's debounce ends.
+                    due = min(next_state, next_links, self.roster.next_expiry() or next_state)
+                    wake.wait(max(0.0, due - self._mono()))
                     wake.clear()
                     now = self._mono()
-                    if self._drain_liveliness(alive_in):
+                    if self._drain_liveliness(alive_in) | self.roster.expire(now):
                         pred_sub, pred_in = self._relink(session, pred_sub, pred_in)
                     if pred_in is not None:
                         self._drain_ahead(pred_in)
                     pipe = self._pipeline
-                    if pipe is not None:
-                        pipe.set_context(self.predecessor is not None, self.ahead)
                     if self._camera is not None:
                         local = self._camera.latest()
                         if local is not None and pipe is not None:
-                            self._on_local_frame(pipe, local, now, tele_pub)
+                            worker.submit((lambda p, t, local=local: self._local_step(p, local, t), tele_pub))
                     frame = camera_in.try_recv()
                     if frame is not None and len(camera_in):
                         wake.set()  # another frame is waiting: come straight back for it
-                    if frame is not None and pipe is not None:
-                        self._on_frame(pipe, frame.payload.to_bytes(), now, tele_pub)
-                    elif frame is not None:
-                        self._validate_frame(frame.payload.to_bytes())
+                    if frame is not None:
+                        self._on_frame(worker if pipe is not None else None, frame, tele_pub)
+                    self.queue_dropped = alive_in.dropped + (pred_in.dropped if pred_in is not None else 0)
                     if now >= next_links:
                         # Direct Zenoh links of this session (the mesh shape's neighbours), once a second.
                         self.links = len(list(session.info.peers_zid())) + len(list(session.info.routers_zid()))
                         next_links = now + 1.0
                     if now >= next_state:
                         if pipe is not None:
-                            self.command = pipe.tick(now)
+                            self._tick(pipe, now)
                         cmd_pub.put(
                             encode(
                                 CommandMsg(
@@ -221,24 +231,54 @@ class AgentNode:
                         # Skip missed ticks rather than bursting to catch up after a stall.
                         next_state = max(next_state + STATE_PERIOD_S, now)
             finally:
-                for entity in (pred_sub, camera_sub, tele_pub, cmd_pub, state_pub, alive_sub, token):
+                token.undeclare()  # first: the fleet must learn at once that this robot is going
+                worker.close()
+                for entity in (pred_sub, camera_sub, tele_pub, cmd_pub, state_pub, alive_sub):
                     if entity is not None:
                         entity.undeclare()
         return 0
+
+    def _tick(self, pipe: Pipeline, now: float) -> None:
+        """The 10 Hz command; if a perception step holds the pipeline longer than ``TICK_WAIT_S``, the
+        last command stands (counted) rather than delaying state and command."""
+        if not self._pipe_lock.acquire(timeout=TICK_WAIT_S):
+            self.ticks_skipped += 1
+            return
+        try:
+            pipe.set_context(self.predecessor is not None, self.ahead)
+            self.command = pipe.tick(now)
+        finally:
+            self._pipe_lock.release()
+
+    def _perceive(self, job: tuple[Callable[[Pipeline, float], Any], Any]) -> None:
+        """Worker thread: run one perception step under the pipeline lock, then publish its telemetry."""
+        step, tele_pub = job
+        pipe = self._pipeline
+        if pipe is None:
+            return
+        with self._pipe_lock:
+            pipe.set_context(self.predecessor is not None, self.ahead)
+            out = step(pipe, self._mono())
+        if out is not None:
+            self._publish_step(pipe, out[0], out[1], tele_pub)
 
     def _drain_liveliness(self, sub: Any) -> bool:
         import zenoh
 
         changed = False
         while (sample := sub.try_recv()) is not None:
-            parsed = keys.parse_alive(self.fleet, str(sample.key_expr))
-            if parsed is None:
-                continue
-            rank, robot = parsed
-            if sample.kind == zenoh.SampleKind.PUT:
-                changed |= self.roster.join(rank, robot)
-            else:
-                changed |= self.roster.leave(rank, robot)
+            try:
+                key = str(sample.key_expr)
+                parsed = keys.parse_alive(self.fleet, key)
+                if parsed is None:
+                    continue
+                rank, robot = parsed
+                if sample.kind == zenoh.SampleKind.PUT:
+                    changed |= self.roster.join(rank, robot, key, self._mono())
+                else:
+                    changed |= self.roster.leave(rank, robot, key, self._mono())
+            except Exception as exc:  # one odd sample must not stop the loop
+                self.counters.bad("alive", exc)
         return changed
 
     def _relink(self, session: Any, pred_sub: Any, pred_in: Inbox | None) -> tuple[Any, Inbox | None]:
@@ -258,24 +298,26 @@ class AgentNode:
             pred_sub.undeclare()
         if new is None:
             return None, None
-        # A queue, not a ring: every message is looked at, so every malformed one is counted.
-        inbox = Inbox(self.wake)
+        # A bounded queue: every message is looked at (so every malformed one is counted) unless a
+        # flood outruns the loop, when the oldest are dropped and counted.
+        inbox = Inbox(self.wake, maxlen=AHEAD_QUEUE)
         return session.declare_subscriber(keys.robot_topic(self.fleet, new.robot, "state"), inbox), inbox
 
     def _drain_ahead(self, sub: Any) -> None:
         while (sample := sub.try_recv()) is not None:
             try:
-                msg = decode(sample.payload.to_bytes(), expect=State)
-            except WireError as exc:
+                self._on_ahead(sample.payload.to_bytes())
+            except Exception as exc:  # WireError, or anything else one sample could raise
                 self.counters.bad("state", exc)
-                continue
-            if self.predecessor is None or msg.sender != self.predecessor.robot:
-                self.counters.bad("state", WireError(f"sender {msg.sender!r} is not the robot ahead"))
-                continue
-            self.counters.ok("state")
-            # Stamp it on this node's monotonic clock (the message carries the sender's wall clock).
-            stamp = self._mono() - max(0.0, self._wall() - msg.t)
-            self.ahead = AheadState(forward=msg.speed, yaw_rate=msg.turn_rate, vertical=msg.command[4], stamp=stamp)
+
+    def _on_ahead(self, data: bytes) -> None:
+        msg = decode(data, expect=State)
+        if self.predecessor is None or msg.sender != self.predecessor.robot:
+            raise WireError(f"sender {msg.sender!r} is not the robot ahead")
+        self.counters.ok("state")
+        # Stamp it on this node's monotonic clock (the message carries the sender's wall clock).
+        stamp = self._mono() - max(0.0, self._wall() - msg.t)
+        self.ahead = AheadState(forward=msg.speed, yaw_rate=msg.turn_rate, vertical=msg.command[4], stamp=stamp)
 
     def _validate_frame(self, data: bytes) -> CameraFrame | None:
         try:
@@ -286,23 +328,32 @@ class AgentNode:
         self.counters.ok("camera")
         return msg
 
-    def _on_local_frame(self, pipe: Pipeline, local: tuple[Any, float], now: float, tele_pub: Any) -> None:
+    def _local_step(self, pipe: Pipeline, local: tuple[Any, float], now: float) -> tuple[Any, float] | None:
+        """Worker thread: one step on a frame of the local camera; (result, frame stamp on the wall clock)."""
         image, stamp = local
         try:
             frame = types.Frame(image, stamp)
         except ValueError as exc:
             self.counters.bad("camera", exc)
-            return
-        self._publish_step(pipe, pipe.step(frame, now), self._wall() - (now - stamp), tele_pub)
+            return None
+        return pipe.step(frame, now), self._wall() - (now - stamp)
 
-    def _on_frame(self, pipe: Pipeline, data: bytes, now: float, tele_pub: Any) -> None:
-        msg = self._validate_frame(data)
-        if msg is None:
+    def _on_frame(self, worker: PerceptionWorker | None, sample: Any, tele_pub: Any) -> None:
+        """Loop: validate a camera sample (cheap) and hand it to the perception worker (None: no pipeline yet)."""
+        try:
+            msg = self._validate_frame(sample.payload.to_bytes())
+        except Exception as exc:
+            self.counters.bad("camera", exc)
             return
+        if msg is not None and worker is not None:
+            worker.submit((lambda p, t: self._encoded_step(p, msg, t), tele_pub))
+
+    def _encoded_step(self, pipe: Pipeline, msg: CameraFrame, now: float) -> tuple[Any, float]:
+        """Worker thread: decode and step one camera frame (its header is checked before decoding)."""
         # The frame's stamp is the sender's wall clock; the pipeline runs on this node's monotonic
         # clock, so carry the frame's age over rather than mixing clocks.
         stamp = now - max(0.0, self._wall() - msg.t)
-        self._publish_step(pipe, pipe.step_encoded(msg.data, stamp, now), msg.t, tele_pub)
+        return pipe.step_encoded(msg.data, stamp, now), msg.t
 
     def _publish_step(self, pipe: Pipeline, result: Any, frame_stamp: float, tele_pub: Any) -> None:
         """Take a pipeline step's command and publish its telemetry (``frame_stamp``: wall clock)."""

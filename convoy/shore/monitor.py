@@ -4,6 +4,11 @@ It listens to liveliness (who is alive, at which rank), state (mode, predecessor
 telemetry. ``snapshot(now)`` gives the table the dashboard shows and ``--once --format json``
 prints: per robot its rank, predecessor, mode, age of the last state, message rate and invalid
 messages, and the chain from head to tail as the robots' own predecessor links describe it.
+
+Bounded whatever it hears: it keeps a view only of a robot whose liveliness token is alive (or that
+it was told to know), counts samples for any other name in :attr:`FleetMonitor.unknown_rx` instead,
+and forgets a robot ``forget_after_s`` after its token went. Membership is a
+:class:`convoy.membership.Roster` keyed by token key, with the same debounce as the agents'.
 """
 
 from __future__ import annotations
@@ -12,9 +17,12 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from convoy.membership import Roster
 from convoy.wire import State, Telemetry, WireError, decode
 
 RATE_WINDOW_S = 2.0
+RATE_MIN_SPAN_S = 1.0  # a burst of late messages is not a rate of thousands per second
+FORGET_AFTER_S = 30.0
 
 
 @dataclass
@@ -34,21 +42,30 @@ class RobotView:
     last_seq: int | None = None
     lost: int = 0
     received: int = 0
+    gone_since: float | None = None  # when its token went (None while alive)
 
     def rate(self, now: float) -> float:
         recent = [t for t in self.arrivals if now - t <= RATE_WINDOW_S]
         if len(recent) < 2:
             return 0.0
-        return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
+        return (len(recent) - 1) / max(recent[-1] - recent[0], RATE_MIN_SPAN_S)
 
 
 class FleetMonitor:
     """Feed it samples with :meth:`on_alive` and :meth:`on_sample`; read :meth:`snapshot`."""
 
-    def __init__(self, fleet: str) -> None:
+    def __init__(self, fleet: str, *, debounce_s: float = 0.0, known: tuple[str, ...] = (),
+                 forget_after_s: float = FORGET_AFTER_S) -> None:
         self.fleet = fleet
         self.robots: dict[str, RobotView] = {}
         self.invalid_unattributed = 0
+        self.unknown_rx = 0  # samples on the keys of robots without a live token (not kept)
+        self.errors: dict[str, int] = {}  # exceptions from single samples, by kind (survived)
+        self.roster = Roster(debounce_s)
+        self.known = frozenset(known)
+        self.forget_after_s = forget_after_s
+        for robot in self.known:
+            self.robots[robot] = RobotView(robot)
 
     def _robot(self, robot: str) -> RobotView:
         view = self.robots.get(robot)
@@ -56,13 +73,41 @@ class FleetMonitor:
             view = self.robots[robot] = RobotView(robot)
         return view
 
-    def on_alive(self, rank: int, robot: str, alive: bool) -> None:
-        view = self._robot(robot)
-        view.alive = alive
-        view.rank = rank
+    def _sync(self, now: float) -> None:
+        """Views follow the roster: alive flags, and departed robots forgotten after ``forget_after_s``."""
+        members = {m.robot: m.rank for m in reversed(self.roster.members())}  # lowest rank wins
+        for robot in list(self.robots):
+            view = self.robots[robot]
+            view.alive = robot in members
+            if view.alive:
+                view.gone_since = None
+                continue
+            if view.gone_since is None:
+                view.gone_since = now
+            elif now - view.gone_since >= self.forget_after_s and robot not in self.known:
+                del self.robots[robot]
+
+    def on_alive(self, rank: int, robot: str, alive: bool, key: str | None = None, now: float = 0.0) -> None:
+        if alive:
+            self.roster.join(rank, robot, key, now)
+            self._robot(robot).rank = rank
+        else:
+            self.roster.leave(rank, robot, key, now)
+        self._sync(now)
+
+    def expire(self, now: float) -> None:
+        """Let the debounce of departed tokens and the forgetting of departed robots run to ``now``."""
+        self.roster.expire(now)
+        self._sync(now)
+
+    def on_error(self, kind: str) -> None:
+        self.errors[kind] = self.errors.get(kind, 0) + 1
 
     def on_sample(self, robot: str, topic: str, payload: bytes, now: float) -> None:
-        view = self._robot(robot)
+        view = self.robots.get(robot)
+        if view is None or not (view.alive or robot in self.known):
+            self.unknown_rx += 1  # a name with no live token: counted, never kept (a key spray stays bounded)
+            return
         if topic == "state":
             try:
                 msg = decode(payload, expect=State)
@@ -112,6 +157,7 @@ class FleetMonitor:
             seen.add(nxt[0].id)
 
     def snapshot(self, now: float) -> dict[str, Any]:
+        self.expire(now)
         robots = []
         for v in self.alive_robots():
             robots.append(

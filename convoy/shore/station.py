@@ -13,6 +13,9 @@ from convoy.shore.recorder import ConvoyRecorder
 from convoy.transport import NetworkOptions, open_session
 from convoy.wire import Truth, WireError, decode, keys
 
+STATE_QUEUE = 4096  # states waiting for poll(); a ring: a flood or key spray drops the oldest
+FIRST_FRAME_WAIT_S = 1.5  # the dashboard waits at most this long for the fleet before its first frame
+
 
 class ShoreStation:
     """Opens a session, listens to liveliness, states and telemetry of one fleet. A context manager."""
@@ -20,7 +23,7 @@ class ShoreStation:
     def __init__(self, opts: NetworkOptions, recorder: ConvoyRecorder | None = None) -> None:
         """``recorder``: also keep every telemetry message and the world's ``sim/truth`` (demo summary)."""
         self.opts = opts
-        self.monitor = FleetMonitor(opts.fleet)
+        self.monitor = FleetMonitor(opts.fleet, debounce_s=opts.debounce_s)
         self.recorder = recorder
         self._truth: Any = None
         self._session: Any = None
@@ -33,7 +36,7 @@ class ShoreStation:
         self._session = open_session(self.opts).__enter__()
         s = self._session
         self._alive = s.liveliness().declare_subscriber(keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True)
-        self._states = s.declare_subscriber(keys.all_robots(fleet, "state"), zenoh.handlers.FifoChannel(65536))
+        self._states = s.declare_subscriber(keys.all_robots(fleet, "state"), zenoh.handlers.RingChannel(STATE_QUEUE))
         tele_handler = zenoh.handlers.FifoChannel(65536) if self.recorder else zenoh.handlers.RingChannel(256)
         self._tele = s.declare_subscriber(keys.all_robots(fleet, "telemetry"), tele_handler)
         self._entities = [self._alive, self._states, self._tele]
@@ -53,32 +56,59 @@ class ShoreStation:
 
         now = time.monotonic()
         while (sample := self._alive.try_recv()) is not None:
-            parsed = keys.parse_alive(self.opts.fleet, str(sample.key_expr))
-            if parsed:
-                self.monitor.on_alive(parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT)
+            try:
+                key = str(sample.key_expr)
+                parsed = keys.parse_alive(self.opts.fleet, key)
+                if parsed:
+                    self.monitor.on_alive(parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT, key, now)
+            except Exception:  # one odd sample must not stop the shore
+                self.monitor.on_error("alive")
         for sub in (self._states, self._tele):
             while (sample := sub.try_recv()) is not None:
-                parsed = keys.parse_robot_topic(self.opts.fleet, str(sample.key_expr))
-                if parsed is None:
-                    self.monitor.invalid_unattributed += 1
-                    continue
-                self.monitor.on_sample(parsed[0], parsed[1], sample.payload.to_bytes(), now)
-                if self.recorder is not None and parsed[1] == "telemetry":
-                    tel = self.monitor.robots[parsed[0]].telemetry
-                    if tel is not None and tel.sender == parsed[0]:
-                        self.recorder.on_telemetry(tel)
+                try:
+                    self._on_robot_sample(sample, now)
+                except Exception:
+                    self.monitor.on_error("robot")
         if self._truth is not None:
             while (sample := self._truth.try_recv()) is not None:
                 try:
                     self.recorder.on_truth(decode(sample.payload.to_bytes(), expect=Truth))
                 except WireError:
                     self.monitor.invalid_unattributed += 1
+                except Exception:
+                    self.monitor.on_error("truth")
+
+    def _on_robot_sample(self, sample: Any, now: float) -> None:
+        parsed = keys.parse_robot_topic(self.opts.fleet, str(sample.key_expr))
+        if parsed is None:
+            self.monitor.invalid_unattributed += 1
+            return
+        self.monitor.on_sample(parsed[0], parsed[1], sample.payload.to_bytes(), now)
+        view = self.monitor.robots.get(parsed[0])
+        if self.recorder is not None and parsed[1] == "telemetry" and view is not None:
+            tel = view.telemetry
+            if tel is not None and tel.sender == parsed[0]:
+                self.recorder.on_telemetry(tel)
+
+    def settle(self, timeout: float = FIRST_FRAME_WAIT_S) -> None:
+        """Poll until every robot whose token has arrived has reported its state (so a first frame
+        shows the chain, not ``chain: []``), or ``timeout``; returns early, after 0.5 s, on an empty fleet."""
+        t0 = time.monotonic()
+        while (elapsed := time.monotonic() - t0) < timeout:
+            self.poll()
+            alive = self.monitor.alive_robots()
+            if alive and all(v.mode is not None for v in alive):
+                return
+            if not alive and elapsed >= 0.5:
+                return
+            time.sleep(0.02)
 
     def dashboard(self, refresh: float, fmt: str = "table") -> int:
         """Live terminal table until SIGINT/SIGTERM (``fmt=json``: one JSON line per refresh)."""
         stop = threading.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
+        self.settle()
         if fmt == "json":
             while not stop.is_set():
                 self.poll()

@@ -8,6 +8,10 @@ own commands (ignoring body lags and currents, as a real leader would have to). 
 slew-limited (a change of 0.3 rad/s or 0.7 m/s takes ``ramp_s``) so no rate ever steps. Depth manoeuvres alternate down
 and up. With ``loop`` the script restarts (with fresh jitter) when it ends; otherwise the command
 is zero from then on.
+
+The timeline is a sliding window (``WINDOW_S`` behind the latest time asked for), so a leader that
+swims for days holds a few MB, not a day of commands; a time older than the window is rebuilt from
+the seed (the same commands: the timeline is a pure function of the seed).
 """
 
 from __future__ import annotations
@@ -23,6 +27,9 @@ from convoy.types import Command
 
 STEP_S = 0.05
 """Resolution of the command timeline, s."""
+WINDOW_S = 300.0
+"""How much of the timeline is kept behind the latest time asked for, s."""
+_WINDOW = int(WINDOW_S / STEP_S)
 
 _Cmd = tuple[float, float, float, float, float]  # yaw_rate, pitch_rate, roll_rate, forward, vertical
 _SLEW_FULL = (0.3, 0.3, 0.3, 0.7, 0.2)  # a change this big takes ramp_s at most (rad/s, m/s)
@@ -46,31 +53,46 @@ class Mission:
             raise ValueError("a mission needs at least one manoeuvre, got none")
         self.loop = loop
         self.ramp_s = ramp_s
-        self._rng = np.random.default_rng(seed)
+        self._seed = seed
+        self._restart()
+
+    def _restart(self) -> None:
+        """Start the timeline from t = 0 (again): the same seed gives the same commands."""
+        self._rng = np.random.default_rng(self._seed)
         self._timeline: list[_Cmd] = []
         self._kinds: list[str] = []
+        self._base = 0  # timeline index of self._timeline[0] (the window's start)
         # dead-reckoned pose of the leader (x, y, yaw), relative to where the mission started
         self._x = self._y = self._yaw = 0.0
         self._depth_sign = -1.0  # first depth change goes down
         self._gen = self._generate()
         self._done = False
 
+    def _index(self, t: float) -> int | None:
+        """Position in ``self._timeline`` of time ``t`` ≥ 0, extending and sliding the window; None past the end."""
+        i = int(t / STEP_S)
+        if i < self._base:
+            self._restart()
+        while self._base + len(self._timeline) <= i and not self._done:
+            self._extend()
+        if len(self._timeline) > 2 * _WINDOW and i - self._base > _WINDOW:
+            drop = min(len(self._timeline) - _WINDOW, i - self._base - _WINDOW)
+            del self._timeline[:drop], self._kinds[:drop]
+            self._base += drop
+        j = i - self._base
+        return j if j < len(self._timeline) else None
+
     def command(self, t: float) -> Command:
         """The command at time ``t`` (s since the start); zero before 0 and after a non-looping end."""
         if t < 0:
             return Command.zero()
-        i = int(t / STEP_S)
-        while len(self._timeline) <= i and not self._done:
-            self._extend()
-        if i >= len(self._timeline):
-            return Command.zero()
-        return Command(*self._timeline[i])
+        j = self._index(t)
+        return Command.zero() if j is None else Command(*self._timeline[j])
 
     def manoeuvre_at(self, t: float) -> str:
         """The kind of manoeuvre running at ``t`` ("" outside the script)."""
-        self.command(t)
-        i = int(max(t, 0.0) / STEP_S)
-        return self._kinds[i] if i < len(self._kinds) else ""
+        j = self._index(max(t, 0.0))
+        return "" if j is None else self._kinds[j]
 
     @property
     def period_s(self) -> float:

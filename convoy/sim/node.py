@@ -76,7 +76,7 @@ class WorldNode:
                 if parsed is None or parsed[0] not in ids or msg.sender != parsed[0]:
                     raise WireError(f"command on {sample.key_expr} from {msg.sender!r} is not that robot's")
                 fresh[parsed[0]] = Command(*msg.command)
-            except (WireError, ValueError) as exc:
+            except Exception as exc:  # WireError, or anything else one sample could raise: count, go on
                 self.invalid_commands += 1
                 if not self._logged_invalid:
                     self._logged_invalid = True
@@ -97,7 +97,8 @@ class WorldNode:
             cams = {r.id: session.declare_publisher(keys.robot_topic(fleet, r.id, "camera"), encoding=enc_cam)
                     for r in robots}
             truth_pub = session.declare_publisher(keys.truth(fleet), encoding=enc_cam)
-            cmd_sub = session.declare_subscriber(keys.all_robots(fleet, "cmd"), zenoh.handlers.FifoChannel(4096))
+            # A ring (drop-oldest): a flood on the cmd keys can neither block Zenoh nor grow memory.
+            cmd_sub = session.declare_subscriber(keys.all_robots(fleet, "cmd"), zenoh.handlers.RingChannel(4096))
             next_frame = {r.id: 0.0 for r in robots}
             start = self._clock()
             try:

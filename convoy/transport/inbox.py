@@ -21,8 +21,11 @@ class Inbox:
         self._queue: deque = deque(maxlen=maxlen)
         self._wake = wake
         self.received = 0
+        self.dropped = 0  # samples pushed out of a full ring before they were read
 
     def __call__(self, sample: Any) -> None:  # runs on a Zenoh thread: queue and wake, nothing else
+        if self._queue.maxlen is not None and len(self._queue) >= self._queue.maxlen:
+            self.dropped += 1
         self._queue.append(sample)
         self.received += 1
         self._wake.set()
