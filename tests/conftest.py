@@ -55,9 +55,10 @@ class Processes:
         self.procs: dict[str, subprocess.Popen] = {}
         self.tmp = tmp
 
-    def start(self, name: str, *args: str, env: dict | None = None) -> subprocess.Popen:
+    def start(self, name: str, *args: str, env: dict | None = None, prefix: tuple[str, ...] = ()) -> subprocess.Popen:
+        """``prefix``: a command to run it under, e.g. ``("ip", "netns", "exec", NS)``."""
         log = open(self.tmp / f"{name}.log", "wb")
-        proc = subprocess.Popen(convoy_argv(*args), cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen([*prefix, *convoy_argv(*args)], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
                                 env={**os.environ, **(env or {})})
         self.procs[name] = proc
         return proc

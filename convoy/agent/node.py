@@ -28,7 +28,7 @@ from convoy.config import RobotConfig
 from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
 from convoy.transport import NetworkOptions, open_session
-from convoy.transport.inbox import Inbox
+from convoy.transport.inbox import Inbox, PayloadInbox
 from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, WireError, decode, encode, keys
 
 log = logging.getLogger("convoy.agent")
@@ -281,7 +281,7 @@ class AgentNode:
                 self.counters.bad("alive", exc)
         return changed
 
-    def _relink(self, session: Any, pred_sub: Any, pred_in: Inbox | None) -> tuple[Any, Inbox | None]:
+    def _relink(self, session: Any, pred_sub: Any, pred_in: PayloadInbox | None) -> tuple[Any, PayloadInbox | None]:
         new = self.roster.predecessor(self.robot.rank, self.robot.id)
         if new == self.predecessor:
             return pred_sub, pred_in
@@ -299,14 +299,15 @@ class AgentNode:
         if new is None:
             return None, None
         # A bounded queue: every message is looked at (so every malformed one is counted) unless a
-        # flood outruns the loop, when the oldest are dropped and counted.
-        inbox = Inbox(self.wake, maxlen=AHEAD_QUEUE)
+        # flood outruns the loop, when the oldest are dropped and counted. Payloads are copied on
+        # arrival so queued samples never pin Zenoh's receive buffers.
+        inbox = PayloadInbox(AHEAD_QUEUE, self.wake)
         return session.declare_subscriber(keys.robot_topic(self.fleet, new.robot, "state"), inbox), inbox
 
     def _drain_ahead(self, sub: Any) -> None:
-        while (sample := sub.try_recv()) is not None:
+        while (item := sub.try_recv()) is not None:
             try:
-                self._on_ahead(sample.payload.to_bytes())
+                self._on_ahead(item[1])
             except Exception as exc:  # WireError, or anything else one sample could raise
                 self.counters.bad("state", exc)
 

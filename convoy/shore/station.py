@@ -11,9 +11,10 @@ from typing import Any
 from convoy.shore.monitor import FleetMonitor
 from convoy.shore.recorder import ConvoyRecorder
 from convoy.transport import NetworkOptions, open_session
+from convoy.transport.inbox import PayloadInbox
 from convoy.wire import Truth, WireError, decode, keys
 
-STATE_QUEUE = 4096  # states waiting for poll(); a ring: a flood or key spray drops the oldest
+STATE_QUEUE = 4096  # states (key, payload copies) waiting for poll(); a flood or key spray drops the oldest
 FIRST_FRAME_WAIT_S = 1.5  # the dashboard waits at most this long for the fleet before its first frame
 
 
@@ -36,9 +37,10 @@ class ShoreStation:
         self._session = open_session(self.opts).__enter__()
         s = self._session
         self._alive = s.liveliness().declare_subscriber(keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True)
-        self._states = s.declare_subscriber(keys.all_robots(fleet, "state"), zenoh.handlers.RingChannel(STATE_QUEUE))
-        tele_handler = zenoh.handlers.FifoChannel(65536) if self.recorder else zenoh.handlers.RingChannel(256)
-        self._tele = s.declare_subscriber(keys.all_robots(fleet, "telemetry"), tele_handler)
+        self._state_box = PayloadInbox(STATE_QUEUE)
+        self._tele_box = PayloadInbox(65536 if self.recorder else 256)
+        self._states = s.declare_subscriber(keys.all_robots(fleet, "state"), self._state_box)
+        self._tele = s.declare_subscriber(keys.all_robots(fleet, "telemetry"), self._tele_box)
         self._entities = [self._alive, self._states, self._tele]
         if self.recorder is not None:
             self._truth = s.declare_subscriber(keys.truth(fleet), zenoh.handlers.FifoChannel(65536))
@@ -63,10 +65,10 @@ class ShoreStation:
                     self.monitor.on_alive(parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT, key, now)
             except Exception:  # one odd sample must not stop the shore
                 self.monitor.on_error("alive")
-        for sub in (self._states, self._tele):
-            while (sample := sub.try_recv()) is not None:
+        for box in (self._state_box, self._tele_box):
+            while (item := box.try_recv()) is not None:
                 try:
-                    self._on_robot_sample(sample, now)
+                    self._on_robot_sample(*item, now)
                 except Exception:
                     self.monitor.on_error("robot")
         if self._truth is not None:
@@ -78,12 +80,12 @@ class ShoreStation:
                 except Exception:
                     self.monitor.on_error("truth")
 
-    def _on_robot_sample(self, sample: Any, now: float) -> None:
-        parsed = keys.parse_robot_topic(self.opts.fleet, str(sample.key_expr))
+    def _on_robot_sample(self, key: str, payload: bytes, now: float) -> None:
+        parsed = keys.parse_robot_topic(self.opts.fleet, key)
         if parsed is None:
             self.monitor.invalid_unattributed += 1
             return
-        self.monitor.on_sample(parsed[0], parsed[1], sample.payload.to_bytes(), now)
+        self.monitor.on_sample(parsed[0], parsed[1], payload, now)
         view = self.monitor.robots.get(parsed[0])
         if self.recorder is not None and parsed[1] == "telemetry" and view is not None:
             tel = view.telemetry

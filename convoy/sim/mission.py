@@ -9,7 +9,7 @@ slew-limited (a change of 0.3 rad/s or 0.7 m/s takes ``ramp_s``) so no rate ever
 and up. With ``loop`` the script restarts (with fresh jitter) when it ends; otherwise the command
 is zero from then on.
 
-The timeline is a sliding window (``WINDOW_S`` behind the latest time asked for), so a leader that
+The timeline is a sliding window (``WINDOW_S``, 60 s, behind the latest time asked for), so a leader that
 swims for days holds a few MB, not a day of commands; a time older than the window is rebuilt from
 the seed (the same commands: the timeline is a pure function of the seed).
 """
@@ -27,7 +27,7 @@ from convoy.types import Command
 
 STEP_S = 0.05
 """Resolution of the command timeline, s."""
-WINDOW_S = 300.0
+WINDOW_S = 60.0
 """How much of the timeline is kept behind the latest time asked for, s."""
 _WINDOW = int(WINDOW_S / STEP_S)
 

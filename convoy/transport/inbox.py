@@ -38,3 +38,35 @@ class Inbox:
 
     def __len__(self) -> int:
         return len(self._queue)
+
+
+class PayloadInbox:
+    """A bounded ring of ``(key, payload bytes)`` copied out of each sample on arrival.
+
+    A received Zenoh sample can share the buffer of the whole network batch it came in (up to 64 KB),
+    so a ring that holds samples can pin ring-size × 64 KB under a flood or a key spray; copying the
+    key and the (small) payload at once lets the batch go. The oldest entries are dropped, and counted.
+    """
+
+    def __init__(self, maxlen: int, wake: threading.Event | None = None) -> None:
+        self._queue: deque[tuple[str, bytes]] = deque(maxlen=maxlen)
+        self._wake = wake
+        self.received = 0
+        self.dropped = 0
+
+    def __call__(self, sample: Any) -> None:  # a Zenoh thread: copy, queue, wake; no Zenoh calls
+        if len(self._queue) >= (self._queue.maxlen or 0):
+            self.dropped += 1
+        self._queue.append((str(sample.key_expr), sample.payload.to_bytes()))
+        self.received += 1
+        if self._wake is not None:
+            self._wake.set()
+
+    def try_recv(self) -> tuple[str, bytes] | None:
+        try:
+            return self._queue.popleft()
+        except IndexError:
+            return None
+
+    def __len__(self) -> int:
+        return len(self._queue)

@@ -1,0 +1,73 @@
+"""The hub shape over lossy links (issue 14): robots in a network namespace, the hub router and the
+shore on this side, packets on the hub links dropped at random (iptables; no netem here)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from convoy.shore.station import ShoreStation
+from convoy.transport import NetworkOptions
+from tests.conftest import ROOT, Processes, free_port
+from tests.transport import netns
+from tests.transport.test_chain import ROBOTS, wait_for
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
+
+WHY = netns.unavailable()
+LEASE_MS = 3000  # see the README's network section: rides out 20% loss; a frozen robot is noticed in ~3 s
+DEBOUNCE_MS = 1500
+
+
+def _watch(station: ShoreStation, seconds: float) -> dict:
+    """Sample the shore's chain every 50 ms: share of time it was wrong and the longest wrong stretch."""
+    t0 = time.monotonic()
+    samples = wrong = 0
+    longest = 0.0
+    since: float | None = None
+    while (now := time.monotonic()) - t0 < seconds:
+        station.poll()
+        ok = station.monitor.snapshot(now)["chain"] == ROBOTS
+        samples += 1
+        if ok:
+            since = None
+        else:
+            wrong += 1
+            since = now if since is None else since
+            longest = max(longest, now - since)
+        time.sleep(0.05)
+    relinks = sum(station.monitor.robots[r].state.health["relinks"] for r in ROBOTS) - (len(ROBOTS) - 1)
+    return {"wrong_share": wrong / max(samples, 1), "longest_wrong_s": longest, "relinks": relinks,
+            "samples": samples}
+
+
+@pytest.mark.skipif(WHY is not None, reason=f"lossy links need a namespace and iptables: {WHY}")
+@pytest.mark.parametrize("loss", [0.2, 0.05])
+def test_random_loss_on_the_hub_links_barely_moves_the_chain(procs: Processes, fleet: str, loss: float) -> None:
+    with netns.LossyNamespace(loss=0.0) as ns:
+        port = free_port()
+        hub = f"tcp/{ns.host_ip}:{port}"
+        procs.start("router", "router", "--listen", hub, "--listen", f"tcp/127.0.0.1:{port}")
+        time.sleep(1.0)
+        cfg = [f"--cfg=transport/link/tx/lease:{LEASE_MS}", "--debounce-ms", str(DEBOUNCE_MS)]
+        for robot in ROBOTS:
+            procs.start(robot, "agent", "--config", str(ROOT / "robots" / f"{robot}.toml"), "--fleet", fleet,
+                        "--perception", "off", "--mode", "client", "--connect", hub, *cfg, prefix=ns.prefix)
+        shore = NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{port}",), lease_ms=LEASE_MS,
+                               debounce_ms=DEBOUNCE_MS)
+        with ShoreStation(shore) as station:
+            wait_for(station, lambda s: s["chain"] == ROBOTS, 30.0)
+            ns.set_loss(loss)
+            seconds = 60.0 if loss >= 0.2 else 30.0
+            result = _watch(station, seconds)
+            ns.set_loss(0.0)
+        print(f"{loss:.0%} loss for {seconds:.0f} s: {result}")
+        for robot in ROBOTS:
+            assert procs.procs[robot].poll() is None, procs.log(robot)[-2000:]
+        if loss >= 0.2:
+            assert result["wrong_share"] < 0.05 and result["longest_wrong_s"] <= 2.0, result
+        else:
+            assert result["wrong_share"] == 0 and result["relinks"] == 0, result
+        for robot in ROBOTS:
+            procs.stop(robot)
