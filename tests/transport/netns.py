@@ -89,3 +89,69 @@ class LossyNamespace:
     def __exit__(self, *exc: object) -> None:
         _run("ip", "link", "del", self.veth_host)
         _run("ip", "netns", "del", self.name)
+
+
+class DelayRelay:
+    """A TCP relay that holds every chunk ``delay_s`` before passing it on, both ways (no netem here).
+
+    ``with DelayRelay(listen=(host, port), target=(host, port), delay_s=0.2)``; runs on its own thread.
+    """
+
+    def __init__(self, listen: tuple[str, int], target: tuple[str, int], delay_s: float) -> None:
+        import asyncio
+        import threading
+
+        self.listen, self.target, self.delay_s = listen, target, delay_s
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
+        self._server = None
+
+    async def _pipe(self, reader, writer) -> None:  # type: ignore[no-untyped-def]
+        import asyncio
+
+        queue: asyncio.Queue = asyncio.Queue()
+
+        async def send() -> None:
+            while (item := await queue.get()) is not None:
+                due, data = item
+                await asyncio.sleep(max(0.0, due - self._loop.time()))
+                writer.write(data)
+                await writer.drain()
+            writer.close()
+
+        sender = asyncio.ensure_future(send())
+        try:
+            while data := await reader.read(65536):
+                queue.put_nowait((self._loop.time() + self.delay_s, data))
+        except OSError:
+            pass
+        queue.put_nowait(None)
+        await sender
+
+    async def _client(self, reader, writer) -> None:  # type: ignore[no-untyped-def]
+        import asyncio
+
+        try:
+            up_r, up_w = await asyncio.open_connection(*self.target)
+        except OSError:
+            writer.close()
+            return
+        await asyncio.gather(self._pipe(reader, up_w), self._pipe(up_r, writer), return_exceptions=True)
+
+    def __enter__(self) -> DelayRelay:
+        import asyncio
+
+        self._thread.start()
+        self._server = asyncio.run_coroutine_threadsafe(
+            asyncio.start_server(self._client, *self.listen), self._loop).result(timeout=5)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        async def stop() -> None:
+            self._server.close()
+            for task in [t for t in __import__("asyncio").all_tasks() if t is not __import__("asyncio").current_task()]:
+                task.cancel()
+
+        __import__("asyncio").run_coroutine_threadsafe(stop(), self._loop).result(timeout=5)
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(timeout=5)

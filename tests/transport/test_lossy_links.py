@@ -3,6 +3,7 @@ shore on this side, packets on the hub links dropped at random (iptables; no net
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import pytest
@@ -16,12 +17,18 @@ from tests.transport.test_chain import ROBOTS, wait_for
 pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
 
 WHY = netns.unavailable()
-LEASE_MS = 3000  # see the README's network section: rides out 20% loss; a frozen robot is noticed in ~3 s
-DEBOUNCE_MS = 1500
+LEASE_MS = 5000  # see the README network section: rides out 20% loss; a frozen robot is noticed after lease + debounce
+DEBOUNCE_MS = 2500
 
 
 def _watch(station: ShoreStation, seconds: float) -> dict:
-    """Sample the shore's chain every 50 ms: share of time it was wrong and the longest wrong stretch."""
+    """Sample the shore's chain every 50 ms: share of time it was wrong, the longest wrong stretch, and
+    the re-links the robots made meanwhile."""
+
+    def relinks() -> float:
+        return sum(station.monitor.robots[r].state.health["relinks"] for r in ROBOTS)
+
+    before = relinks()
     t0 = time.monotonic()
     samples = wrong = 0
     longest = 0.0
@@ -37,18 +44,24 @@ def _watch(station: ShoreStation, seconds: float) -> dict:
             since = now if since is None else since
             longest = max(longest, now - since)
         time.sleep(0.05)
-    relinks = sum(station.monitor.robots[r].state.health["relinks"] for r in ROBOTS) - (len(ROBOTS) - 1)
-    return {"wrong_share": wrong / max(samples, 1), "longest_wrong_s": longest, "relinks": relinks,
+    time.sleep(0.5)
+    station.poll()
+    return {"wrong_share": wrong / max(samples, 1), "longest_wrong_s": longest, "relinks": relinks() - before,
             "samples": samples}
 
 
 @pytest.mark.skipif(WHY is not None, reason=f"lossy links need a namespace and iptables: {WHY}")
-@pytest.mark.parametrize("loss", [0.2, 0.05])
-def test_random_loss_on_the_hub_links_barely_moves_the_chain(procs: Processes, fleet: str, loss: float) -> None:
-    with netns.LossyNamespace(loss=0.0) as ns:
+@pytest.mark.parametrize("loss, delay_s", [(0.2, 0.0), (0.05, 0.2)], ids=["20%-loss", "5%-loss-200ms"])
+def test_random_loss_on_the_hub_links_barely_moves_the_chain(procs: Processes, fleet: str, loss: float,
+                                                             delay_s: float) -> None:
+    with contextlib.ExitStack() as stack:
+        ns = stack.enter_context(netns.LossyNamespace(loss=0.0))
         port = free_port()
         hub = f"tcp/{ns.host_ip}:{port}"
-        procs.start("router", "router", "--listen", hub, "--listen", f"tcp/127.0.0.1:{port}")
+        procs.start("router", "router", "--listen", f"tcp/127.0.0.1:{port}" if delay_s else hub,
+                    "--listen", f"tcp/127.0.0.1:{free_port()}")
+        if delay_s:  # the robots reach the router through a relay holding every chunk delay_s, both ways
+            stack.enter_context(netns.DelayRelay((ns.host_ip, port), ("127.0.0.1", port), delay_s))
         time.sleep(1.0)
         cfg = [f"--cfg=transport/link/tx/lease:{LEASE_MS}", "--debounce-ms", str(DEBOUNCE_MS)]
         for robot in ROBOTS:
@@ -62,7 +75,7 @@ def test_random_loss_on_the_hub_links_barely_moves_the_chain(procs: Processes, f
             seconds = 60.0 if loss >= 0.2 else 30.0
             result = _watch(station, seconds)
             ns.set_loss(0.0)
-        print(f"{loss:.0%} loss for {seconds:.0f} s: {result}")
+        print(f"{loss:.0%} loss, {delay_s * 1e3:.0f} ms delay for {seconds:.0f} s: {result}")
         for robot in ROBOTS:
             assert procs.procs[robot].poll() is None, procs.log(robot)[-2000:]
         if loss >= 0.2:

@@ -12,6 +12,7 @@ from convoy.shore.station import ShoreStation
 from convoy.transport import NetworkOptions, open_session
 from convoy.wire import State, encode, keys
 from tests.conftest import ROOT, Processes, free_port_block, shore_once
+from tests.transport.hostile import with_nested_field
 from tests.transport.test_chain import ROBOTS, start_agent, wait_for
 
 pytestmark = pytest.mark.zenoh
@@ -46,8 +47,11 @@ def _fuzz_payloads(n: int, rng: random.Random) -> list[bytes]:
     valid = encode(State(sender="aqua-1", seq=1, t=1.0, rank=1, mode="following", predecessor="aqua-0"))
     out = []
     for i in range(n):
-        kind = i % 4
-        if kind == 0:
+        kind = i % 5
+        if kind == 4:  # nested 990–1,024 deep in a header or body field (msgpack's own limit is 1,024)
+            field = rng.choice(["sender", "t", "health", "command", "mode", "rank"])
+            out.append(with_nested_field(State(sender="aqua-1", seq=1, t=1.0), field, rng.randint(990, 1024)))
+        elif kind == 0:
             out.append(rng.randbytes(rng.randint(0, 300)))
         elif kind == 1:
             b = bytearray(valid)

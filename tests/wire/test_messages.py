@@ -142,3 +142,65 @@ def test_parse_alive() -> None:
     assert keys.parse_alive("f1", "convoy/f1/alive/3/aqua-3") == (3, "aqua-3")
     assert keys.parse_alive("f1", "convoy/f2/alive/3/aqua-3") is None
     assert keys.parse_alive("f1", "convoy/f1/alive/x/aqua-3") is None
+
+
+def _nested_in(msg, field: str, depth: int) -> bytes:
+    from tests.transport.hostile import with_nested_field
+
+    return with_nested_field(msg, field, depth)
+
+
+@pytest.mark.parametrize("depth", [990, 1000, 1010, 1020, 1023, 1024])
+@pytest.mark.parametrize("msg", VALID, ids=lambda m: m.KIND)
+def test_nesting_990_to_1024_deep_is_a_wire_error_with_a_short_message(msg, depth: int) -> None:
+    for field in ("sender", "t", *sorted(msg.SPEC)):
+        with pytest.raises(WireError) as err:
+            decode(_nested_in(msg, field, depth))
+        assert len(str(err.value)) < 400, str(err.value)[:400]
+
+
+@pytest.mark.parametrize(
+    "key, expected",
+    [
+        ("convoy/f1/alive/1/aqua-1", (1, "aqua-1")),
+        ("convoy/f1/alive/0/aqua-0", (0, "aqua-0")),
+        ("convoy/f1/alive/01/aqua-1", None),
+        ("convoy/f1/alive/000001/aqua-1", None),
+        ("convoy/f1/alive/+1/aqua-1", None),
+        ("convoy/f1/alive/١/aqua-1", None),  # a non-ASCII digit
+        ("convoy/f1/alive/1234567/aqua-1", None),
+        ("convoy/f1/alive/1/aqua-1\n", None),
+        ("convoy/f1/alive/1/" + "x" * 65, None),
+    ],
+)
+def test_only_canonical_liveliness_keys_parse(key: str, expected) -> None:
+    assert keys.parse_alive("f1", key) == expected
+
+
+def test_summaries_of_hostile_values_are_bounded() -> None:
+    from convoy.wire.summary import summarize
+
+    deep: list = []
+    for _ in range(5000):
+        deep = [deep]
+    for value in (deep, "x" * 10_000, b"\x00" * 10_000, 10**5000, {str(i): i for i in range(1000)}, object()):
+        assert len(summarize(value)) <= 60
+    with pytest.raises(ValueError) as err:
+        keys.check_name("robot", "x" * 10_000)
+    assert len(str(err.value)) < 200
+
+
+@pytest.mark.parametrize(
+    "shape, ext",
+    [((240, 320, 3), ".jpg"), ((240, 320, 3), ".png"), ((10000, 10000), ".png"), ((8000, 8000), ".jpg"), ((7, 5), ".jpg")],
+)
+def test_image_size_is_read_from_the_header(shape, ext: str) -> None:
+    import cv2
+    import numpy as np
+
+    from convoy.wire.images import image_size
+
+    data = cv2.imencode(ext, np.zeros(shape, np.uint8))[1].tobytes()
+    assert image_size(data) == (shape[1], shape[0])
+    assert image_size(data[:20]) is None or ext == ".png"  # truncated before the frame header (JPEG)
+    assert image_size(b"GIF89a" + data) is None and image_size(b"") is None
