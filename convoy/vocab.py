@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import re
 
+from convoy.summary import summarize
+
 MODES = ("leading", "following", "searching", "stopped", "orphaned")
 """Agent modes (DESIGN §5): leading runs the mission; following steers by the box; searching is the
 bounded recovery after a loss; stopped has had no box for ``servo.stop_after_s`` (every command zero);
@@ -19,7 +21,7 @@ WIRE_MODES = (*MODES, "starting")
 ROLES = ("leader", "follower")
 """A robot's role in the convoy: the leader runs a mission when no robot is ahead of it."""
 
-NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}\Z"  # \Z: "$" would accept a trailing newline
 """Fleet and robot names: one Zenoh key chunk that can never hold a wildcard or a ``/``."""
 
 NAME_RE = re.compile(NAME_PATTERN)
@@ -29,6 +31,6 @@ def check_name(kind: str, name: str) -> str:
     """Return ``name`` if it is a valid fleet or robot name, else raise ValueError saying why."""
     if not isinstance(name, str) or not NAME_RE.match(name):
         raise ValueError(
-            f"{kind} name must be 1–64 letters, digits, '-' or '_' (starting with a letter or digit), got {name!r}"
+            f"{kind} name must be 1–64 letters, digits, '-' or '_' (starting with a letter or digit), got {summarize(name)}"
         )
     return name

@@ -58,8 +58,9 @@ class Processes:
         self.procs = self.supervisor.procs
         self.tmp = tmp
 
-    def start(self, name: str, *args: str, env: dict | None = None) -> subprocess.Popen:
-        return self.supervisor.start(name, convoy_argv(*args), env=env, log=self.tmp / f"{name}.log")
+    def start(self, name: str, *args: str, env: dict | None = None, prefix: tuple[str, ...] = ()) -> subprocess.Popen:
+        """``prefix``: a command to run it under, e.g. ``("ip", "netns", "exec", NS)``."""
+        return self.supervisor.start(name, [*prefix, *convoy_argv(*args)], env=env, log=self.tmp / f"{name}.log")
 
     def log(self, name: str) -> str:
         return (self.tmp / f"{name}.log").read_text(errors="replace")

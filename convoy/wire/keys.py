@@ -8,10 +8,13 @@ wildcards or extra chunks.
 
 from __future__ import annotations
 
+import re
+
 from convoy.vocab import NAME_RE as _NAME
 from convoy.vocab import check_name
 
 __all__ = ["check_name"]
+
 
 ROOT = "convoy"
 TOPICS = ("state", "telemetry", "camera", "cmd")
@@ -31,13 +34,21 @@ def alive_all(fleet: str) -> str:
     return f"{fleet_prefix(fleet)}/alive/*/*"
 
 
+_RANK = re.compile(r"^(0|[1-9][0-9]{0,5})\Z")
+
+
 def parse_alive(fleet: str, key: str) -> tuple[int, str] | None:
-    """(rank, robot) of a liveliness key of this fleet, or None if the key is not one."""
+    """(rank, robot) of a canonical liveliness key of this fleet, or None if the key is not one.
+
+    Canonical is exactly what :func:`alive` writes: the rank in decimal without leading zeros or
+    signs (``alive/01/aqua-1`` and ``alive/000001/aqua-1`` are not aliases of ``alive/1/aqua-1``),
+    and a robot id that passes the name rule.
+    """
     parts = str(key).split("/")
     if len(parts) != 5 or parts[:3] != [ROOT, fleet, "alive"]:
         return None
     rank, robot = parts[3], parts[4]
-    if not rank.isdigit() or len(rank) > 6 or not _NAME.match(robot):
+    if not _RANK.match(rank) or not _NAME.match(robot):
         return None
     return int(rank), robot
 

@@ -18,11 +18,13 @@ from typing import Any, ClassVar
 
 import msgpack
 
+from convoy.summary import summarize
 from convoy.types import Box, Command, Detection, ServoErrors, Track
 from convoy.vocab import NAME_PATTERN, ROLES, WIRE_MODES
 
 SCHEMA_VERSION = 2
 """2: every structured field is a map with named fields (boxes, commands, tracks, poses, errors)."""
+
 MAX_PAYLOAD = 8 * 1024 * 1024
 """Largest payload accepted (a raw 1280×720 frame fits)."""
 
@@ -35,10 +37,7 @@ Check = Callable[[Any, str], Any]
 
 
 def _fail(path: str, what: str, value: Any) -> WireError:
-    text = repr(value)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return WireError(f"{path}: {what}, got {text}")
+    return WireError(f"{path}: {what}, got {summarize(value)}")
 
 
 def num(lo: float = -1e9, hi: float = 1e9) -> Check:
@@ -332,8 +331,19 @@ def encode(msg: Message) -> bytes:
 def decode(data: bytes | bytearray | memoryview, expect: type[Message] | None = None) -> Message:
     """Parse and validate a payload; raise :class:`WireError` for anything invalid.
 
-    ``expect`` restricts the accepted kind (a state key carrying a command is an error).
+    ``expect`` restricts the accepted kind (a state key carrying a command is an error). Whatever
+    goes wrong while validating (``RecursionError`` on deep nesting, ``MemoryError``, a bug in a
+    check) is a :class:`WireError` too: decoding can only fail one way.
     """
+    try:
+        return _decode(data, expect)
+    except WireError:
+        raise
+    except Exception as exc:
+        raise WireError(f"payload could not be validated: {type(exc).__name__}") from None
+
+
+def _decode(data: bytes | bytearray | memoryview, expect: type[Message] | None) -> Message:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise WireError(f"payload must be bytes, got {type(data).__name__}")
     if len(data) > MAX_PAYLOAD:

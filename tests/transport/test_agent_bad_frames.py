@@ -52,6 +52,6 @@ def test_corrupt_and_wrong_size_frames_are_counted_and_commands_stay_sane(procs:
     assert last.get("corrupt_frame", 0) >= 20 and last.get("wrong_size", 0) >= 10, last
     limits = (body.max_yaw_rate, body.max_pitch_rate, body.max_roll_rate, body.max_forward, body.max_vertical)
     for c in commands:
-        assert all(math.isfinite(v) for v in c.command)
-        assert all(abs(v) <= lim + 1e-9 for v, lim in zip(c.command, limits)), c.command
+        assert all(math.isfinite(v) for v in c.command.as_tuple())
+        assert all(abs(v) <= lim + 1e-9 for v, lim in zip(c.command.as_tuple(), limits)), c.command
     assert procs.stop("aqua-1") == 0

@@ -48,7 +48,7 @@ def test_agent_reads_a_video_file(procs: Processes, fleet: str, tmp_path) -> Non
     span = stamps[-1] - stamps[0]
     assert 1.5 < span < 3.0, f"30 frames of a 15 fps clip span {span:.2f} s (paced at the file's rate)"
     assert all(g.mode == "orphaned" for g in got)  # nobody ahead: it holds still whatever it sees
-    assert all(not any(g.command) for g in got)
+    assert all(g.command.is_zero() for g in got)
     assert procs.stop("aqua-1") == 0
 
 
