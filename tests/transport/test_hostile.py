@@ -18,7 +18,7 @@ import pytest
 from convoy.shore.station import ShoreStation
 from convoy.transport import NetworkOptions, open_session
 from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, encode, keys
-from tests.conftest import ROOT, Processes
+from tests.conftest import ROOT, Processes, wait_until
 from tests.transport.hostile import Arrivals, image_bomb, rss_mb, with_nested_field
 from tests.transport.test_chain import start_agent, wait_for
 
@@ -48,7 +48,8 @@ def test_nested_payloads_on_every_key_take_nothing_down(procs: Processes, fleet:
     with ShoreStation(NetworkOptions(fleet=fleet)) as station:
         wait_for(station, lambda s: s["chain"] == DEMO, 20.0)
         with open_session(NetworkOptions(fleet=fleet)) as s:
-            time.sleep(0.5)
+            # The attacker's session must reach the world, the agents and both shores before it publishes.
+            wait_until(lambda: len(list(s.info.peers_zid())) >= len(DEMO) + 3, 10.0, "the attacker linked to every peer")
             sent = 0
             for depth in (1000, 990, 1023):
                 for field in ("sender", "t", "rank", "health", "command", "mode"):
@@ -58,9 +59,12 @@ def test_nested_payloads_on_every_key_take_nothing_down(procs: Processes, fleet:
                     for topic in ("camera", "telemetry", "cmd"):
                         for field in ("sender", "seq"):
                             s.put(keys.robot_topic(fleet, robot, topic), with_nested_field(valid[topic], field, depth))
-                time.sleep(0.2)
-            time.sleep(1.5)
-        _, snap = wait_for(station, lambda s: s["chain"] == DEMO, 5.0)
+                time.sleep(0.2)  # in three bursts
+
+        def counted(snap: dict) -> bool:
+            rows = {r["id"]: r for r in snap["robots"]}
+            return "aqua-1" in rows and rows["aqua-1"]["invalid_rx"] >= sent and station.monitor.robots["aqua-0"].invalid >= sent
+        _, snap = wait_for(station, lambda s: s["chain"] == DEMO and counted(s), 10.0)
         # The head's successor read every one of them on its predecessor's key and counted them.
         rows = {r["id"]: r for r in snap["robots"]}
         assert rows["aqua-1"]["invalid_rx"] >= sent, (sent, rows)
@@ -169,7 +173,7 @@ def test_a_flood_on_the_heads_state_key_is_counted_and_the_chain_holds(procs: Pr
         def flood() -> None:
             with open_session(NetworkOptions(fleet=fleet)) as s:
                 pub = s.declare_publisher(keys.robot_topic(fleet, "aqua-0", "state"))
-                time.sleep(0.3)
+                wait_until(lambda: len(list(s.info.peers_zid())) >= len(DEMO), 10.0, "the flooder linked to the agents")
                 t_end = time.monotonic() + 3.0
                 while time.monotonic() < t_end and not stop.is_set():
                     for _ in range(100):
@@ -203,7 +207,7 @@ def test_a_spray_of_200000_made_up_robot_names_leaves_the_shore_where_it_was(pro
     start_agent(procs, fleet, "aqua-0")
     shore = procs.start("shore", "shore", "--fleet", fleet, "--format", "json", "--refresh", "1.0")
     with open_session(NetworkOptions(fleet=fleet)) as s:
-        time.sleep(4.0)
+        wait_until(lambda: '"chain": ["aqua-0"]' in procs.log("shore"), 30.0, "the shore sees aqua-0")
         base = rss_mb(shore.pid)
         peak = base
         t0 = time.monotonic()
@@ -214,7 +218,7 @@ def test_a_spray_of_200000_made_up_robot_names_leaves_the_shore_where_it_was(pro
                 peak = max(peak, rss_mb(shore.pid))
                 time.sleep(0.01)
         spray_s = time.monotonic() - t0
-        time.sleep(5.0)
+        time.sleep(5.0)  # the shore has had 5 s to drain and forget: its RSS then, not at some lucky moment
         after = rss_mb(shore.pid)
     print(f"key spray: 200,000 names in {spray_s:.1f} s; shore RSS {base:.1f} -> peak {peak:.1f} -> {after:.1f} MB")
     assert shore.poll() is None, procs.log("shore")[-3000:]

@@ -6,11 +6,10 @@ import os
 import re
 import signal
 import subprocess
-import time
 
 import pytest
 
-from tests.conftest import ROOT, convoy_argv, shore_once
+from tests.conftest import ROOT, convoy_argv, shore_once, wait_until
 
 pytestmark = pytest.mark.zenoh
 
@@ -26,10 +25,7 @@ def test_launch_local_topology_then_kill_one_and_stop(tmp_path, fleet: str) -> N
         text = log.read_text()
         pid = int(re.search(r"started aqua-2 \(pid (\d+)\)", text).group(1))
         os.kill(pid, signal.SIGKILL)
-        deadline = time.monotonic() + 10
-        while "aqua-2 exited on its own with code -9" not in log.read_text():
-            assert time.monotonic() < deadline, log.read_text()
-            time.sleep(0.1)
+        wait_until(lambda: "aqua-2 exited on its own with code -9" in log.read_text(), 10.0, "launch reporting aqua-2")
         snap = shore_once(fleet, "--wait", "2.5")
         assert snap["chain"] == ["aqua-0", "aqua-1", "aqua-3", "aqua-4"]
         proc.send_signal(signal.SIGINT)

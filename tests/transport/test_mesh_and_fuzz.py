@@ -11,7 +11,7 @@ import pytest
 from convoy.shore.station import ShoreStation
 from convoy.transport import NetworkOptions, open_session
 from convoy.wire import State, encode, keys
-from tests.conftest import ROOT, Processes, free_port_block, shore_once
+from tests.conftest import ROOT, Processes, free_port_block, shore_once, wait_until
 from tests.transport.hostile import with_nested_field
 from tests.transport.test_chain import ROBOTS, start_agent, wait_for
 
@@ -19,22 +19,36 @@ pytestmark = pytest.mark.zenoh
 
 
 def test_mesh_neighbours_only_and_shore_on_the_head_sees_all(procs: Processes, fleet: str) -> None:
-    base = free_port_block(5)
-    for i, robot in enumerate(ROBOTS):
-        net = ["--mode", "router", "--listen", f"tcp/127.0.0.1:{base + i}"]
-        if i:
-            net += ["--connect", f"tcp/127.0.0.1:{base + i - 1}"]
-        start_agent(procs, fleet, robot, *net)
-    shore = NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{base}",))
-    with ShoreStation(shore) as station:
-        _, snap = wait_for(station, lambda s: s["chain"] == ROBOTS, 15.0)
-        # Links are sampled once a second; wait for a fresh report from every robot.
-        time.sleep(1.5)
-        station.poll()
-        links = {r: station.monitor.robots[r].state.health["links"] for r in ROBOTS}
     # Router-to-router links (the shore is a client and not counted): the ends have one neighbour,
     # the middle robots two, and nobody has a link to a robot that is not its neighbour.
-    assert links == {"aqua-0": 1, "aqua-1": 2, "aqua-2": 2, "aqua-3": 2, "aqua-4": 1}, links
+    expected = {"aqua-0": 1, "aqua-1": 2, "aqua-2": 2, "aqua-3": 2, "aqua-4": 1}
+
+    def exited() -> list[str]:
+        return [r for r in ROBOTS if procs.procs[r].poll() is not None]
+
+    for _attempt in range(3):
+        # Candidate ports only: each agent binds its own, and one taken meanwhile by another process
+        # makes that agent exit with "Address already in use"; then the whole mesh starts again elsewhere.
+        base = free_port_block(len(ROBOTS))
+        for i, robot in enumerate(ROBOTS):
+            net = ["--mode", "router", "--listen", f"tcp/127.0.0.1:{base + i}"]
+            if i:
+                net += ["--connect", f"tcp/127.0.0.1:{base + i - 1}"]
+            start_agent(procs, fleet, robot, *net)
+        shore = NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{base}",))
+        with ShoreStation(shore) as station:
+            _, snap = wait_for(station, lambda s: s["chain"] == ROBOTS or exited(), 15.0)
+            if exited():
+                assert all("Address already in use" in procs.log(r) for r in exited()), procs.log(exited()[0])
+                procs.close()
+                continue
+
+            def links() -> dict[str, float]:
+                return {r: v.state.health["links"] for r, v in station.monitor.robots.items() if v.state is not None}
+            wait_for(station, lambda s: links() == expected, 5.0)  # links are sampled once a second
+        break
+    else:
+        raise AssertionError("three blocks of ports were taken by other processes before the agents bound them")
     assert [r["id"] for r in snap["robots"]] == ROBOTS
     # The CLI shore, linked to aqua-0 only, sees the whole chain too.
     out = shore_once(fleet, "--mode", "client", "--connect", f"tcp/127.0.0.1:{base}", "--expect", "5", "--timeout", "8")
@@ -76,7 +90,8 @@ def test_ten_thousand_fuzzed_payloads_leave_the_chain_unchanged(procs: Processes
         rng = random.Random(7)
         payloads = _fuzz_payloads(10_000, rng)
         with open_session(NetworkOptions(fleet=fleet)) as s:
-            time.sleep(0.5)  # let the fuzzer's session join the peers before it publishes
+            # The fuzzer's session must have joined the peers before it publishes.
+            wait_until(lambda: len(list(s.info.peers_zid())) >= len(ROBOTS) + 1, 10.0, "the fuzzer linked to every peer")
             targets = [keys.robot_topic(fleet, r, t) for r in ROBOTS for t in ("state", "camera")]
             pubs = {k: s.declare_publisher(k) for k in targets}
             sent: dict[str, int] = {}
@@ -85,13 +100,15 @@ def test_ten_thousand_fuzzed_payloads_leave_the_chain_unchanged(procs: Processes
                 pubs[key].put(p)
                 sent[key] = sent.get(key, 0) + 1
                 if i % 100 == 0:
-                    time.sleep(0.01)
-            time.sleep(1.0)
+                    time.sleep(0.01)  # a fast but not instantaneous attacker
             for p in pubs.values():
                 p.undeclare()
-        time.sleep(0.5)
-        station.poll()
-        snap = station.monitor.snapshot(time.monotonic())
+
+        def counted(snap: dict) -> bool:
+            rx = {r["id"]: r["invalid_rx"] for r in snap["robots"]}
+            return all(rx.get(f"aqua-{k}", 0) >= 0.9 * sent[keys.robot_topic(fleet, f"aqua-{k - 1}", "state")]
+                       for k in range(1, 5)) and rx.get("aqua-0", 0) > 0
+        _, snap = wait_for(station, counted, 10.0)
         assert snap["chain"] == ROBOTS, snap
         invalid = {r["id"]: r["invalid_rx"] for r in snap["robots"]}
         # Every agent reads its own camera key (newest frame only: a ring, so it sees some of them) and,

@@ -11,7 +11,7 @@ import pytest
 from convoy.transport import NetworkOptions, open_session
 from convoy.types import Command
 from convoy.wire import CameraFrame, CommandMsg, WorldTruth, decode, encode, keys
-from tests.conftest import ROOT, Processes
+from tests.conftest import ROOT, Processes, wait_until
 
 pytestmark = pytest.mark.zenoh
 
@@ -25,10 +25,8 @@ def test_world_streams_frames_applies_commands_and_publishes_truth(procs: Proces
         truth = s.declare_subscriber(keys.truth(fleet), zenoh.handlers.FifoChannel(4096))
         cmd = s.declare_publisher(keys.robot_topic(fleet, "aqua-0", "cmd"))
         junk = s.declare_publisher(keys.robot_topic(fleet, "aqua-2", "cmd"))
-        deadline = time.monotonic() + 20
-        while cam.try_recv() is None:  # the world is up
-            assert time.monotonic() < deadline and procs.procs["world"].poll() is None, procs.log("world")
-            time.sleep(0.05)
+        wait_until(lambda: cam.try_recv() is not None or procs.procs["world"].poll() is not None, 20.0, "a frame")
+        assert procs.procs["world"].poll() is None, procs.log("world")
         while truth.try_recv() is not None:
             pass
         while cam.try_recv() is not None:
@@ -55,7 +53,7 @@ def test_world_streams_frames_applies_commands_and_publishes_truth(procs: Proces
     x0, x1 = truths[0].poses["aqua-0"].x, truths[-1].poses["aqua-0"].x
     assert x1 - x0 > 0.8, f"the leader commanded forward moved {x1 - x0:.2f} m in 3 s"
     assert abs(truths[-1].poses["aqua-2"].x - truths[0].poses["aqua-2"].x) < 0.2  # junk commands ignored
-    assert any(b["observer"] == "aqua-1" and b["target"] == "aqua-0" for b in truths[-1].boxes)
+    assert any(b.observer == "aqua-1" and b.target == "aqua-0" for b in truths[-1].boxes)
     assert procs.procs["world"].poll() is None
     assert procs.stop("world") == 0
     assert "dropping invalid command" in procs.log("world")
