@@ -142,14 +142,20 @@ def export_onnx(model: Any, input_size: tuple[int, int], path: Path) -> Path:
 
 
 def onnx_metadata(path: Path) -> dict[str, str]:
-    """The ``convoy.*`` metadata of an ONNX file ({} when unreadable)."""
-    try:
-        import onnx
+    """The ``convoy.*`` metadata of an ONNX file ({} when unreadable).
 
-        model = onnx.load(str(path), load_external_data=False)
+    Read through ONNX Runtime, not the ``onnx`` package: importing ``onnx`` holds the GIL for about a
+    second, which would keep an agent that is loading its model from answering SIGTERM."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    try:
+        session = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
     except Exception:  # unreadable: the caller re-exports or reports
         return {}
-    return {p.key: p.value for p in model.metadata_props}
+    return dict(session.get_modelmeta().custom_metadata_map)
 
 
 def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) -> Path:
