@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
 
 import pytest
 
-from tests.conftest import ROOT, convoy_argv
+from tests.conftest import ROOT, convoy_argv, shore_once, wait_until
 
 
 def test_shore_never_imports_torch() -> None:
@@ -30,3 +31,16 @@ def test_shore_once_on_an_empty_fleet_starts_and_answers_fast(fleet: str) -> Non
     assert out.returncode == 0, out.stderr
     assert '"robots": []' in out.stdout
     assert took < 1.0, f"shore took {took:.2f} s to start, listen and answer"
+
+
+@pytest.mark.zenoh
+def test_the_dashboards_first_frame_already_shows_the_chain(procs, fleet: str) -> None:
+    robots = ["aqua-0", "aqua-1", "aqua-2"]
+    for r in robots:
+        procs.start(r, "agent", "--config", str(ROOT / "robots" / f"{r}.toml"), "--fleet", fleet, "--perception", "off")
+    assert shore_once(fleet, "--expect", "3", "--timeout", "10")["chain"] == robots
+    procs.start("shore", "shore", "--fleet", fleet, "--format", "json", "--refresh", "0.5")
+    _, first = wait_until(lambda: next((ln for ln in procs.log("shore").splitlines() if ln.startswith("{")), None),
+                          20.0, "the shore's first frame")
+    assert json.loads(first)["chain"] == robots, first
+    assert procs.stop("shore") == 0
