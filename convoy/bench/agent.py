@@ -23,6 +23,7 @@ from convoy.bench.stats import percentile
 from convoy.config import load_robot
 from convoy.files import shipped
 from convoy.perception.detector import WeightsError, create
+from convoy.settings import UsageError
 from convoy.sim.geometry import Pose, camera_pose
 from convoy.sim.renderer import Renderer, Target, encode_jpeg
 from convoy.sim.water import Water
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> dict:
         try:
             detector = create(cfg.detector, base_dir=args.robot.parent)
         except WeightsError as exc:
-            raise SystemExit(f"convoy bench agent: {exc} (or measure the rest with --detector none)") from None
+            raise UsageError(f"{exc} (or measure the rest with --detector none)") from None
     frames = _frames(cfg, args.frames)
     core = build_core(cfg, args.robot.parent, detector=detector)
     core.set_context(True, None)
