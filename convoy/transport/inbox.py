@@ -17,18 +17,22 @@ from typing import Any
 class Inbox:
     """Queue of received samples; ``maxlen`` makes it a ring (the oldest are dropped, and counted)."""
 
-    def __init__(self, wake: threading.Event, maxlen: int | None = None) -> None:
+    def __init__(self, wake: threading.Event | None, maxlen: int | None = None) -> None:
         self._queue: deque = deque(maxlen=maxlen)
         self._wake = wake
         self.received = 0
         self.dropped = 0  # samples pushed out of a full ring before they were read
 
-    def __call__(self, sample: Any) -> None:  # runs on a Zenoh thread: queue and wake, nothing else
+    def _item(self, sample: Any) -> Any:
+        return sample
+
+    def __call__(self, sample: Any) -> None:  # runs on a Zenoh thread: queue and wake, no Zenoh calls
         if self._queue.maxlen is not None and len(self._queue) >= self._queue.maxlen:
             self.dropped += 1
-        self._queue.append(sample)
+        self._queue.append(self._item(sample))
         self.received += 1
-        self._wake.set()
+        if self._wake is not None:
+            self._wake.set()
 
     def try_recv(self) -> Any | None:
         try:
@@ -40,7 +44,7 @@ class Inbox:
         return len(self._queue)
 
 
-class PayloadInbox:
+class PayloadInbox(Inbox):
     """A bounded ring of ``(key, payload bytes)`` copied out of each sample on arrival.
 
     A received Zenoh sample can share the buffer of the whole network batch it came in (up to 64 KB),
@@ -49,24 +53,7 @@ class PayloadInbox:
     """
 
     def __init__(self, maxlen: int, wake: threading.Event | None = None) -> None:
-        self._queue: deque[tuple[str, bytes]] = deque(maxlen=maxlen)
-        self._wake = wake
-        self.received = 0
-        self.dropped = 0
+        super().__init__(wake, maxlen)
 
-    def __call__(self, sample: Any) -> None:  # a Zenoh thread: copy, queue, wake; no Zenoh calls
-        if len(self._queue) >= (self._queue.maxlen or 0):
-            self.dropped += 1
-        self._queue.append((str(sample.key_expr), sample.payload.to_bytes()))
-        self.received += 1
-        if self._wake is not None:
-            self._wake.set()
-
-    def try_recv(self) -> tuple[str, bytes] | None:
-        try:
-            return self._queue.popleft()
-        except IndexError:
-            return None
-
-    def __len__(self) -> int:
-        return len(self._queue)
+    def _item(self, sample: Any) -> tuple[str, bytes]:
+        return str(sample.key_expr), sample.payload.to_bytes()
