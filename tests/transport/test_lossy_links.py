@@ -4,13 +4,14 @@ shore on this side, packets on the hub links dropped at random (iptables; no net
 from __future__ import annotations
 
 import contextlib
+import socket
 import time
 
 import pytest
 
 from convoy.shore.station import ShoreStation
 from convoy.transport import NetworkOptions
-from tests.conftest import ROOT, Processes, free_port
+from tests.conftest import ROOT, Processes, free_port, wait_until
 from tests.transport import netns
 from tests.transport.test_chain import ROBOTS, wait_for
 
@@ -19,6 +20,12 @@ pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
 WHY = netns.unavailable()
 LEASE_MS = 5000  # see the README network section: rides out 20% loss; a frozen robot is noticed after lease + debounce
 DEBOUNCE_MS = 2500
+
+
+def _accepts(host: str, port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex((host, port)) == 0
 
 
 def _watch(station: ShoreStation, seconds: float) -> dict:
@@ -56,18 +63,18 @@ def test_random_loss_on_the_hub_links_barely_moves_the_chain(procs: Processes, f
                                                              delay_s: float) -> None:
     with contextlib.ExitStack() as stack:
         ns = stack.enter_context(netns.LossyNamespace(loss=0.0))
-        port = free_port()
+        port, shore_port = free_port(), free_port()
         hub = f"tcp/{ns.host_ip}:{port}"
         procs.start("router", "router", "--listen", f"tcp/127.0.0.1:{port}" if delay_s else hub,
-                    "--listen", f"tcp/127.0.0.1:{free_port()}")
+                    "--listen", f"tcp/127.0.0.1:{shore_port}")  # the shore's own, loss-free link
         if delay_s:  # the robots reach the router through a relay holding every chunk delay_s, both ways
             stack.enter_context(netns.DelayRelay((ns.host_ip, port), ("127.0.0.1", port), delay_s))
-        time.sleep(1.0)
+        wait_until(lambda: _accepts("127.0.0.1", shore_port), 20.0, "the router listening")
         cfg = [f"--cfg=transport/link/tx/lease:{LEASE_MS}", "--debounce-ms", str(DEBOUNCE_MS)]
         for robot in ROBOTS:
             procs.start(robot, "agent", "--config", str(ROOT / "robots" / f"{robot}.toml"), "--fleet", fleet,
                         "--perception", "off", "--mode", "client", "--connect", hub, *cfg, prefix=ns.prefix)
-        shore = NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{port}",), lease_ms=LEASE_MS,
+        shore = NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{shore_port}",), lease_ms=LEASE_MS,
                                debounce_ms=DEBOUNCE_MS)
         with ShoreStation(shore) as station:
             wait_for(station, lambda s: s["chain"] == ROBOTS, 30.0)
