@@ -86,6 +86,10 @@ def test_alias_tokens_do_not_remove_the_real_robot(procs: Processes, fleet: str)
         start_agent(procs, fleet, robot)
     with ShoreStation(NetworkOptions(fleet=fleet)) as station:
         wait_for(station, lambda s: s["chain"] == DEMO, 20.0)
+
+        def relinks() -> dict[str, float]:
+            return {r: station.monitor.robots[r].state.health["relinks"] for r in DEMO}
+        before = relinks()  # start-up may cost a re-link or two (aqua-2 can see aqua-0 before aqua-1)
         with open_session(NetworkOptions(fleet=fleet)) as s:
             aliases = ["alive/01/aqua-1", "alive/000001/aqua-1", "alive/1/aqua-1", "alive/+1/aqua-1"]
             tokens = [s.liveliness().declare_token(f"convoy/{fleet}/{a}") for a in aliases]
@@ -102,8 +106,8 @@ def test_alias_tokens_do_not_remove_the_real_robot(procs: Processes, fleet: str)
             assert snap["chain"] == DEMO, snap
             assert "aqua-1" in {r["id"] for r in snap["robots"]}
             time.sleep(0.05)
-        relinks = {r: station.monitor.robots[r].state.health["relinks"] for r in DEMO}
-    assert relinks == {"aqua-0": 0.0, "aqua-1": 1.0, "aqua-2": 1.0}, relinks
+        after = relinks()
+    assert after == before, (before, after)  # nobody re-linked because of the aliases
     for robot in DEMO:
         assert procs.stop(robot) == 0
 
