@@ -40,7 +40,7 @@ import convoy.sim
 from convoy.data import mot
 from convoy.data.yolo import format_label
 from convoy.files import write_atomic
-from convoy.sim.geometry import CameraPose, Pose
+from convoy.sim.geometry import CameraPose, Pose, rotation
 from convoy.sim.renderer import Renderer, Target, decode_jpeg, encode_jpeg
 from convoy.sim.settings import BodySettings, CameraSettings, EffectSettings
 from convoy.sim.water import Water
@@ -122,11 +122,6 @@ def _direction(az: float, el: float) -> np.ndarray:
     return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
 
 
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def visible_box(truth: Any, cond: Conditions, size: tuple[int, int]) -> Box | None:
     """The label box of one robot's ground truth, or None when it does not count as visible (see above)."""
     if truth is None or truth.visible_fraction < cond.min_visible_fraction:
@@ -167,7 +162,7 @@ def _third_person(scene: _Scene, cond: Conditions, rng: np.random.Generator, neg
         az, el = float(rng.normal(0, 0.1) * hfov), float(rng.normal(0, 0.1) * vfov)
     targets = []
     if not negative:
-        pos = cam.position + _rot_z(yaw) @ (_rotation_pitch(pitch) @ _direction(az, el)) * rng_m
+        pos = cam.position + rotation(0.0, 0.0, yaw) @ (rotation(0.0, pitch, 0.0) @ _direction(az, el)) * rng_m
         targets = [_target(scene, pos, float(rng.uniform(-math.pi, math.pi)), float(rng.normal(0, 0.2)), float(rng.normal(0, 0.2)), rng)]
     if overlay:
         bg_cam, _, _ = _view(scene, rng)
@@ -176,21 +171,10 @@ def _third_person(scene: _Scene, cond: Conditions, rng: np.random.Generator, neg
             return background, None
         fg = r.foreground(cam, targets, t, rng)
         image = r.composite(background, fg, rng)
-        image = _decode(encode_jpeg(image, r.camera.jpeg_quality))
+        image = decode_jpeg(encode_jpeg(image, r.camera.jpeg_quality))
         return image, visible_box(fg.truth.get("robot"), cond, (r.camera.width, r.camera.height))
     shot = r.render(cam, targets, t, rng)
     return shot.image, visible_box(shot.truth.get("robot"), cond, (r.camera.width, r.camera.height))
-
-
-def _rotation_pitch(pitch: float) -> np.ndarray:
-    """Rotation of a body-frame vector by ``pitch`` (nose up +) about the body's y (left) axis."""
-    c, s = math.cos(pitch), math.sin(pitch)
-    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
-
-
-def _decode(jpeg: bytes) -> np.ndarray:
-
-    return decode_jpeg(jpeg)
 
 
 class _OU:
@@ -243,7 +227,7 @@ def _first_person_sequence(scene: _Scene, cond: Conditions, rng: np.random.Gener
         prev_az = az.x
         cam = CameraPose.looking([0.0, 0.0, -depth], yaw=heading, pitch=wob, roll=0.5 * wob)
         cam = CameraPose(cam.position, cam.rotation, omega, 0.6)
-        pos = cam.position + _rot_z(heading) @ _direction(az.x, el.x) * rng_p.x
+        pos = cam.position + rotation(0.0, 0.0, heading) @ _direction(az.x, el.x) * rng_p.x
         tgt = _target(scene, pos, heading + az.x + ryaw.x, float(rng.normal(0, 0.03)), float(rng.normal(0, 0.03)), rng)
         shot = r.render(cam, [tgt], t0 + t, rng)
         truth = shot.truth.get("robot")
