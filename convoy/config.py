@@ -106,6 +106,17 @@ def _robot_path(topology_path: Path, ref: str) -> Path:
     return topology_path.parent.parent / "robots" / f"{ref}.toml"
 
 
+def robot_overrides_for(robot_id: str, overrides: Sequence[str]) -> list[str]:
+    """The ``section.key=value`` overrides of one robot among a topology's ``<robot-id>.…`` and ``robots.…`` ones."""
+    out = []
+    for text in overrides:
+        key, _, value = text.partition("=")
+        head, _, rest = key.strip().partition(".")
+        if head in (robot_id, "robots") and rest:
+            out.append(f"{rest}={value}")
+    return out
+
+
 def load_topology(path: str | Path, overrides: Sequence[str] = ()) -> Topology:
     """Load a topology and every robot it names, and check the convoy as a whole.
 
@@ -129,13 +140,7 @@ def load_topology(path: str | Path, overrides: Sequence[str] = ()) -> Topology:
     robots, files = [], []
     for ref in spec.robots:
         rp = _robot_path(p, ref)
-        mine = []
-        for text in robot_overrides:
-            key, _, value = text.partition("=")
-            head, _, rest = key.strip().partition(".")
-            if head == "robots" or head == Path(ref).stem:
-                mine.append(f"{rest}={value}")
-        robots.append(load_robot(rp, mine))
+        robots.append(load_robot(rp, robot_overrides_for(Path(ref).stem, robot_overrides)))
         files.append(rp)
     seen: dict[int, str] = {}
     ids: set[str] = set()

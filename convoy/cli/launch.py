@@ -15,7 +15,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from convoy.config import load_topology
+from convoy.config import load_topology, robot_overrides_for
 from convoy.process import Supervisor
 from convoy.transport import as_flags, robot_network, shore_network
 
@@ -64,12 +64,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
         children.append(Child("world", exe + ["world", "--topology", str(args.topology)] + sets + world_flags))
     for i, (robot, path) in enumerate(zip(topo.robots, topo.robot_files)):
         opts = robot_network(net.shape, fleet, i, **common)
-        robot_sets = []
-        for s in args.set:
-            key, _, value = s.partition("=")
-            head, _, rest = key.partition(".")
-            if head in (robot.id, "robots") and rest:
-                robot_sets += ["--set", f"{rest}={value}"]
+        robot_sets = [a for s in robot_overrides_for(robot.id, args.set) for a in ("--set", s)]
         argv = exe + ["agent", "--config", str(path), "--topology", str(args.topology), "--perception", args.perception,
                 "--log-level", args.log_level]
         children.append(Child(robot.id, argv + robot_sets + as_flags(opts)))
