@@ -24,12 +24,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from convoy.perception.settings import TrackerSettings
-from convoy.perception.tracker import create_tracker, focal_from_fov
+from convoy.perception.tracker import KalmanBoxTracker, create_tracker, focal_from_fov
 from convoy.settings import UsageError, apply_overrides, build
 from convoy.types import Box, Detection
 
 IMAGE_SIZE = (320, 240)
 GAP_BINS = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
+CHI2_95_4DOF = 9.4877
+"""95 % quantile of the χ² distribution with 4 degrees of freedom (the NIS bound)."""
 DATA_ENV = "CONVOY_DIVER_TRAJECTORIES"
 DEFAULT_DATA = Path("..") / "shared" / "data" / "diver-trajectories"
 """Where ``--data`` defaults to when ``$CONVOY_DIVER_TRAJECTORIES`` is unset: relative to the current directory."""
@@ -101,6 +103,8 @@ def evaluate(
     gap_iou: dict[str, dict[tuple[float, float], list[float]]] = {n: defaultdict(list) for n in trackers}
     all_iou: dict[str, list[float]] = {n: [] for n in trackers}
     drop_iou: dict[str, list[float]] = {n: [] for n in trackers}
+    det_iou: dict[str, list[float]] = {n: [] for n in (*trackers, "detection")}
+    nis: dict[str, list[float]] = {n: [] for n in trackers}
     max_after: dict[str, float] = dict.fromkeys(trackers, 0.0)
     targets = 0
     for path in sorted(paths):
@@ -122,9 +126,12 @@ def evaluate(
                         dropped.add(f)
                         continue
                     dets[f] = [Detection(_noisy(box, scenario, rng).clipped(), 0.9)]
+                det_iou["detection"].extend(dets[f][0].box.iou(boxes[f]) for f in sorted(dets))
                 tail = int(scenario.tail_blackout_s * scenario.fps)
                 for name, ts in trackers.items():
                     tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3))  # no own rates here
+                    if isinstance(tr, KalmanBoxTracker):
+                        tr.nis = nis[name]
                     last_det_t = None
                     for f in range(frames[0], frames[-1] + 1 + tail):
                         t = f / scenario.fps
@@ -145,6 +152,8 @@ def evaluate(
                                     gap_iou[name][(lo, hi)].append(iou)
                         elif f in dropped:
                             drop_iou[name].append(iou)
+                        elif d:
+                            det_iou[name].append(iou)
 
     def mean(v: list[float]) -> float:
         return round(sum(v) / len(v), 4) if v else float("nan")
@@ -162,6 +171,8 @@ def evaluate(
         "gap_iou_all": {n: mean([v for b in gap_iou[n].values() for v in b]) for n in trackers},
         "dropped_frame_iou": {n: mean(drop_iou[n]) for n in trackers},
         "all_frame_iou": {n: mean(all_iou[n]) for n in trackers},
+        "detected_frame_iou": {n: mean(v) for n, v in det_iou.items()},
+        "nis_within_95": {n: mean([float(v <= CHI2_95_4DOF) for v in nis[n]]) for n in trackers if nis[n]},
         "max_box_after_last_detection_s": {n: round(max_after[n], 4) for n in trackers},
     }
 

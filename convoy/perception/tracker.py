@@ -38,14 +38,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from convoy.perception.filters import MIN_SIZE, BoxFilter, RevertingModel, measurement
 from convoy.perception.registry import TRACKERS
 from convoy.perception.settings import TrackerSettings
 from convoy.types import Box, Detection, Track
 
-MIN_SIZE = 1e-3
-"""Boxes are never thinner than this (normalised), so log sizes stay finite."""
-
-_MAX_LOG_SIZE = math.log(4.0)
+__all__ = ["MIN_SIZE", "TRACKERS", "BoxTracker", "HoldLastTracker", "KalmanBoxTracker", "create_tracker", "focal_from_fov"]
 
 
 class BoxTracker(ABC):
@@ -108,154 +106,130 @@ def _rates(own_rates: tuple[float, float] | None) -> tuple[float, float]:
 
 
 def _measurement(box: Box) -> np.ndarray:
-    return np.array([box.cx, box.cy, math.log(max(box.w, MIN_SIZE)), math.log(max(box.h, MIN_SIZE))])
+    return measurement(box.cx, box.cy, box.w, box.h)
+
+
+def model_of(settings: TrackerSettings) -> RevertingModel:
+    """The motion model the settings describe (the noise values of ``[tracker]``)."""
+    s = settings
+    return RevertingModel(
+        pos_level_std=s.pos_level_std, pos_dev_std=s.pos_dev_std, pos_tau_s=s.pos_tau_s,
+        size_level_std=s.size_level_std, size_dev_std=s.size_dev_std, size_tau_s=s.size_tau_s,
+        meas_pos_std=s.meas_pos_std, meas_size_std=s.meas_size_std,
+    )
 
 
 @TRACKERS.register("kalman")
 class KalmanBoxTracker(BoxTracker):
-    """The agent's tracker (see the module docstring). Costs about 30–60 µs per update."""
+    """The agent's tracker (see the module docstring); the filter is :class:`~convoy.perception.filters.BoxFilter`.
 
-    def __init__(self, settings: TrackerSettings, *, focal: tuple[float, float]) -> None:
+    ``nis`` lists the normalised innovation squared of every accepted detection (a consistency
+    check: with a well-tuned filter about 95 % lie below the 4-dof χ² 95 % bound, 9.4877);
+    ``keep_nis = False`` stops collecting them.
+    """
+
+    def __init__(self, settings: TrackerSettings, *, focal: tuple[float, float], keep_nis: bool = False) -> None:
         self.settings = settings
         self.focal = tuple(focal)
         if not all(math.isfinite(f) and f > 0 for f in self.focal):
             raise ValueError(f"tracker focal length must be two positive numbers, got {self.focal!r}")
-        self._H = np.hstack([np.eye(4), np.zeros((4, 4))])
+        self.model = model_of(settings)
+        self.nis: list[float] | None = [] if keep_nis else None
         self._next_id = 1
         self._t: float | None = None
         self.reset()
 
     # -- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
-        self._x: np.ndarray | None = None
-        self._P: np.ndarray | None = None
-        self._state_t = 0.0  # time the state refers to
+        self._filter: BoxFilter | None = None
+        self._state_t = 0.0  # time the filter's state refers to
         self._last_det_t = 0.0
         self._last_z: np.ndarray | None = None
         self._last_conf = 0.0
         self._start_t = 0.0
         self._track_id = 0
         self._rates = (0.0, 0.0)
-        self._frozen: tuple[np.ndarray, np.ndarray, float] | None = None  # (x, P, t) at the first miss
-        self._posterior: tuple[np.ndarray, np.ndarray] = (np.zeros(8), np.eye(8))
+        self._posterior: tuple[np.ndarray, np.ndarray] | None = None  # (x, P) at the last detection
+        self._coasting = False
+        self._candidate: Detection | None = None  # the confident detection the gate rejected last frame
 
-    # -- model -----------------------------------------------------------------------------------
-    def _transition(self, x: np.ndarray, P: np.ndarray, dt: float, rates: tuple[float, float]):
-        """Predict ``(x, P)`` forward by ``dt`` under the damped constant-velocity model."""
-        s = self.settings
-        if dt <= 0:
-            return x.copy(), P.copy()
-        tau = s.velocity_tau_s
-        a = math.exp(-dt / tau)
-        gain = tau * (1.0 - a)
-        F = np.eye(8)
-        for i in range(4):
-            F[i, i + 4] = gain
-            F[i + 4, i + 4] = a
-        xn = F @ x
-        if s.ego_motion:
-            xn[0] += self.focal[0] * rates[0] * dt
-            xn[1] += self.focal[1] * rates[1] * dt
-        w, h = math.exp(x[2]), math.exp(x[3])
-        q = np.array([(s.accel_std * w) ** 2, (s.accel_std * h) ** 2, s.size_rate_std**2, s.size_rate_std**2])
-        Q = np.zeros((8, 8))
-        d3, d2 = dt**3 / 3.0, dt**2 / 2.0
-        for i in range(4):
-            Q[i, i] = q[i] * d3
-            Q[i, i + 4] = Q[i + 4, i] = q[i] * d2
-            Q[i + 4, i + 4] = q[i] * dt
-        Pn = F @ P @ F.T + Q
-        xn[2:4] = np.clip(xn[2:4], math.log(MIN_SIZE), _MAX_LOG_SIZE)
-        return xn, Pn
+    def _confirmed(self, det: Detection) -> bool:
+        """Whether a gated-out confident detection repeats last frame's (the target really moved)."""
+        c = self._candidate
+        return self.settings.confirm_reacquire and c is not None and det.box.iou(c.box) >= 0.3
 
-    def _R(self, x: np.ndarray) -> np.ndarray:
-        s = self.settings
-        w, h = math.exp(x[2]), math.exp(x[3])
-        return np.diag([(s.meas_pos_std * w) ** 2, (s.meas_pos_std * h) ** 2, s.meas_size_std**2, s.meas_size_std**2])
+    @property
+    def _x(self) -> np.ndarray | None:
+        return None if self._filter is None else self._filter.x
 
-    def _innovation(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        S = self._H @ P @ self._H.T + self._R(x)
-        return z - self._H @ x, S
+    @property
+    def _P(self) -> np.ndarray | None:
+        return None if self._filter is None else self._filter.P
 
-    def _mahalanobis2(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> float:
-        y, S = self._innovation(x, P, z)
-        return float(y @ np.linalg.solve(S, y))
-
-    def _correct(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        y, S = self._innovation(x, P, z)
-        K = np.linalg.solve(S, self._H @ P).T  # P H' S^-1 (S symmetric)
-        xn = x + K @ y
-        IKH = np.eye(8) - K @ self._H
-        Pn = IKH @ P @ IKH.T + K @ self._R(x) @ K.T  # Joseph form: stays symmetric positive definite
-        xn[2:4] = np.clip(xn[2:4], math.log(MIN_SIZE), _MAX_LOG_SIZE)
-        return xn, 0.5 * (Pn + Pn.T)
+    def _shift(self, dt: float, rates: tuple[float, float]) -> tuple[float, float]:
+        """Image shift of the centre caused by the follower's own turn over ``dt``."""
+        if not self.settings.ego_motion or dt <= 0:
+            return 0.0, 0.0
+        return self.focal[0] * rates[0] * dt, self.focal[1] * rates[1] * dt
 
     def _start(self, det: Detection, t: float) -> None:
-        s = self.settings
         z = _measurement(det.box)
-        self._x = np.concatenate([z, np.zeros(4)])
-        w, h = math.exp(z[2]), math.exp(z[3])
-        pos = [
-            (2 * s.meas_pos_std * w) ** 2,
-            (2 * s.meas_pos_std * h) ** 2,
-            (2 * s.meas_size_std) ** 2,
-            (2 * s.meas_size_std) ** 2,
-        ]
-        vel = [
-            (s.init_velocity_std * w) ** 2,
-            (s.init_velocity_std * h) ** 2,
-            s.init_velocity_std**2,
-            s.init_velocity_std**2,
-        ]
-        self._P = np.diag(pos + vel)
+        self._filter = BoxFilter(self.model, z)
         self._state_t = t
         self._last_det_t = t
         self._start_t = t
         self._last_z = z
         self._last_conf = det.confidence
-        self._frozen = None
-        self._posterior = (self._x.copy(), self._P.copy())
+        self._posterior = self._filter.state()
+        self._coasting = False
+        self._candidate = None
         self._track_id = self._next_id
         self._next_id += 1
 
     def _accept(self, det: Detection, t: float) -> None:
         """Fold an accepted detection in; replays the gap first if the track was coasting (ORU)."""
         s = self.settings
+        f = self._filter
+        assert f is not None
         z = _measurement(det.box)
-        if s.oru and self._frozen is not None and self._last_z is not None:
-            x, P, t0 = self._frozen
+        if s.oru and self._coasting and self._last_z is not None and self._posterior is not None:
+            # Back to the state at the last observation, then a straight path of virtual
+            # observations through the gap; own rates are left out (the path already holds them).
+            f.restore(self._posterior)
+            t0 = self._last_det_t
             gap = t - t0
             n = int(gap / s.oru_step_s)
             for k in range(1, n):
                 tk = t0 + k * s.oru_step_s
                 if tk >= t - 1e-9:
                     break
-                x, P = self._transition(x, P, s.oru_step_s, (0.0, 0.0))
-                frac = (tk - t0) / gap
-                x, P = self._correct(x, P, self._last_z + frac * (z - self._last_z))
+                f.predict(s.oru_step_s)
+                frac = (tk - self._last_det_t) / gap
+                f.update(self._last_z + frac * (z - self._last_z))
                 t0 = tk
-            x, P = self._transition(x, P, t - t0, (0.0, 0.0))
-            self._x, self._P = x, P
-        assert self._x is not None and self._P is not None
-        self._x, self._P = self._correct(self._x, self._P, z)
+            f.predict(t - t0)
+        d2 = f.update(z)
+        if self.nis is not None:
+            self.nis.append(d2)
         self._state_t = t
         self._last_det_t = t
         self._last_z = z
         self._last_conf = det.confidence
-        self._frozen = None
-        self._posterior = (self._x.copy(), self._P.copy())
-
+        self._posterior = f.state()
+        self._coasting = False
+        self._candidate = None
     def _select(self, detections: Sequence[Detection]) -> Detection | None:
         """The detection that continues the track, or None (gating, two confidence passes)."""
         s = self.settings
-        assert self._x is not None and self._P is not None
+        f = self._filter
+        assert f is not None
         last_box = self._box_of(self._last_z) if self._last_z is not None else None
         best_high: tuple[float, Detection] | None = None
         best_low: tuple[float, Detection] | None = None
         for det in detections:
             if det.confidence < s.low_confidence:
                 continue
-            d2 = self._mahalanobis2(self._x, self._P, _measurement(det.box))
+            d2 = f.nis(_measurement(det.box))
             if det.confidence >= s.high_confidence:
                 ok = d2 <= s.wide_gate_chi2 or (last_box is not None and det.box.iou(last_box) >= 0.3)
                 if ok and (best_high is None or d2 < best_high[0]):
@@ -272,13 +246,19 @@ class KalmanBoxTracker(BoxTracker):
 
     def _track(self, x: np.ndarray, P: np.ndarray, t: float) -> Track:
         s = self.settings
-        w, h = math.exp(float(x[2])), math.exp(float(x[3]))
+        f = self._filter
+        assert f is not None
+        cx, cy = (float(v) for v in f.mean(x)[:2])
+        w, h = f.size(x)
+        rate = self.model.rate(x)
         stale = max(0.0, t - self._last_det_t)
+        # Std of the expected centre: level and deviation together (H P H').
+        var = [P[i, i] + P[i + 4, i + 4] + 2 * P[i, i + 4] for i in (0, 1)]
         return Track(
-            box=Box(float(x[0]), float(x[1]), w, h),
-            velocity=(float(x[4]), float(x[5]), float(x[6]) * w, float(x[7]) * h),
+            box=Box(cx, cy, w, h),
+            velocity=(float(rate[0]), float(rate[1]), float(rate[2]) * w, float(rate[3]) * h),
             stale_s=stale,
-            sigma=math.sqrt(max(0.0, 0.5 * (P[0, 0] + P[1, 1]))),
+            sigma=math.sqrt(max(0.0, 0.5 * (var[0] + var[1]))),
             track_id=self._track_id,
             confidence=self._last_conf * max(0.0, 1.0 - stale / s.drop_after_s),
             age_s=max(0.0, t - self._start_t),
@@ -292,45 +272,40 @@ class KalmanBoxTracker(BoxTracker):
         self._t = t
         s = self.settings
         rates = _rates(own_rates)
-        if self._x is not None and t - self._last_det_t > s.drop_after_s:
+        if self._filter is not None and t - self._last_det_t > s.drop_after_s:
             self.reset()
-        if self._x is not None:
-            assert self._P is not None
-            self._x, self._P = self._transition(self._x, self._P, t - self._state_t, rates)
+        if self._filter is not None:
+            dt = t - self._state_t
+            self._filter.predict(dt, self._shift(dt, rates))
             self._state_t = t
             det = self._select(detections)
             if det is not None:
                 self._accept(det, t)
             else:
                 confident = [d for d in detections if d.confidence >= s.init_confidence]
-                if confident and t - self._last_det_t >= s.reacquire_after_s:
-                    self._start(max(confident, key=lambda d: d.confidence), t)
-                elif self._frozen is None and self._last_z is not None:
-                    # First miss: remember the state at the last observation for the ORU replay.
-                    self._frozen = self._frozen_state()
+                best = max(confident, key=lambda d: d.confidence) if confident else None
+                if best is not None and (t - self._last_det_t >= s.reacquire_after_s or self._confirmed(best)):
+                    self._start(best, t)
+                else:
+                    self._coasting = True
+                    self._candidate = best
         else:
             confident = [d for d in detections if d.confidence >= s.init_confidence]
             if confident:
                 self._start(max(confident, key=lambda d: d.confidence), t)
         self._rates = rates
-        if self._x is None:
+        if self._filter is None:
             return None
-        assert self._P is not None
-        return self._track(self._x, self._P, t)
-
-    def _frozen_state(self) -> tuple[np.ndarray, np.ndarray, float]:
-        # The state was corrected at _last_det_t and only predicted since: replay from the posterior.
-        x, P = self._posterior
-        return x.copy(), P.copy(), self._last_det_t
+        return self._track(self._filter.x, self._filter.P, t)
 
     def predict(self, t: float, own_rates: tuple[float, float] | None = None) -> Track | None:
         if not math.isfinite(t):
             raise ValueError(f"tracker time must be finite, got {t!r}")
-        if self._x is None or t - self._last_det_t > self.settings.drop_after_s:
+        if self._filter is None or t - self._last_det_t > self.settings.drop_after_s:
             return None
-        assert self._P is not None
         rates = _rates(own_rates) if own_rates is not None else self._rates
-        x, P = self._transition(self._x, self._P, max(0.0, t - self._state_t), rates)
+        dt = max(0.0, t - self._state_t)
+        x, P = self._filter.predicted(dt, self._shift(dt, rates))
         return self._track(x, P, t)
 
 
