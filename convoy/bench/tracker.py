@@ -18,8 +18,9 @@ import argparse
 import math
 import os
 import random
+import sys
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -177,6 +178,40 @@ def evaluate(
     }
 
 
+FIT_KEYS = (
+    "pos_level_std", "pos_dev_std", "pos_tau_s", "size_level_std", "size_dev_std", "size_tau_s",
+    "meas_pos_std", "meas_size_std",
+)
+"""The noise settings ``--fit`` searches (the filter's; the gates and lifetimes are policy)."""
+
+
+def score(result: dict, name: str = "kalman") -> float:
+    """What ``--fit`` maximises: mean IoU in gaps + over all frames + on frames with a detection."""
+    return result["gap_iou_all"][name] + result["all_frame_iou"][name] + result["detected_frame_iou"][name]
+
+
+def fit(
+    paths: Sequence[Path], base: TrackerSettings, scenario: Scenario, seeds: Sequence[int], rounds: int = 3,
+    log: Callable[[str], None] | None = None,
+) -> tuple[TrackerSettings, float]:
+    """Coordinate search of :data:`FIT_KEYS` in log steps (×/÷ 2, then 1.41, then 1.19), scored by :func:`score`."""
+    best = base
+    best_score = score(evaluate(paths, {"kalman": best}, scenario, seeds))
+    for r in range(rounds):
+        step = 2.0 ** (1.0 / 2**r)
+        for key in FIT_KEYS:
+            for factor in (step, 1.0 / step):
+                while True:
+                    cand = replace(best, **{key: getattr(best, key) * factor})
+                    sc = score(evaluate(paths, {"kalman": cand}, scenario, seeds))
+                    if log is not None:
+                        log(f"round {r} {key}={getattr(cand, key):.4g}: {sc:.4f} (best {best_score:.4f})")
+                    if sc <= best_score:
+                        break
+                    best, best_score = cand, sc
+    return best, best_score
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, default=None,
                    help=f"the diver-trajectories folder (default: ${DATA_ENV}, else {DEFAULT_DATA} from the current directory)")
@@ -187,16 +222,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--noise", type=float, default=0.03, help="detection noise, in box sizes (centre) and log size")
     p.add_argument("--trackers", default="kalman,hold", help="comma-separated tracker names")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a tracker setting")
+    p.add_argument("--fit", action="store_true",
+                   help="fit the filter's noise settings on the train split (coordinate search scored by the benchmark, "
+                        "--seeds seeds from the --set values), then report the fitted settings on --split")
+    p.add_argument("--rounds", type=int, default=3, help="--fit: rounds of the coordinate search")
 
 
-def run(args: argparse.Namespace) -> dict:
-    folder = (args.data or Path(os.environ.get(DATA_ENV) or DEFAULT_DATA)) / args.split
+def _paths(args: argparse.Namespace, split: str) -> list[Path]:
+    folder = (args.data or Path(os.environ.get(DATA_ENV) or DEFAULT_DATA)) / split
     paths = sorted(folder.glob("*.txt"))
     if not paths:
         raise UsageError(f"no trajectory files in {folder} (pass --data or set ${DATA_ENV})")
+    return paths
+
+
+def run(args: argparse.Namespace) -> dict:
+    paths = _paths(args, args.split)
     base = build(TrackerSettings, apply_overrides({}, args.set), source="--set")
-    trackers = {name: replace(base, name=name) for name in args.trackers.split(",") if name}
     sc = Scenario(fps=args.fps, drop=args.drop, noise=args.noise)
+    fitted = None
+    if args.fit:
+        base, train_score = fit(_paths(args, "train"), base, sc, range(args.seeds), args.rounds,
+                                log=lambda line: print(f"convoy bench tracker --fit: {line}", file=sys.stderr, flush=True))
+        fitted = {"settings": {k: round(getattr(base, k), 4) for k in FIT_KEYS}, "train_score": round(train_score, 4)}
+    trackers = {name: replace(base, name=name) for name in args.trackers.split(",") if name}
     result = evaluate(paths, trackers, sc, seeds=range(args.seeds))
     result["split"] = args.split
+    if fitted is not None:
+        result["fitted"] = fitted
     return result

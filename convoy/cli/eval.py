@@ -4,19 +4,21 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import sys
 from pathlib import Path
 
 from convoy.data.reader import read_dataset
 from convoy.data.sample import DatasetError
-from convoy.eval.detection import breakdown, run_detector, score_run
+from convoy.eval.detection import breakdown, in_time_order, run_detector, score_run
 from convoy.eval.metrics import save_pr_curve
 from convoy.perception.backends import export_for
 from convoy.perception.detector import create
 from convoy.perception.models.weights import store_threshold
-from convoy.perception.registry import DETECTORS
-from convoy.perception.settings import DetectorSettings
+from convoy.perception.registry import DETECTORS, TRACKERS
+from convoy.perception.settings import DetectorSettings, TrackerSettings
+from convoy.perception.tracker import create_tracker, focal_from_fov
 from convoy.settings import UsageError, usage_errors
 
 
@@ -40,15 +42,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--store-threshold", action="store_true",
                    help="write the chosen threshold into the --weights file as its default confidence floor "
                         "(one network detector; its ONNX export beside it is redone)")
+    p.add_argument("--tracker", choices=("none", *TRACKERS), default="none",
+                   help="score the detector's boxes through this box tracker, sequence by sequence in time order "
+                        "(none: the detector alone)")
     p.add_argument("--format", choices=("json", "markdown"), default="markdown")
 
 
 def markdown(rows: list[dict]) -> str:
-    head = "| detector | ACC | IOU | P | R | FPS | LFR | threshold | frames |"
-    lines = [head, "|" + "---|" * 9]
+    head = "| detector | tracker | ACC | IOU | P | R | FPS | LFR | threshold | frames |"
+    lines = [head, "|" + "---|" * 10]
     for r in rows:
         lines.append(
-            f"| {r['detector']} | {r['accuracy']:.2f} | {r['iou']:.2f} | {r['precision']:.2f} | {r['recall']:.2f} | "
+            f"| {r['detector']} | {r.get('tracker', 'none')} | {r['accuracy']:.2f} | {r['iou']:.2f} | {r['precision']:.2f} | {r['recall']:.2f} | "
             f"{r['fps']:.1f} | {100 * r['lfr']:.0f}% | {r['threshold']:.3f}{'' if r['precision_met'] else ' (P<0.95)'} | {r['frames']} |"
         )
     return "\n".join(lines)
@@ -91,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     if args.store_threshold and (len(args.detector) != 1 or not weights or weights[0].suffix != ".pt"):
         raise UsageError("--store-threshold needs one --detector and its --weights .pt file")
     with usage_errors(DatasetError):
-        samples = [s for d in args.data for s in read_dataset(d)]
+        samples = in_time_order([s for d in args.data for s in read_dataset(d)])
     if args.every > 1:
         samples = samples[:: args.every]
     if args.limit:
@@ -102,9 +107,12 @@ def run(args: argparse.Namespace) -> int:
                                     threads=args.threads, confidence=0.0)
         with usage_errors(ValueError):
             det = create(settings, Path.cwd())
-            run_ = run_detector(det, samples, fps=args.fps)
+            # First-person frames carry no own turn rates, so the focal length (the simulated Aqua's) is unused.
+            tracker = None if args.tracker == "none" else functools.partial(
+                create_tracker, TrackerSettings(name=args.tracker), focal=focal_from_fov(74.0, 4 / 3))
+            run_ = run_detector(det, samples, fps=args.fps, tracker=tracker)
         scores, row = score_run(run_, args.threshold)
-        row = {"detector": name, "backend": args.backend, "data": _data_desc(args.data), **row}
+        row = {"detector": name, "tracker": args.tracker, "backend": args.backend, "data": _data_desc(args.data), **row}
         if args.breakdown:
             row["breakdown"] = breakdown(samples, run_.frames, scores.threshold, {k: v for d in args.data for k, v in _conditions(d).items()})
         if args.frames:

@@ -4,6 +4,11 @@ Frames are fed in order, sequence by sequence, through ``Detector.detect(image, 
 (``reset()`` between sequences, ``t = frame / fps``), exactly as the agent would call it, so a
 temporal detector (RROLO) sees its history and the FPS is the per-frame rate of the whole call
 (resize, network, decoding), without the JPEG decoding of the dataset.
+
+With a ``tracker`` (a factory of :class:`~convoy.perception.tracker.BoxTracker`, a new one per sequence)
+every frame's detections go through it in time order, and the frame's outcome is the tracker's box
+with the track's confidence (which fades as the track goes stale) instead of the best detection:
+the paper's metrics then score the detector and the tracker together, as it scores RROLO.
 """
 
 from __future__ import annotations
@@ -15,6 +20,8 @@ from dataclasses import dataclass
 from convoy.data.sample import Sample, load_image
 from convoy.eval.metrics import FrameOutcome, Scores, best_detection, evaluate, scores_at
 from convoy.perception.detector import Detector
+from convoy.perception.tracker import BoxTracker
+from convoy.types import Detection
 
 
 @dataclass(frozen=True)
@@ -26,26 +33,44 @@ class DetectionRun:
     seconds: float
 
 
+def in_time_order(samples: Sequence[Sample]) -> list[Sample]:
+    """The samples sequence by sequence, each in frame order (single images keep their index order)."""
+    return sorted(samples, key=lambda s: (s.sequence, s.frame))
+
+
 def run_detector(
     detector: Detector,
     samples: Sequence[Sample],
     fps: float = 15.0,
     clock: Callable[[], float] = time.perf_counter,
     progress: Callable[[int, int], None] | None = None,
+    tracker: Callable[[], BoxTracker] | None = None,
 ) -> DetectionRun:
-    """Detect on every sample (in sequence order) and keep each frame's best detection."""
+    """Detect on every sample (in sequence order) and keep each frame's best detection (or track)."""
     frames: list[FrameOutcome] = []
     busy = 0.0
     current = None
+    track_by: BoxTracker | None = None
     for i, s in enumerate(samples):
         if s.sequence != current or not s.sequence:
             detector.reset()
+            track_by = tracker() if tracker is not None else None
             current = s.sequence
+            last_t = None
         image = load_image(s.image)
+        t = s.frame / fps
         t0 = clock()
-        dets = detector.detect(image, s.frame / fps)
+        dets = detector.detect(image, t)
+        if track_by is None:
+            out = best_detection(dets)
+        else:
+            if last_t is not None and t < last_t:
+                raise ValueError(f"{s.image}: frame {s.frame} of sequence {s.sequence!r} comes after a later frame")
+            last_t = t
+            track = track_by.update(dets, t)
+            out = None if track is None else Detection(track.box.clipped(), track.confidence)
         busy += clock() - t0
-        frames.append((s.truth, best_detection(dets)))
+        frames.append((s.truth, out))
         if progress is not None:
             progress(i + 1, len(samples))
     return DetectionRun(frames, len(samples) / busy if busy > 0 else 0.0, busy)

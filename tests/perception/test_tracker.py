@@ -9,6 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from filterpy.kalman import KalmanFilter
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from convoy.perception.settings import TrackerSettings
 from convoy.perception.tracker import TRACKERS, KalmanBoxTracker, create_tracker, focal_from_fov
@@ -77,36 +80,110 @@ def test_settings_validation(table: dict, message: str) -> None:
         build(TrackerSettings, table, source="robots/x.toml", prefix="tracker")
 
 
-def test_constant_velocity_is_predicted_through_a_dropout_with_growing_sigma() -> None:
-    tr = KalmanBoxTracker(TrackerSettings(velocity_tau_s=30.0, accel_std=0.5), focal=FOCAL)
-    v = 0.1  # image widths per second
-    for k in range(45):
-        t = k / 15
-        tr.update([det(0.2 + v * t)], t)
-    t_last = 44 / 15
-    sigmas = []
-    for k in range(1, 10):
-        t = t_last + k / 15
-        track = tr.update([], t)
-        assert track is not None
-        sigmas.append(track.sigma)
-        assert track.box.cx == pytest.approx(0.2 + v * t, abs=0.01)
+def test_the_filter_is_filterpy() -> None:
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    tr.update([det(0.5)], 0.0)
+    assert isinstance(tr._filter.kf, KalmanFilter)
+
+
+def test_sigma_grows_while_coasting_and_shrinks_on_redetection() -> None:
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    for k in range(30):
+        tr.update([det(0.5 + 0.01 * math.sin(k))], k / 15)
+    t_last = 29 / 15
+    sigmas = [tr.update([], t_last + k / 15).sigma for k in range(1, 10)]
     assert all(b > a for a, b in zip(sigmas, sigmas[1:])), "uncertainty must grow while coasting"
-    track = tr.update([det(0.2 + v * (t_last + 10 / 15))], t_last + 10 / 15)
+    track = tr.update([det(0.5)], t_last + 10 / 15)
     assert track.stale_s == 0 and track.sigma < sigmas[-1]
 
 
+def test_a_swing_reverts_towards_the_level_not_extrapolated() -> None:
+    """After a target swings off its usual place, the prediction drifts back, never further out."""
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    for k in range(60):
+        tr.update([det(0.5)], k / 30)
+    for k in range(60, 66):
+        tr.update([det(0.5 + 0.01 * (k - 59))], k / 30)  # swinging right at 0.3 widths/s
+    now = tr.predict(65 / 30).box.cx
+    later = [tr.predict(65 / 30 + dt).box.cx for dt in (0.5, 1.0, 1.9)]
+    assert 0.5 < later[-1] <= later[1] <= later[0] <= now + 1e-9
+
+
 def test_real_time_step_not_frame_count() -> None:
-    """The same motion sampled at 5 and at 30 Hz gives the same prediction one second on."""
+    """The same motion sampled at 5 and at 30 Hz gives about the same prediction one second on."""
     preds = []
     for rate in (5, 30):
-        tr = KalmanBoxTracker(TrackerSettings(velocity_tau_s=30.0), focal=FOCAL)
+        tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
         for k in range(2 * rate + 1):
             t = k / rate
-            tr.update([det(0.3 + 0.1 * t)], t)
+            tr.update([det(0.3 + (0.1 if t >= 1.0 else 0.0))], t)
         preds.append(tr.predict(3.0).box.cx)
     assert preds[0] == pytest.approx(preds[1], abs=0.01)
-    assert preds[0] == pytest.approx(0.6, abs=0.02)
+    assert 0.3 < preds[0] <= 0.4 + 1e-9
+
+
+def test_nis_is_collected_and_mostly_within_the_95_percent_bound_on_matching_noise() -> None:
+    """Detections drawn from the filter's own measurement noise about a still target: NIS ≈ χ²(4)."""
+    s = TrackerSettings()
+    tr = KalmanBoxTracker(s, focal=FOCAL, keep_nis=True)
+    rng = random.Random(5)
+    for k in range(600):
+        w, h = 0.2, 0.1
+        box = Box(0.5 + rng.gauss(0, s.meas_pos_std) * w, 0.5 + rng.gauss(0, s.meas_pos_std) * h,
+                  w * math.exp(rng.gauss(0, s.meas_size_std)), h * math.exp(rng.gauss(0, s.meas_size_std)))
+        tr.update([Detection(box, 0.9)], k / 30)
+    inside = sum(v <= 9.4877 for v in tr.nis) / len(tr.nis)
+    assert len(tr.nis) == 599 and inside > 0.9
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(0.0, 2.5),  # time step
+            st.booleans(),  # a detection this frame?
+            st.floats(-0.5, 1.5), st.floats(-0.5, 1.5), st.floats(0.0, 3.0), st.floats(0.0, 3.0),
+            st.floats(0.0, 1.0),  # confidence
+            st.floats(-5.0, 5.0), st.floats(-5.0, 5.0),  # own rates
+        ),
+        min_size=1, max_size=40,
+    )
+)
+def test_the_kalman_tracker_never_returns_a_non_finite_box(steps) -> None:
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    t = 0.0
+    for dt, seen, cx, cy, w, h, conf, yaw, pitch in steps:
+        t += dt
+        dets = [Detection(Box(cx, cy, w, h), conf)] if seen else []
+        for track in (tr.update(dets, t, own_rates=(yaw, pitch)), tr.predict(t + 0.5)):
+            if track is not None:
+                b = track.box
+                assert all(math.isfinite(v) for v in (b.cx, b.cy, b.w, b.h, track.sigma, *track.velocity))
+                assert b.w > 0 and b.h > 0
+
+
+@pytest.mark.parametrize(
+    ("box", "message"),
+    [((math.nan, 0.5, 0.2, 0.1), "finite"), ((0.5, 0.5, -0.2, 0.1), "≥ 0")],
+)
+def test_bad_boxes_are_a_value_error(box: tuple, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        Detection(Box(*box), 0.9)
+
+
+def test_a_zero_size_box_is_floored_not_fatal() -> None:
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    track = tr.update([det(0.5, w=0.0, h=0.0)], 0.0)
+    assert track.box.w > 0 and math.isfinite(track.box.cx)
+
+
+def test_a_repeated_gated_out_detection_restarts_the_track_at_once() -> None:
+    """The target jumped (two frames agree) rather than a one-frame false positive."""
+    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=1.0), focal=FOCAL)
+    for k in range(10):
+        tr.update([det(0.3)], k / 30)
+    assert tr.update([det(0.8)], 10 / 30).box.cx == pytest.approx(0.3, abs=0.01)
+    assert tr.update([det(0.8)], 11 / 30).box.cx == pytest.approx(0.8)
 
 
 def test_low_confidence_detection_used_only_when_it_agrees() -> None:
@@ -120,7 +197,7 @@ def test_low_confidence_detection_used_only_when_it_agrees() -> None:
 
 
 def test_confident_outlier_is_gated_then_reacquired() -> None:
-    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=0.3), focal=FOCAL)
+    tr = KalmanBoxTracker(TrackerSettings(reacquire_after_s=0.3, confirm_reacquire=False), focal=FOCAL)
     for k in range(10):
         tr.update([det(0.3)], k / 10)
     first_id = tr.predict(0.9).track_id
