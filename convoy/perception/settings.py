@@ -39,9 +39,9 @@ class TrackerSettings:
 
     Units: boxes are normalised image coordinates, times are seconds. Position noise is given in box
     widths/heights (so it scales with the box, as in BoT-SORT), size noise in log units (relative).
-    The noise defaults were tuned on the train split of the real diver trajectories (notes in
-    ``convoy bench tracker``): real box motion seen from a swimming robot is jerky, so velocities are
-    damped hard (``velocity_tau_s``) and measurements trusted.
+    The noise defaults were fitted on the train split of the real diver trajectories and chosen on
+    the valid split (``convoy bench tracker --fit``, README "Tracking and control"); the filter's
+    motion model is described in :mod:`convoy.perception.filters`.
     """
 
     name: str = setting("kalman", choices=tuple(TRACKERS), doc="tracker from the registry: kalman (filtered) or hold (last box, a baseline)")

@@ -5,12 +5,13 @@ steer by. The interface is small (:class:`BoxTracker`: ``update``, ``predict``, 
 call takes the time, so the same tracker runs in lockstep simulation, over a recorded video and on
 a robot. Trackers are chosen by name (``[tracker] name = "kalman"``) from :data:`TRACKERS`.
 
-The Kalman tracker (:class:`KalmanBoxTracker`) follows the recommendations of
-``notes/tracking.md``:
+The Kalman tracker (:class:`KalmanBoxTracker`) is the tracking *policy* around a filter from
+:mod:`convoy.perception.filters` (``filterpy.kalman.KalmanFilter``; the motion model and its noise
+live there, so either can change alone). It follows ``notes/tracking.md``:
 
-* state ``(cx, cy, ln w, ln h)`` and their rates, so sizes stay positive and size noise is relative;
-  a damped constant-velocity model (velocities relax to zero with ``velocity_tau_s``) stepped with
-  the real time between calls, never a frame count;
+* the filter's state is the box ``(cx, cy, ln w, ln h)`` as a level plus a deviation that reverts
+  to it, stepped with the real time between calls, never a frame count (sizes stay positive, size
+  noise is relative);
 * process and measurement noise of the centre scale with the box (BoT-SORT: x with w, y with h);
 * it keeps predicting through dropouts, reporting ``Track.stale_s`` (time since the last accepted
   detection) and ``Track.sigma`` (std of the centre, growing while it coasts), and drops the track
@@ -18,9 +19,10 @@ The Kalman tracker (:class:`KalmanBoxTracker`) follows the recommendations of
 * a detection with confidence ≥ ``high_confidence`` is accepted inside a wide Mahalanobis gate (or
   when it overlaps the last observation, OC-SORT's OCR); one in [``low_confidence``,
   ``high_confidence``) only inside the strict gate (ByteTrack's second pass); a confident detection
-  outside the gate restarts the track once the track has gone ``reacquire_after_s`` without update;
+  outside the gate restarts the track once the track has gone ``reacquire_after_s`` without update,
+  or at once when it repeats the one rejected the frame before (``confirm_reacquire``);
 * on re-acquisition after a gap it replays a straight path of virtual observations through the gap
-  (OC-SORT's observation-centric re-update), so the velocity is not left wrong by the coasting;
+  (OC-SORT's observation-centric re-update), so the state is not left wrong by the coasting;
 * the follower's own yaw and pitch rates, when given, move the predicted box by the image shift
   they cause (``Δcx = f_x·ω_yaw·dt``, ``Δcy = f_y·ω_pitch·dt`` with ``f`` the focal length in
   image widths/heights).
