@@ -73,17 +73,17 @@ class TrackerSettings:
         "rejected the frame before: the target jumped, not a one-frame false positive",
     )
     pos_level_std: float = setting(
-        0.05, gt=0, doc="process noise: random walk of the centre's level, box sizes per √s (std)"
+        0.6, gt=0, doc="process noise: random walk of the centre's level, box sizes per √s (std)"
     )
-    pos_dev_std: float = setting(0.1, gt=0, doc="stationary swing of the centre about its level, box sizes (std)")
+    pos_dev_std: float = setting(0.025, gt=0, doc="stationary swing of the centre about its level, box sizes (std)")
     pos_tau_s: float = setting(1.0, gt=0, doc="the centre's swing reverts to its level with this time constant")
-    size_level_std: float = setting(0.05, gt=0, doc="process noise: random walk of the log-size level, per √s (std)")
-    size_dev_std: float = setting(0.2, gt=0, doc="stationary swing of log width/height about their level (std)")
+    size_level_std: float = setting(0.6, gt=0, doc="process noise: random walk of the log-size level, per √s (std)")
+    size_dev_std: float = setting(0.01, gt=0, doc="stationary swing of log width/height about their level (std)")
     size_tau_s: float = setting(1.0, gt=0, doc="the size swing reverts to its level with this time constant")
     meas_pos_std: float = setting(
-        0.03, gt=0, doc="measurement noise of the centre, in box sizes (std; BoT-SORT uses 1/20)"
+        0.05, gt=0, doc="measurement noise of the centre, in box sizes (std; BoT-SORT uses 1/20)"
     )
-    meas_size_std: float = setting(0.03, gt=0, doc="measurement noise of log width and log height (std)")
+    meas_size_std: float = setting(0.05, gt=0, doc="measurement noise of log width and log height (std)")
     oru: bool = setting(
         True, doc="OC-SORT observation-centric re-update: on re-acquisition replay a straight path through the gap"
     )
