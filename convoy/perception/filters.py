@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
+from filterpy.kalman import IMMEstimator, KalmanFilter
 
 MIN_SIZE = 1e-3
 """Boxes are never thinner than this (normalised), so log sizes stay finite."""
@@ -119,11 +119,11 @@ class BoxFilter:
     def P(self) -> np.ndarray:
         return self.kf.P
 
-    def state(self) -> tuple[np.ndarray, np.ndarray]:
-        """A copy of ``(x, P)``, for :meth:`restore`."""
+    def state(self) -> tuple:
+        """A copy of the filter's state, for :meth:`restore` (``(x, P)`` here)."""
         return self.kf.x.copy(), self.kf.P.copy()
 
-    def restore(self, state: tuple[np.ndarray, np.ndarray]) -> None:
+    def restore(self, state: tuple) -> None:
         self.kf.x, self.kf.P = state[0].copy(), state[1].copy()
 
     def mean(self, x: np.ndarray | None = None) -> np.ndarray:
@@ -169,4 +169,87 @@ class BoxFilter:
         d2 = self.nis(z)
         self.kf.update(np.asarray(z, float), R=self.model.measurement_noise(*self.size()))
         self.kf.P = 0.5 * (self.kf.P + self.kf.P.T)
+        return d2
+
+
+class ImmBoxFilter(BoxFilter):
+    """Two :class:`RevertingModel` filters mixed by :class:`filterpy.kalman.IMMEstimator`.
+
+    A *quiet* model and a *jump* model whose levels wander ``jump_factor`` times faster: the box
+    mostly keeps still and sometimes jumps (a limb swings into view, the camera lurches), which one
+    Gaussian noise level cannot describe. The switching probabilities come from rates
+    (``jump_rate_hz`` into a jump, ``settle_rate_hz`` out of it), so they follow the real time step.
+    """
+
+    def __init__(self, model: RevertingModel, z: np.ndarray, *, jump_factor: float, jump_rate_hz: float,
+                 settle_rate_hz: float) -> None:
+        if not (jump_factor >= 1 and jump_rate_hz > 0 and settle_rate_hz > 0):
+            raise ValueError(f"need jump_factor ≥ 1 and positive rates, got {jump_factor}, {jump_rate_hz}, {settle_rate_hz}")
+        super().__init__(model, z)
+        jump = RevertingModel(**{**vars(model), "pos_level_std": model.pos_level_std * jump_factor,
+                                 "size_level_std": model.size_level_std * jump_factor})
+        self.models = (model, jump)
+        self.rates = (jump_rate_hz, settle_rate_hz)
+        second = KalmanFilter(dim_x=8, dim_z=4)
+        second.H = _H.copy()
+        second.x, second.P = self.kf.x.copy(), self.kf.P.copy()
+        self.filters = (self.kf, second)
+        mu = np.array([settle_rate_hz, jump_rate_hz]) / (jump_rate_hz + settle_rate_hz)
+        self.imm = IMMEstimator(list(self.filters), mu, self._switching(1.0 / 30))
+
+    def _switching(self, dt: float) -> np.ndarray:
+        p_in, p_out = (1.0 - math.exp(-r * dt) for r in self.rates)
+        return np.array([[1.0 - p_in, p_in], [p_out, 1.0 - p_out]])
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.imm.x
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.imm.P
+
+    def state(self) -> tuple:
+        """A copy of the mixed ``(x, P)``, each model's ``(x, P)``, the model and mixing probabilities."""
+        per_filter = tuple((f.x.copy(), f.P.copy()) for f in self.filters)
+        return self.imm.x.copy(), self.imm.P.copy(), per_filter, self.imm.mu.copy(), self.imm.omega.copy()
+
+    def restore(self, state: tuple) -> None:
+        x, P, per_filter, mu, omega = state
+        for f, (fx, fP) in zip(self.filters, per_filter, strict=True):
+            f.x, f.P = fx.copy(), fP.copy()
+        self.imm.x, self.imm.P, self.imm.mu, self.imm.omega = x.copy(), P.copy(), mu.copy(), omega.copy()
+
+    def predicted(self, dt: float, shift: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+        # Both models share F (they differ in Q only), so the mixture predicts exactly as one filter with the mean Q.
+        x, P = self.imm.x.copy(), self.imm.P.copy()
+        if dt > 0:
+            w, h = self.size()
+            (F, Q0), (_, Q1) = (m.transition(dt, w, h) for m in self.models)
+            mu = self.imm.mu
+            x, P = F @ x, F @ P @ F.T + mu[0] * Q0 + mu[1] * Q1
+        x[0] += shift[0]
+        x[1] += shift[1]
+        return x, P
+
+    def predict(self, dt: float, shift: tuple[float, float] = (0.0, 0.0)) -> None:
+        if dt > 0:
+            w, h = self.size()
+            for f, m in zip(self.filters, self.models, strict=True):
+                f.F, f.Q = m.transition(dt, w, h)
+            self.imm.M = self._switching(dt)
+            self.imm._compute_mixing_probabilities()  # with this step's switching matrix
+            self.imm.predict()
+        for arr in (*(f.x for f in self.filters), self.imm.x):
+            arr[0] += shift[0]
+            arr[1] += shift[1]
+
+    def update(self, z: np.ndarray) -> float:
+        d2 = self.nis(z)
+        R = self.model.measurement_noise(*self.size())
+        for f in self.filters:
+            f.R = R
+        self.imm.update(np.asarray(z, float))
+        for f in self.filters:
+            f.P = 0.5 * (f.P + f.P.T)
         return d2

@@ -72,6 +72,13 @@ class TrackerSettings:
         doc="a confident detection outside the gate also restarts the track when it repeats (IoU ≥ 0.3) the one "
         "rejected the frame before: the target jumped, not a one-frame false positive",
     )
+    motion: str = setting(
+        "reverting", choices=("reverting", "imm"),
+        doc="the filter: one level-plus-reverting-deviation model, or an IMM of a quiet and a jump model of it",
+    )
+    jump_factor: float = setting(8.0, ge=1, doc="imm: the jump model's levels wander this many times faster")
+    jump_rate_hz: float = setting(0.5, gt=0, doc="imm: rate of switching from quiet into a jump")
+    settle_rate_hz: float = setting(5.0, gt=0, doc="imm: rate of settling from a jump back to quiet")
     pos_level_std: float = setting(
         0.6, gt=0, doc="process noise: random walk of the centre's level, box sizes per √s (std)"
     )

@@ -40,7 +40,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from convoy.perception.filters import MIN_SIZE, BoxFilter, RevertingModel, measurement
+from convoy.perception.filters import MIN_SIZE, BoxFilter, ImmBoxFilter, RevertingModel, measurement
 from convoy.perception.registry import TRACKERS
 from convoy.perception.settings import TrackerSettings
 from convoy.types import Box, Detection, Track
@@ -151,7 +151,7 @@ class KalmanBoxTracker(BoxTracker):
         self._start_t = 0.0
         self._track_id = 0
         self._rates = (0.0, 0.0)
-        self._posterior: tuple[np.ndarray, np.ndarray] | None = None  # (x, P) at the last detection
+        self._posterior: tuple | None = None  # the filter's state at the last detection
         self._coasting = False
         self._candidate: Detection | None = None  # the confident detection the gate rejected last frame
 
@@ -176,7 +176,12 @@ class KalmanBoxTracker(BoxTracker):
 
     def _start(self, det: Detection, t: float) -> None:
         z = _measurement(det.box)
-        self._filter = BoxFilter(self.model, z)
+        s = self.settings
+        self._filter = (
+            BoxFilter(self.model, z) if s.motion == "reverting"
+            else ImmBoxFilter(self.model, z, jump_factor=s.jump_factor, jump_rate_hz=s.jump_rate_hz,
+                              settle_rate_hz=s.settle_rate_hz)
+        )
         self._state_t = t
         self._last_det_t = t
         self._start_t = t

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from filterpy.kalman import KalmanFilter
+from filterpy.kalman import IMMEstimator, KalmanFilter
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -136,6 +136,18 @@ def test_nis_is_collected_and_mostly_within_the_95_percent_bound_on_matching_noi
     assert len(tr.nis) == 599 and inside > 0.9
 
 
+def test_the_imm_option_mixes_two_filterpy_filters_and_coasts_and_replays() -> None:
+    tr = KalmanBoxTracker(TrackerSettings(motion="imm"), focal=FOCAL)
+    for k in range(30):
+        tr.update([det(0.5 + (0.1 if k >= 20 else 0.0))], k / 30)  # a jump at frame 20
+    assert isinstance(tr._filter.imm, IMMEstimator) and tr._filter.imm.mu.sum() == pytest.approx(1.0)
+    assert tr.predict(1.0).box.cx == pytest.approx(0.6, abs=0.01), "after the jump it sits on the new place"
+    sigmas = [tr.update([], 1.0 + k / 30).sigma for k in range(1, 10)]
+    assert all(b > a for a, b in zip(sigmas, sigmas[1:]))
+    track = tr.update([det(0.62)], 1.5)  # re-acquired after a gap: ORU replay through the IMM state
+    assert track.stale_s == 0 and track.box.cx == pytest.approx(0.62, abs=0.01)
+
+
 @settings(max_examples=150, deadline=None)
 @given(
     st.lists(
@@ -149,8 +161,9 @@ def test_nis_is_collected_and_mostly_within_the_95_percent_bound_on_matching_noi
         min_size=1, max_size=40,
     )
 )
-def test_the_kalman_tracker_never_returns_a_non_finite_box(steps) -> None:
-    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+@pytest.mark.parametrize("motion", ["reverting", "imm"])
+def test_the_kalman_tracker_never_returns_a_non_finite_box(motion: str, steps) -> None:
+    tr = KalmanBoxTracker(TrackerSettings(motion=motion), focal=FOCAL)
     t = 0.0
     for dt, seen, cx, cy, w, h, conf, yaw, pitch in steps:
         t += dt
