@@ -109,15 +109,16 @@ class BoxFilter:
         self.kf.H = _H.copy()
         x, P = model.initial(np.asarray(z, float))
         self.kf.x, self.kf.P = x, P
+        self._estimate = self.kf  # what x and P read: the filter, or the IMM's mixture
 
     # -- state ---------------------------------------------------------------------------------
     @property
     def x(self) -> np.ndarray:
-        return self.kf.x
+        return self._estimate.x
 
     @property
     def P(self) -> np.ndarray:
-        return self.kf.P
+        return self._estimate.P
 
     def state(self) -> tuple:
         """A copy of the filter's state, for :meth:`restore` (``(x, P)`` here)."""
@@ -196,18 +197,11 @@ class ImmBoxFilter(BoxFilter):
         self.filters = (self.kf, second)
         mu = np.array([settle_rate_hz, jump_rate_hz]) / (jump_rate_hz + settle_rate_hz)
         self.imm = IMMEstimator(list(self.filters), mu, self._switching(1.0 / 30))
+        self._estimate = self.imm
 
     def _switching(self, dt: float) -> np.ndarray:
         p_in, p_out = (1.0 - math.exp(-r * dt) for r in self.rates)
         return np.array([[1.0 - p_in, p_in], [p_out, 1.0 - p_out]])
-
-    @property
-    def x(self) -> np.ndarray:
-        return self.imm.x
-
-    @property
-    def P(self) -> np.ndarray:
-        return self.imm.P
 
     def state(self) -> tuple:
         """A copy of the mixed ``(x, P)``, each model's ``(x, P)``, the model and mixing probabilities."""
