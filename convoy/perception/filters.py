@@ -10,14 +10,16 @@ wandering *level* plus a *deviation* that reverts to it (an Ornstein–Uhlenbeck
 
 Why this model and not constant velocity: on the real diver trajectories the motion of the box is
 anti-persistent. The displacement of the last second predicts the next second's with a *negative*
-slope (−0.15 to −0.3 for the centre and the log size, ``convoy bench tracker`` notes): divers and
+slope (−0.15 to −0.3 for the centre and the log size; a one-off regression on train/): divers and
 the robot's camera swing about a position, and the box jitters in size as limbs move. A
 constant-velocity model extrapolates that swing and a constant-position model (holding the last box)
 ignores that it reverts; this model predicts the deviation decaying back to the level, and gives
 no velocity to extrapolate with (a target that stops or jitters stays put).
 
 Centre noises are in box widths/heights, scaled by the current box (BoT-SORT); size noises are in
-log units. ``F`` and ``Q`` are exact discretisations for the real time step of each predict.
+log units. The fitted defaults (``TrackerSettings``) leave the deviation small, so in practice the
+filter is a lightly smoothing random walk: holding the last box is hard to beat on that data
+(README, "Tracking and control"). ``F`` and ``Q`` are exact discretisations for the real time step of each predict.
 
 :class:`BoxFilter` wraps one :class:`filterpy.kalman.KalmanFilter`; it knows nothing of detections,
 gates or track lifetimes, which are the tracker's policy (:mod:`convoy.perception.tracker`).
