@@ -18,18 +18,21 @@ import argparse
 import math
 import os
 import random
+import sys
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from convoy.perception.settings import TrackerSettings
-from convoy.perception.tracker import create_tracker, focal_from_fov
+from convoy.perception.tracker import KalmanBoxTracker, create_tracker, focal_from_fov
 from convoy.settings import UsageError, apply_overrides, build
 from convoy.types import Box, Detection
 
 IMAGE_SIZE = (320, 240)
 GAP_BINS = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
+CHI2_95_4DOF = 9.4877
+"""95 % quantile of the χ² distribution with 4 degrees of freedom (the NIS bound)."""
 DATA_ENV = "CONVOY_DIVER_TRAJECTORIES"
 DEFAULT_DATA = Path("..") / "shared" / "data" / "diver-trajectories"
 """Where ``--data`` defaults to when ``$CONVOY_DIVER_TRAJECTORIES`` is unset: relative to the current directory."""
@@ -101,6 +104,8 @@ def evaluate(
     gap_iou: dict[str, dict[tuple[float, float], list[float]]] = {n: defaultdict(list) for n in trackers}
     all_iou: dict[str, list[float]] = {n: [] for n in trackers}
     drop_iou: dict[str, list[float]] = {n: [] for n in trackers}
+    det_iou: dict[str, list[float]] = {n: [] for n in (*trackers, "detection")}
+    nis: dict[str, list[float]] = {n: [] for n in trackers}
     max_after: dict[str, float] = dict.fromkeys(trackers, 0.0)
     targets = 0
     for path in sorted(paths):
@@ -122,9 +127,12 @@ def evaluate(
                         dropped.add(f)
                         continue
                     dets[f] = [Detection(_noisy(box, scenario, rng).clipped(), 0.9)]
+                det_iou["detection"].extend(dets[f][0].box.iou(boxes[f]) for f in sorted(dets))
                 tail = int(scenario.tail_blackout_s * scenario.fps)
                 for name, ts in trackers.items():
                     tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3))  # no own rates here
+                    if isinstance(tr, KalmanBoxTracker):
+                        tr.nis = nis[name]
                     last_det_t = None
                     for f in range(frames[0], frames[-1] + 1 + tail):
                         t = f / scenario.fps
@@ -145,6 +153,8 @@ def evaluate(
                                     gap_iou[name][(lo, hi)].append(iou)
                         elif f in dropped:
                             drop_iou[name].append(iou)
+                        elif d:
+                            det_iou[name].append(iou)
 
     def mean(v: list[float]) -> float:
         return round(sum(v) / len(v), 4) if v else float("nan")
@@ -162,8 +172,44 @@ def evaluate(
         "gap_iou_all": {n: mean([v for b in gap_iou[n].values() for v in b]) for n in trackers},
         "dropped_frame_iou": {n: mean(drop_iou[n]) for n in trackers},
         "all_frame_iou": {n: mean(all_iou[n]) for n in trackers},
+        "detected_frame_iou": {n: mean(v) for n, v in det_iou.items()},
+        "nis_within_95": {n: mean([float(v <= CHI2_95_4DOF) for v in nis[n]]) for n in trackers if nis[n]},
         "max_box_after_last_detection_s": {n: round(max_after[n], 4) for n in trackers},
     }
+
+
+FIT_KEYS = (
+    "pos_level_std", "pos_dev_std", "pos_tau_s", "size_level_std", "size_dev_std", "size_tau_s",
+    "meas_pos_std", "meas_size_std",
+)
+"""The noise settings ``--fit`` searches (the filter's; the gates and lifetimes are policy)."""
+
+
+def score(result: dict, name: str = "kalman") -> float:
+    """What ``--fit`` maximises: mean IoU in gaps + over all frames + on frames with a detection."""
+    return result["gap_iou_all"][name] + result["all_frame_iou"][name] + result["detected_frame_iou"][name]
+
+
+def fit(
+    paths: Sequence[Path], base: TrackerSettings, scenario: Scenario, seeds: Sequence[int], rounds: int = 3,
+    log: Callable[[str], None] | None = None,
+) -> tuple[TrackerSettings, float]:
+    """Coordinate search of :data:`FIT_KEYS` in log steps (×/÷ 2, then 1.41, then 1.19), scored by :func:`score`."""
+    best = base
+    best_score = score(evaluate(paths, {"kalman": best}, scenario, seeds))
+    for r in range(rounds):
+        step = 2.0 ** (1.0 / 2**r)
+        for key in FIT_KEYS:
+            for factor in (step, 1.0 / step):
+                while True:
+                    cand = replace(best, **{key: getattr(best, key) * factor})
+                    sc = score(evaluate(paths, {"kalman": cand}, scenario, seeds))
+                    if log is not None:
+                        log(f"round {r} {key}={getattr(cand, key):.4g}: {sc:.4f} (best {best_score:.4f})")
+                    if sc <= best_score:
+                        break
+                    best, best_score = cand, sc
+    return best, best_score
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -176,16 +222,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--noise", type=float, default=0.03, help="detection noise, in box sizes (centre) and log size")
     p.add_argument("--trackers", default="kalman,hold", help="comma-separated tracker names")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a tracker setting")
+    p.add_argument("--fit", action="store_true",
+                   help="fit the filter's noise settings on the train split (coordinate search scored by the benchmark, "
+                        "--seeds seeds from the --set values), then report the fitted settings on --split")
+    p.add_argument("--rounds", type=int, default=3, help="--fit: rounds of the coordinate search")
 
 
-def run(args: argparse.Namespace) -> dict:
-    folder = (args.data or Path(os.environ.get(DATA_ENV) or DEFAULT_DATA)) / args.split
+def _paths(args: argparse.Namespace, split: str) -> list[Path]:
+    folder = (args.data or Path(os.environ.get(DATA_ENV) or DEFAULT_DATA)) / split
     paths = sorted(folder.glob("*.txt"))
     if not paths:
         raise UsageError(f"no trajectory files in {folder} (pass --data or set ${DATA_ENV})")
+    return paths
+
+
+def run(args: argparse.Namespace) -> dict:
+    paths = _paths(args, args.split)
     base = build(TrackerSettings, apply_overrides({}, args.set), source="--set")
-    trackers = {name: replace(base, name=name) for name in args.trackers.split(",") if name}
     sc = Scenario(fps=args.fps, drop=args.drop, noise=args.noise)
+    fitted = None
+    if args.fit:
+        base, train_score = fit(_paths(args, "train"), base, sc, range(args.seeds), args.rounds,
+                                log=lambda line: print(f"convoy bench tracker --fit: {line}", file=sys.stderr, flush=True))
+        fitted = {"settings": {k: round(getattr(base, k), 4) for k in FIT_KEYS}, "train_score": round(train_score, 4)}
+    trackers = {name: replace(base, name=name) for name in args.trackers.split(",") if name}
     result = evaluate(paths, trackers, sc, seeds=range(args.seeds))
     result["split"] = args.split
+    if fitted is not None:
+        result["fitted"] = fitted
     return result

@@ -39,9 +39,9 @@ class TrackerSettings:
 
     Units: boxes are normalised image coordinates, times are seconds. Position noise is given in box
     widths/heights (so it scales with the box, as in BoT-SORT), size noise in log units (relative).
-    The noise defaults were tuned on the train split of the real diver trajectories (notes in
-    ``convoy bench tracker``): real box motion seen from a swimming robot is jerky, so velocities are
-    damped hard (``velocity_tau_s``) and measurements trusted.
+    The noise defaults were fitted on the train split of the real diver trajectories and chosen on
+    the valid split (``convoy bench tracker --fit``, README "Tracking and control"); the filter's
+    motion model is described in :mod:`convoy.perception.filters`.
     """
 
     name: str = setting("kalman", choices=tuple(TRACKERS), doc="tracker from the registry: kalman (filtered) or hold (last box, a baseline)")
@@ -67,16 +67,30 @@ class TrackerSettings:
         le=60,
         doc="a confident detection outside the gate restarts the track once the track has had no update this long",
     )
-    accel_std: float = setting(2.0, gt=0, doc="process noise: white acceleration of the centre, box sizes per s² (std)")
-    size_rate_std: float = setting(1.0, gt=0, doc="process noise: white change of log-size rate, per s² (std)")
-    velocity_tau_s: float = setting(
-        0.15, gt=0, doc="velocities decay towards zero with this time constant (damped constant-velocity model)"
+    confirm_reacquire: bool = setting(
+        True,
+        doc="a confident detection outside the gate also restarts the track when it repeats (IoU ≥ 0.3) the one "
+        "rejected the frame before: the target jumped, not a one-frame false positive",
     )
+    motion: str = setting(
+        "reverting", choices=("reverting", "imm"),
+        doc="the filter: one level-plus-reverting-deviation model, or an IMM of a quiet and a jump model of it",
+    )
+    jump_factor: float = setting(8.0, ge=1, doc="imm: the jump model's levels wander this many times faster")
+    jump_rate_hz: float = setting(0.5, gt=0, doc="imm: rate of switching from quiet into a jump")
+    settle_rate_hz: float = setting(5.0, gt=0, doc="imm: rate of settling from a jump back to quiet")
+    pos_level_std: float = setting(
+        0.6, gt=0, doc="process noise: random walk of the centre's level, box sizes per √s (std)"
+    )
+    pos_dev_std: float = setting(0.025, gt=0, doc="stationary swing of the centre about its level, box sizes (std)")
+    pos_tau_s: float = setting(1.0, gt=0, doc="the centre's swing reverts to its level with this time constant")
+    size_level_std: float = setting(0.6, gt=0, doc="process noise: random walk of the log-size level, per √s (std)")
+    size_dev_std: float = setting(0.01, gt=0, doc="stationary swing of log width/height about their level (std)")
+    size_tau_s: float = setting(1.0, gt=0, doc="the size swing reverts to its level with this time constant")
     meas_pos_std: float = setting(
-        0.03, gt=0, doc="measurement noise of the centre, in box sizes (std; BoT-SORT uses 1/20)"
+        0.05, gt=0, doc="measurement noise of the centre, in box sizes (std; BoT-SORT uses 1/20)"
     )
-    meas_size_std: float = setting(0.03, gt=0, doc="measurement noise of log width and log height (std)")
-    init_velocity_std: float = setting(0.5, gt=0, doc="initial velocity uncertainty, box sizes per s (std)")
+    meas_size_std: float = setting(0.05, gt=0, doc="measurement noise of log width and log height (std)")
     oru: bool = setting(
         True, doc="OC-SORT observation-centric re-update: on re-acquisition replay a straight path through the gap"
     )
