@@ -28,7 +28,18 @@ class ConvoyRecorder:
     def on_telemetry(self, msg: Telemetry) -> None:
         self.telemetry[(msg.sender, msg.frame_stamp)] = msg
 
+    def trim(self, warmup_s: float) -> None:
+        """Leave the first ``warmup_s`` seconds of truth (from the first one heard) out of the figures."""
+        if self.truths:
+            start = min(t.t for t in self.truths) + warmup_s
+            self.truths = [t for t in self.truths if t.t >= start]
+
     def summary(self) -> list[dict]:
+        """Per follower (chain order), :meth:`convoy.eval.convoy.FollowerStats.summary`."""
+        return [s.summary() for s in self.stats().values()]
+
+    def stats(self) -> dict[str, FollowerStats]:
+        """Per follower, its frames joined from truth and telemetry."""
         stats = {r: FollowerStats(r) for r in self.chain[1:]}
         for tr in sorted(self.truths, key=lambda m: m.t):
             seen = {(b.observer, b.target): b for b in tr.boxes}
@@ -42,5 +53,5 @@ class ConvoyRecorder:
                 a, b = tr.poses.get(follower), tr.poses.get(ahead)
                 dist = math.dist((a.x, a.y, a.z), (b.x, b.y, b.z)) if a and b else math.nan
                 stats[follower].add(tr.t, truth is not None, iou, dist, tel.errors.area if track is not None else None)
-        return [s.summary() for s in stats.values()]
+        return stats
 

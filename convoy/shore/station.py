@@ -1,4 +1,11 @@
-"""The shore station's Zenoh side: subscriptions feeding a :class:`FleetMonitor`, and the dashboard."""
+"""The shore station's Zenoh side: subscriptions feeding a :class:`FleetMonitor`, and the dashboard.
+
+With *sinks* (a recording, the live Foxglove view) the station subscribes to every key of the fleet
+(``convoy/<fleet>/**``) instead of states and telemetry only, stamps each sample with its receive
+time as it arrives, and hands every sample, every liveliness change and every change of the chain
+to each sink, from the same drain that feeds the monitor and the demo's summary: what a recording
+holds is exactly what the station saw.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +13,9 @@ import json
 import signal
 import threading
 import time
-from typing import Any
+from collections import deque
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 from convoy.shore.monitor import FleetMonitor
 from convoy.shore.recorder import ConvoyRecorder
@@ -14,16 +23,48 @@ from convoy.transport import NetworkOptions, open_session
 from convoy.transport.inbox import PayloadInbox
 from convoy.wire import WireError, WorldTruth, decode, keys
 
+ALL_QUEUE = 16384  # with sinks: every sample of the fleet (camera frames included) waiting for poll()
 STATE_QUEUE = 4096  # states (key, payload copies) waiting for poll(); a flood or key spray drops the oldest
 FIRST_FRAME_WAIT_S = 1.5  # the dashboard waits at most this long for the fleet before its first frame
+
+
+class Sink(Protocol):
+    """Where a station with sinks sends what it hears (times: receive time, ns since the epoch)."""
+
+    def on_alive(self, key: str, alive: bool, log_time: int) -> None: ...
+    def on_sample(self, key: str, payload: bytes, log_time: int) -> None: ...
+    def on_chain(self, chain: list[str], log_time: int) -> None: ...
+    def close(self) -> None: ...
+
+
+class StampedInbox:
+    """A bounded ring of ``(key, payload, receive time ns)``, copied and stamped on arrival (drop-oldest)."""
+
+    def __init__(self, maxlen: int) -> None:
+        self._queue: deque[tuple[str, bytes, int]] = deque(maxlen=maxlen)
+        self.dropped = 0
+
+    def __call__(self, sample: Any) -> None:  # a Zenoh thread: copy, stamp, queue; no Zenoh calls
+        if len(self._queue) >= (self._queue.maxlen or 0):
+            self.dropped += 1
+        self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def try_recv(self) -> tuple[str, bytes, int] | None:
+        try:
+            return self._queue.popleft()
+        except IndexError:
+            return None
 
 
 class ShoreStation:
     """Opens a session, listens to liveliness, states and telemetry of one fleet. A context manager."""
 
-    def __init__(self, opts: NetworkOptions, recorder: ConvoyRecorder | None = None) -> None:
-        """``recorder``: also keep every telemetry message and the world's ``sim/truth`` (demo summary)."""
+    def __init__(self, opts: NetworkOptions, recorder: ConvoyRecorder | None = None, sinks: Sequence[Sink] = ()) -> None:
+        """``recorder``: also keep every telemetry message and the world's ``sim/truth`` (demo summary).
+        ``sinks``: also hear every key of the fleet and give each sample to each sink (closed on exit)."""
         self.opts = opts
+        self.sinks = list(sinks)
+        self._chain: list[str] | None = None
         self.monitor = FleetMonitor(opts.fleet, debounce_s=opts.debounce_s)
         self.recorder = recorder
         self._truth: Any = None
@@ -37,6 +78,10 @@ class ShoreStation:
         self._session = open_session(self.opts).__enter__()
         s = self._session
         self._alive = s.liveliness().declare_subscriber(keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True)
+        if self.sinks:
+            self._all_box = StampedInbox(ALL_QUEUE)
+            self._entities = [self._alive, s.declare_subscriber(keys.everything(fleet), self._all_box)]
+            return self
         self._state_box = PayloadInbox(STATE_QUEUE)
         self._tele_box = PayloadInbox(65536 if self.recorder else 256)
         self._states = s.declare_subscriber(keys.all_robots(fleet, "state"), self._state_box)
@@ -48,9 +93,17 @@ class ShoreStation:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        for e in self._entities:
-            e.undeclare()
-        self._session.__exit__(*exc)
+        try:
+            for e in self._entities:
+                e.undeclare()
+            self._session.__exit__(*exc)
+        finally:
+            for sink in self.sinks:
+                sink.close()
+
+    @property
+    def session(self) -> Any:
+        return self._session
 
     def poll(self) -> None:
         """Move everything received so far into the monitor (call from the main loop)."""
@@ -59,12 +112,12 @@ class ShoreStation:
         now = time.monotonic()
         while (sample := self._alive.try_recv()) is not None:
             try:
-                key = str(sample.key_expr)
-                parsed = keys.parse_alive(self.opts.fleet, key)
-                if parsed:
-                    self.monitor.on_alive(parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT, key, now)
+                self.hear_alive(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, now, time.time_ns())
             except Exception:  # one odd sample must not stop the shore
                 self.monitor.on_error("alive")
+        if self.sinks:
+            self._poll_all(now)
+            return
         for box in (self._state_box, self._tele_box):
             while (item := box.try_recv()) is not None:
                 try:
@@ -79,6 +132,47 @@ class ShoreStation:
                     self.monitor.invalid_unattributed += 1
                 except Exception:
                     self.monitor.on_error("truth")
+
+    def _poll_all(self, now: float) -> None:
+        while (item := self._all_box.try_recv()) is not None:
+            self.hear(item[0], item[1], now, item[2])
+        self.hear_chain(time.time_ns())
+
+    def hear_alive(self, key: str, alive: bool, now: float, log_time: int) -> None:
+        """A liveliness token of the fleet appeared or went (``now``: the monitor's clock; ``log_time``: ns)."""
+        parsed = keys.parse_alive(self.opts.fleet, key)
+        if parsed:
+            self.monitor.on_alive(parsed[0], parsed[1], alive, key, now)
+            for sink in self.sinks:
+                sink.on_alive(key, alive, log_time)
+
+    def hear(self, key: str, payload: bytes, now: float, log_time: int) -> None:
+        """One sample on any key of the fleet: to the monitor, the summary's recorder and every sink.
+
+        :func:`convoy.shore.report.report` feeds a recording through here, so a report sees a
+        recorded run exactly as the station that recorded it did.
+        """
+        try:
+            if key == keys.truth(self.opts.fleet):
+                if self.recorder is not None:
+                    try:
+                        self.recorder.on_truth(decode(payload, expect=WorldTruth))
+                    except WireError:
+                        self.monitor.invalid_unattributed += 1
+            elif (parsed := keys.parse_robot_topic(self.opts.fleet, key)) is None or parsed[1] in ("state", "telemetry"):
+                self._on_robot_sample(key, payload, now)
+        except Exception:
+            self.monitor.on_error("robot")
+        for sink in self.sinks:  # a sink's failure (a full disk) is the caller's to report: not caught
+            sink.on_sample(key, payload, log_time)
+
+    def hear_chain(self, log_time: int) -> None:
+        """Tell the sinks the chain when it changed."""
+        chain = self.monitor.chain()
+        if chain != self._chain:
+            self._chain = chain
+            for sink in self.sinks:
+                sink.on_chain(chain, log_time)
 
     def _on_robot_sample(self, key: str, payload: bytes, now: float) -> None:
         parsed = keys.parse_robot_topic(self.opts.fleet, key)
