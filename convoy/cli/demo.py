@@ -19,10 +19,13 @@ import uuid
 from pathlib import Path
 
 from convoy.cli.launch import plan
+from convoy.cli.shore import add_foxglove_arguments, foxglove_sinks
 from convoy.config import load_topology
 from convoy.files import shipped
 from convoy.process import Supervisor
 from convoy.shore.recorder import ConvoyRecorder
+from convoy.shore.recording import McapSink
+from convoy.shore.report import DEFAULT_WARMUP_S
 from convoy.shore.station import ShoreStation
 from convoy.transport import shore_network
 
@@ -36,7 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--perception", choices=("auto", "off"), default="auto")
     p.add_argument("--format", choices=("table", "json"), default="table", help="summary format")
     p.add_argument("--no-dashboard", action="store_true", help="no live table (for scripts and CI)")
-    p.add_argument("--warmup", type=float, default=3.0, help="seconds at the start left out of the summary")
+    p.add_argument("--warmup", type=float, default=DEFAULT_WARMUP_S, help="seconds at the start left out of the summary")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the demo (see convoy record)")
+    add_foxglove_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,17 +52,20 @@ def run(args: argparse.Namespace) -> int:
                                      no_world=False, shore=False, log_level="INFO")
     children = plan(launch_args)
     logdir = Path(tempfile.mkdtemp(prefix="convoy-demo-"))
-    sup = Supervisor(grace=8.0)
-    for c in children:
-        sup.start(c.name, c.argv, log=logdir / f"{c.name}.log")
     net = topo.network
     opts = shore_network(net.shape, fleet, host=net.host, base_port=net.base_port, hub=net.hub_endpoint,
                          lease_ms=net.lease_ms, debounce_ms=net.debounce_ms or None)
     recorder = ConvoyRecorder([r.id for r in topo.robots])
+    sinks = [McapSink(args.record, fleet)] if args.record is not None else []
+    sinks += foxglove_sinks(args, fleet)
+    sup = Supervisor(grace=8.0)
     died: dict[str, int] = {}
     t0 = time.monotonic()
     try:
-        with ShoreStation(opts, recorder) as station:
+        with ShoreStation(opts, recorder, sinks) as station:
+            # The shore listens before the fleet starts, so a recording holds every message from seq 1.
+            for c in children:
+                sup.start(c.name, c.argv, log=logdir / f"{c.name}.log")
             live = None
             if not args.no_dashboard:
                 from rich.console import Group
@@ -82,11 +90,11 @@ def run(args: argparse.Namespace) -> int:
         for name, rc in sup.stop_all().items():
             if rc != 0 and name not in died:
                 died[name] = rc
-    if recorder.truths:
-        start = min(t.t for t in recorder.truths) + args.warmup
-        recorder.truths = [t for t in recorder.truths if t.t >= start]
+    recorder.trim(args.warmup)
     summary = {"fleet": fleet, "seconds": round(time.monotonic() - t0, 1), "followers": recorder.summary(),
                "exited": died, "logs": str(logdir)}
+    if args.record is not None:
+        summary["record"] = str(args.record)
     if args.format == "json":
         print(json.dumps(summary))
     else:

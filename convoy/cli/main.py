@@ -20,13 +20,16 @@ from convoy.settings import ConfigError
 
 COMMANDS = {
     "agent": "run one robot's agent: membership, the chain, perception and control",
-    "shore": "watch a fleet: live table of the chain, or --once --format json",
+    "shore": "watch a fleet: live table of the chain, or --once --format json; --foxglove serves a live view",
+    "record": "record every key of a fleet to an MCAP file (raw messages + Foxglove viewable channels)",
+    "replay": "put a recording's messages back onto Zenoh in time order (--rate, --loop, --fleet)",
+    "report": "the paper's plots and the demo's per-follower summary from a recording",
     "launch": "start every process of a topology (agents, world, router), prefixing their output",
     "router": "run a Zenoh router (the hub of a hub-shaped convoy)",
     "world": "simulate every robot of a topology: camera frames out, commands in, ground truth on sim/truth",
     "render": "render a robot's camera frames in the simulated world (PNG frames + contact sheet)",
     "sim": "run a simulated convoy in lockstep (same agent code, no network) and print per-follower figures",
-    "demo": "run the demo: world + three robots + live shore dashboard, then a per-follower summary",
+    "demo": "run the demo: world + three robots + live shore dashboard, then a per-follower summary (--record, --foxglove)",
     "dataset": "generate a labelled dataset (third-person, overlay, first-person) or summarise an existing one",
     "train": "train a detector (reduced_yolo, tiny_yolov2, vgg16a, …) on a labelled dataset",
     "export": "export detector weights to ONNX (checked against PyTorch to 1e-4)",

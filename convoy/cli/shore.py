@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
+from convoy.settings import UsageError
+from convoy.shore.live import DEFAULT_PORT, HOST, FoxgloveSink
 from convoy.shore.station import ShoreStation
 from convoy.transport.session import add_network_arguments, options_from_args
 
@@ -19,6 +22,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --once: return as soon as N robots form one chain (or --timeout passes, exit 1)")
     p.add_argument("--timeout", type=float, default=10.0, help="with --expect: give up after this many seconds")
     p.add_argument("--refresh", type=float, default=0.25, help="dashboard refresh period, seconds")
+    add_foxglove_arguments(p)
+
+
+def add_foxglove_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--foxglove", action="store_true",
+                   help="serve the fleet live over Foxglove's WebSocket protocol on 127.0.0.1")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help="with --foxglove: the port (0: any free one)")
+
+
+def foxglove_sinks(args: argparse.Namespace, fleet: str) -> list:
+    """The live-view sink the flags ask for (none without --foxglove); says where it listens on stderr."""
+    if not args.foxglove:
+        return []
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port must be in 0..65535, got {args.port}")
+    sink = FoxgloveSink(fleet, args.port)
+    print(f"Foxglove live view: ws://{HOST}:{sink.port}", file=sys.stderr, flush=True)
+    return [sink]
 
 
 def _table(snapshot: dict) -> str:
@@ -34,7 +55,7 @@ def _table(snapshot: dict) -> str:
 def run(args: argparse.Namespace) -> int:
 
     opts = options_from_args(args)
-    with ShoreStation(opts) as station:
+    with ShoreStation(opts, sinks=foxglove_sinks(args, opts.fleet)) as station:
         if args.once:
             t0 = time.monotonic()
             ok = True

@@ -17,6 +17,7 @@ invalid payloads) and ``convoy.recording`` (fleet, start and end, counts).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -86,6 +87,7 @@ class McapSink:
         self._first: int | None = None
         self._last: int | None = None
         self._flushed_at = 0
+        self.failed: str | None = None  # why a write failed (a full disk), once one has
         try:
             self._stream = open(self.path, "wb")  # closed in close()
         except OSError as exc:
@@ -135,7 +137,11 @@ class McapSink:
                 self._view(view)
 
     def close(self) -> None:
-        """Finish the file: the summary, the index and the counts' metadata."""
+        """Finish the file: the summary, the index and the counts' metadata (after a failed write: just close)."""
+        if self.failed is not None:
+            with contextlib.suppress(OSError):
+                self._stream.close()
+            return
         channels = {k: json.dumps(c.as_dict()) for k, c in sorted(self.counts.items())}
         self._writer.add_metadata("convoy.channels", channels)
         self._writer.add_metadata("convoy.recording", {
@@ -167,6 +173,13 @@ class McapSink:
         self._write(cid, view.log_time, view.data, view.publish_time, 0)
 
     def _write(self, cid: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        try:
+            self._add(cid, log_time, data, publish_time, sequence)
+        except OSError as exc:
+            self.failed = f"{self.path}: writing the recording failed: {exc.strerror}"
+            raise
+
+    def _add(self, cid: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
         self._first = log_time if self._first is None else min(self._first, log_time)
         self._last = log_time if self._last is None else max(self._last, log_time)
         self._writer.add_message(cid, log_time=log_time, data=data, publish_time=publish_time, sequence=sequence)

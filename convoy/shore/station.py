@@ -72,6 +72,14 @@ class ShoreStation:
         self._entities: list[Any] = []
 
     def __enter__(self) -> ShoreStation:
+        try:
+            return self._open()
+        except BaseException:
+            for sink in self.sinks:
+                sink.close()
+            raise
+
+    def _open(self) -> ShoreStation:
         import zenoh
 
         fleet = self.opts.fleet
@@ -102,8 +110,9 @@ class ShoreStation:
                 sink.close()
 
     @property
-    def session(self) -> Any:
-        return self._session
+    def dropped(self) -> int:
+        """Samples pushed out of the full queue of a station with sinks before poll() read them."""
+        return self._all_box.dropped if self.sinks else 0
 
     def poll(self) -> None:
         """Move everything received so far into the monitor (call from the main loop)."""
