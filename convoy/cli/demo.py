@@ -86,6 +86,11 @@ def run(args: argparse.Namespace) -> int:
                 if live is not None:
                     live.stop()
                 station.poll()
+                # The fleet stops while the shore still listens: a recording ends with each publisher's last message.
+                for name, rc in sup.stop_all().items():
+                    if rc != 0 and name not in died:
+                        died[name] = rc
+                station.poll()
     finally:
         for name, rc in sup.stop_all().items():
             if rc != 0 and name not in died:

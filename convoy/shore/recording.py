@@ -103,7 +103,8 @@ class McapSink:
             self._stream.flush()
             os.fsync(self._stream.fileno())
         except OSError as exc:
-            self._stream.close()
+            with contextlib.suppress(OSError):
+                self._stream.close()
             raise ConfigError(f"{self.path}: cannot write the recording: {exc.strerror}") from None
         except ConfigError:
             self._stream.close()

@@ -40,8 +40,10 @@ class Replayed:
 
     fleet: str
     chain: list[str]
-    recorder: ConvoyRecorder
+    recorder: ConvoyRecorder  # its truths without the warm-up (the summary's)
+    truths: list  # every truth of the recording (the plots')
     modes: dict[str, list[tuple[float, str]]]  # robot → (t, mode) from its states
+    warmup_s: float
 
 
 def fleet_of(rec: Recording) -> str:
@@ -74,8 +76,9 @@ def hear(rec: Recording, warmup_s: float = DEFAULT_WARMUP_S) -> Replayed:
             except WireError:
                 continue
             modes.setdefault(msg.sender, []).append((msg.t, msg.mode))  # type: ignore[attr-defined]
+    truths = sorted(recorder.truths, key=lambda m: m.t)
     recorder.trim(warmup_s)
-    return Replayed(fleet, chain, recorder, modes)
+    return Replayed(fleet, chain, recorder, truths, modes, warmup_s)
 
 
 def summary(heard: Replayed) -> list[dict]:
@@ -131,13 +134,18 @@ def _save(plt, fig, ax, path: Path) -> None:
 
 
 def _t0(heard: Replayed) -> float:
-    return min((t.t for t in heard.recorder.truths), default=0.0)
+    return heard.truths[0].t if heard.truths else min((m[0][0] for m in heard.modes.values() if m), default=0.0)
+
+
+def _warmup(ax, heard: Replayed) -> None:
+    if heard.warmup_s > 0:
+        ax.axvline(heard.warmup_s, color="grey", linestyle="--", linewidth=1, label="end of warm-up (not in summary)")
 
 
 def _trajectories(heard: Replayed, _stats, path: Path) -> None:
     plt, fig, ax = _figure("Top-down trajectories (world truth)", "x (m)", "y (m)")
     for robot in heard.chain:
-        xy = [(tr.poses[robot].x, tr.poses[robot].y) for tr in heard.recorder.truths if robot in tr.poses]
+        xy = [(tr.poses[robot].x, tr.poses[robot].y) for tr in heard.truths if robot in tr.poses]
         if xy:
             ax.plot([p[0] for p in xy], [p[1] for p in xy], label=robot)
             ax.plot(*xy[-1], "o", color=ax.lines[-1].get_color())
@@ -150,9 +158,10 @@ def _distance(heard: Replayed, _stats, path: Path) -> None:
     t0 = _t0(heard)
     for ahead, follower in zip(heard.chain, heard.chain[1:]):
         pts = [(tr.t - t0, math.dist(*((tr.poses[r].x, tr.poses[r].y, tr.poses[r].z) for r in (follower, ahead))))
-               for tr in heard.recorder.truths if follower in tr.poses and ahead in tr.poses]
+               for tr in heard.truths if follower in tr.poses and ahead in tr.poses]
         if pts:
             ax.plot([p[0] for p in pts], [p[1] for p in pts], label=f"{follower} → {ahead}")
+    _warmup(ax, heard)
     _save(plt, fig, ax, path)
 
 
@@ -162,11 +171,12 @@ def _modes(heard: Replayed, _stats, path: Path) -> None:
     followers = heard.chain[1:]
     seen: set[str] = set()
     for row, robot in enumerate(followers):
-        points = [(t - t0, m) for t, m in heard.modes.get(robot, []) if t >= t0]
+        points = [(t - t0, m) for t, m in heard.modes.get(robot, [])]
         for (t, mode), (t_next, _) in zip(points, points[1:]):
             ax.broken_barh([(t, t_next - t)], (row - 0.4, 0.8), color=MODE_COLOURS.get(mode, "black"),
                            label=mode if mode not in seen else None)
             seen.add(mode)
+    _warmup(ax, heard)
     ax.set_yticks(range(len(followers)), followers)
     _save(plt, fig, ax, path)
 
