@@ -40,9 +40,9 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     install_signal_handlers(stop)
     t0 = time.monotonic()
-    print(f"convoy record: fleet {opts.fleet} → {args.out}", file=sys.stderr, flush=True)
     try:
         with ShoreStation(opts, sinks=[sink]) as station:
+            print(f"convoy record: fleet {opts.fleet} → {args.out}", file=sys.stderr, flush=True)
             while not stop.is_set() and not (args.duration and time.monotonic() - t0 >= args.duration):
                 station.poll()
                 stop.wait(POLL_S)
