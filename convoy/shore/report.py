@@ -183,7 +183,13 @@ def _modes(heard: Replayed, _stats, path: Path) -> None:
 
 def _track_lengths(heard: Replayed, stats, path: Path) -> None:
     plt, fig, ax = _figure("Track lengths (true positives, ≤ 3 s interruption)", "track length (s)", "tracks")
+    from matplotlib.ticker import MaxNLocator
+
     lengths = {r: s.track_lengths() for r, s in stats.items()}
+    longest = max((x for v in lengths.values() for x in v), default=0.0)
+    width = max(1.0, math.ceil(longest / 20))  # at most ~20 bins of whole seconds, from 0
+    bins = [i * width for i in range(int(longest // width) + 2)]
     if any(lengths.values()):
-        ax.hist(list(lengths.values()), bins=20, stacked=True, label=list(lengths))
+        ax.hist(list(lengths.values()), bins=bins, stacked=True, label=list(lengths))
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     _save(plt, fig, ax, path)
