@@ -28,13 +28,14 @@ from convoy.wire import State, decode, keys
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", type=int, default=20)
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window after the fleet is up")
+    p.add_argument("--fleet", default=None, help="fleet name (default: a fresh one), e.g. to record the bench")
 
 
 def run(args: argparse.Namespace) -> dict:
     import zenoh
 
 
-    fleet = f"bench{uuid.uuid4().hex[:8]}"
+    fleet = args.fleet or f"bench{uuid.uuid4().hex[:8]}"
     lock = threading.Lock()
     hops: list[float] = []
     seqs: dict[str, list[int]] = {}

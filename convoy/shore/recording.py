@@ -34,7 +34,7 @@ from convoy.settings import ConfigError
 from convoy.shore.views import View, ViewBuilder, ns
 from convoy.wire import SCHEMA_VERSION, WireError, decode
 
-CHUNK_BYTES = 256 * 1024  # ~0.3 s of a three-camera fleet: what a killed recorder can lose
+CHUNK_BYTES = 128 * 1024  # ~0.15 s of a three-camera fleet: what a killed recorder can lose
 MIN_FREE_BYTES = 64 * 1024 * 1024
 PROFILE = "convoy"
 MAGIC = b"\x89MCAP0\r\n"
