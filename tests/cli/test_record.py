@@ -73,7 +73,7 @@ def test_record_then_replay_into_a_second_recorder_gives_the_same_messages(procs
 
     def raw(r, fl):  # per key (fleet name taken out): the payloads in order
         out: dict[str, list] = {}
-        for topic, meta, _log, _seq, data in r.messages:
+        for topic, _meta, _log, _seq, data in r.messages:
             out.setdefault(topic.replace(f"convoy/{fl}/", ""), []).append(data)
         return out
 
@@ -82,21 +82,21 @@ def test_record_then_replay_into_a_second_recorder_gives_the_same_messages(procs
 
 
 @pytest.mark.zenoh
-def test_a_killed_recorder_leaves_a_file_that_replay_and_report_recover(procs: Processes, fleet: str,
-                                                                       tmp_path: Path) -> None:
+@pytest.mark.parametrize("seconds, recovered", [(4.0, 3.0), pytest.param(20.0, 19.0, marks=pytest.mark.slow)])
+def test_a_killed_recorder_leaves_a_file_that_replay_and_report_recover(procs: Processes, fleet: str, tmp_path: Path,
+                                                                       seconds: float, recovered: float) -> None:
     path = tmp_path / "killed.mcap"
     procs.start("world", "world", "--topology", DEMO, "--fleet", fleet)
+    time.sleep(3.0)  # the world renders before the recorder starts: the recorder's 20 s are all data
     procs.start("rec", "record", "--fleet", fleet, "--out", str(path))
-    started(procs, "rec")
-    wait_until(lambda: frames_recorded(path) > 0, 20, "the first chunk on disk", interval=0.2)
-    time.sleep(4.0)
+    time.sleep(seconds)  # from the recorder's start, as a user would kill it
     procs.procs["rec"].send_signal(signal.SIGKILL)
     procs.procs["rec"].wait(10)
     out = run_convoy("report", str(path), "--out", str(tmp_path / "report"), timeout=60)
     assert out.returncode == 0, out.stderr
     assert "recovered" in out.stderr, out.stderr
     result = json.loads(out.stdout)
-    assert not result["complete"] and result["recovered_s"] >= 3.0
+    assert not result["complete"] and result["recovered_s"] >= recovered
     assert (tmp_path / "report" / "trajectories.png").stat().st_size > 5000
     out = run_convoy("replay", str(path), "--rate", "8", "--fleet", f"{fleet}x", timeout=60)
     assert out.returncode == 0 and "recovered" in out.stderr, out.stderr

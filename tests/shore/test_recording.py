@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from convoy.settings import ConfigError
 from convoy.shore.recorder import ConvoyRecorder
 from convoy.shore.recording import McapSink, read_recording
+from convoy.shore.replay import rename
 from convoy.shore.report import report
 from convoy.types import Box, Detection, ServoErrors, Track
 from convoy.wire import BodyPose, CameraFrame, State, Telemetry, TruthBox, WorldTruth, decode, encode, keys
@@ -173,3 +174,12 @@ def test_the_report_summary_is_the_demo_recorders_and_the_plots_are_written(tmp_
         png = tmp_path / "out" / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["followers"] == demo.summary()
+
+
+@pytest.mark.parametrize("key, fleet, renamed", [
+    ("convoy/a/robot/r1/state", "b", "convoy/b/robot/r1/state"),
+    ("convoy/a/alive/0/r0", "b-2", "convoy/b-2/alive/0/r0"),
+    ("convoy/a/sim/truth", None, "convoy/a/sim/truth"),
+])
+def test_replay_renames_the_fleet_chunk_only(key: str, fleet: str | None, renamed: str) -> None:
+    assert rename(key, fleet) == renamed
