@@ -13,7 +13,6 @@ import json
 import signal
 import threading
 import time
-from collections import deque
 from collections.abc import Sequence
 from typing import Any, Protocol
 
@@ -37,23 +36,11 @@ class Sink(Protocol):
     def close(self) -> None: ...
 
 
-class StampedInbox:
-    """A bounded ring of ``(key, payload, receive time ns)``, copied and stamped on arrival (drop-oldest)."""
+class StampedInbox(PayloadInbox):
+    """A :class:`PayloadInbox` of ``(key, payload, receive time ns)``: stamped on arrival, in the Zenoh callback."""
 
-    def __init__(self, maxlen: int) -> None:
-        self._queue: deque[tuple[str, bytes, int]] = deque(maxlen=maxlen)
-        self.dropped = 0
-
-    def __call__(self, sample: Any) -> None:  # a Zenoh thread: copy, stamp, queue; no Zenoh calls
-        if len(self._queue) >= (self._queue.maxlen or 0):
-            self.dropped += 1
-        self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
-
-    def try_recv(self) -> tuple[str, bytes, int] | None:
-        try:
-            return self._queue.popleft()
-        except IndexError:
-            return None
+    def _item(self, sample: Any) -> tuple[str, bytes, int]:
+        return (*super()._item(sample), time.time_ns())
 
 
 class ShoreStation:
