@@ -171,3 +171,40 @@ def test_a_foxglove_client_receives_camera_and_pose_messages_from_the_shore(proc
     assert {t.child_frame_id for t in first["/tf"].transforms} == set(CAMERAS)
     assert {e.id for e in first["/scene"].entities} == set(CAMERAS)
     assert procs.stop("shore") == 0
+
+
+@pytest.mark.zenoh
+def test_replay_loop_starts_again_until_stopped(procs: Processes, fleet: str, tmp_path: Path) -> None:
+    from tests.shore.test_recording import FLEET, fleet_run, record
+
+    path = tmp_path / "short.mcap"
+    record(path, fleet_run(seconds=1.0))
+    one_loop = sum(1 for m in read_recording(path).messages if "/alive/" not in m[0])
+    heard: list[str] = []
+    with open_session(NetworkOptions(fleet=fleet)) as session:
+        sub = session.declare_subscriber(f"convoy/{fleet}/**", lambda s: heard.append(str(s.key_expr)))
+        procs.start("replay", "replay", str(path), "--fleet", fleet, "--rate", "4", "--loop")
+        wait_until(lambda: len(heard) > 2 * one_loop, 30, "two loops")
+        assert procs.stop("replay") == 0
+        sub.undeclare()
+    assert all(k.startswith(f"convoy/{fleet}/") for k in heard) and FLEET not in {k.split("/")[1] for k in heard}
+    assert json.loads(procs.log("replay").splitlines()[-1])["loops"] >= 2
+
+
+@pytest.mark.slow
+@pytest.mark.zenoh
+def test_a_recorded_60_s_demo_has_every_message_and_its_report_is_the_demo_summary(tmp_path: Path) -> None:
+    path = tmp_path / "demo.mcap"
+    out = run_convoy("demo", "--duration", "60", "--no-dashboard", "--format", "json", "--record", str(path),
+                     timeout=180)
+    assert out.returncode == 0, out.stderr
+    demo = json.loads(out.stdout)
+    rec = read_recording(path)
+    for key, c in rec.counts().items():  # every publisher's messages, seq 1 to its last, none missing
+        assert c["first_seq"] == 1 and c["messages"] == c["last_seq"] and c["missing"] == 0, (key, c)
+    world_frames = int(next(line for line in (Path(demo["logs"]) / "world.log").read_text().splitlines()
+                            if "world stopped" in line).split(" frames")[0].rsplit(" ", 1)[1])
+    assert world_frames == sum(c["messages"] for k, c in rec.counts().items() if k.endswith("/camera"))
+    report = run_convoy("report", str(path), "--out", str(tmp_path / "report"), timeout=120)
+    assert report.returncode == 0, report.stderr
+    assert json.loads(report.stdout)["followers"] == demo["followers"]

@@ -33,8 +33,8 @@ def protobuf(schema, data: bytes):
 
 def fleet_run(seconds: float = 6.0, rate: float = 10.0, skip: frozenset[int] = frozenset()):
     """A little convoy a0 ← a1 as the station would hear it: (kind, key or None, payload or alive, log ns)."""
-    out = [("alive", keys.alive(FLEET, 0, "a0"), True, 0), ("alive", keys.alive(FLEET, 1, "a1"), True, 0)]
     t0 = 1_700_000_000.0
+    out = [("alive", keys.alive(FLEET, rank, robot), True, round(t0 * 1e9)) for rank, robot in enumerate(("a0", "a1"))]
     for i in range(int(seconds * rate)):
         t = t0 + i / rate
         log = round((t + 0.004) * 1e9)
