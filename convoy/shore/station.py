@@ -107,10 +107,7 @@ class ShoreStation:
 
         now = time.monotonic()
         while (sample := self._alive.try_recv()) is not None:
-            try:
-                self.hear_alive(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, now, time.time_ns())
-            except Exception:  # one odd sample must not stop the shore
-                self.monitor.on_error("alive")
+            self.hear_alive(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, now, time.time_ns())
         if self.sinks:
             self._poll_all(now)
             return
@@ -136,10 +133,15 @@ class ShoreStation:
 
     def hear_alive(self, key: str, alive: bool, now: float, log_time: int) -> None:
         """A liveliness token of the fleet appeared or went (``now``: the monitor's clock; ``log_time``: ns)."""
-        parsed = keys.parse_alive(self.opts.fleet, key)
+        try:
+            parsed = keys.parse_alive(self.opts.fleet, key)
+            if parsed:
+                self.monitor.on_alive(parsed[0], parsed[1], alive, key, now)
+        except Exception:  # one odd sample must not stop the shore
+            self.monitor.on_error("alive")
+            return
         if parsed:
-            self.monitor.on_alive(parsed[0], parsed[1], alive, key, now)
-            for sink in self.sinks:
+            for sink in self.sinks:  # a sink's failure (a full disk) is the caller's to report: not caught
                 sink.on_alive(key, alive, log_time)
 
     def hear(self, key: str, payload: bytes, now: float, log_time: int) -> None:

@@ -83,13 +83,15 @@ def test_record_then_replay_into_a_second_recorder_gives_the_same_messages(procs
 
 @pytest.mark.zenoh
 @pytest.mark.parametrize("seconds, recovered", [(4.0, 3.0), pytest.param(20.0, 19.0, marks=pytest.mark.slow)])
+# recovered: all but the chunk being filled (~0.15 s) and the world's frames not yet flushed at the kill
 def test_a_killed_recorder_leaves_a_file_that_replay_and_report_recover(procs: Processes, fleet: str, tmp_path: Path,
                                                                        seconds: float, recovered: float) -> None:
     path = tmp_path / "killed.mcap"
     procs.start("world", "world", "--topology", DEMO, "--fleet", fleet)
     time.sleep(3.0)  # the world renders before the recorder starts: the recorder's 20 s are all data
     procs.start("rec", "record", "--fleet", fleet, "--out", str(path))
-    time.sleep(seconds)  # from the recorder's start, as a user would kill it
+    started(procs, "rec")  # listening (on a loaded machine a Python process takes a while to get there)
+    time.sleep(seconds)
     procs.procs["rec"].send_signal(signal.SIGKILL)
     procs.procs["rec"].wait(10)
     out = run_convoy("report", str(path), "--out", str(tmp_path / "report"), timeout=60)
