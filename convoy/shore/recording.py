@@ -189,40 +189,57 @@ class McapSink:
             self._stream.flush()
 
 
+RawMessage = tuple[str, dict[str, str], int, int, bytes]
+"""``(topic, channel metadata, log_time ns, sequence, data)`` of a raw channel's message."""
+
+
 @dataclass
 class Recording:
-    """A recording read back: raw messages in log-time order and what was recovered."""
+    """A recording opened for reading: what it holds (one scan at open) and its raw messages, streamed.
+
+    Iterating a recording reads the file again, chunk by chunk: a complete file in log-time order, a
+    recovered one in the order it was written, up to its last whole chunk. Memory stays bounded by a
+    chunk, whatever the length of the dive.
+    """
 
     path: Path
-    complete: bool  # False: the file had no summary (a killed recorder); what reached the disk was read
-    messages: list[tuple[str, dict[str, str], int, int, bytes]] = field(default_factory=list)
-    """``(topic, channel metadata, log_time ns, sequence, data)`` of the raw channels, in log-time order."""
+    complete: bool  # False: the file had no summary (a killed recorder); what reached the disk is read
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     views: dict[str, int] = field(default_factory=dict)  # viewable topic → messages
+    raw: int = 0  # raw messages
+    first_ns: int = 0
+    last_ns: int = 0
+    _counts: dict[str, ChannelCount] = field(default_factory=dict)
+
+    def __iter__(self) -> Iterator[RawMessage]:
+        with open(self.path, "rb") as f:
+            for _schema, channel, message in _messages(f, self.complete, self.path):
+                if channel.message_encoding == "msgpack":
+                    yield channel.topic, dict(channel.metadata), message.log_time, message.sequence, bytes(message.data)
+
+    @property
+    def messages(self) -> list[RawMessage]:
+        """Every raw message in a list (for small files and tests; iterate the recording otherwise)."""
+        return list(self)
 
     @property
     def seconds(self) -> float:
-        if not self.messages:
-            return 0.0
-        return (self.messages[-1][2] - self.messages[0][2]) / 1e9
+        return (self.last_ns - self.first_ns) / 1e9 if self.raw else 0.0
 
     def counts(self) -> dict[str, dict]:
         """Per raw channel, the counts of the file's metadata, or counted from the messages if it has none."""
         if "convoy.channels" in self.metadata:
             return {k: json.loads(v) for k, v in self.metadata["convoy.channels"].items()}
-        counts: dict[str, ChannelCount] = {}
-        for topic, _, _, seq, _ in self.messages:
-            counts.setdefault(topic, ChannelCount()).add(seq)
-        return {k: c.as_dict() for k, c in sorted(counts.items())}
+        return {k: c.as_dict() for k, c in sorted(self._counts.items())}
 
     def describe(self) -> str:
         """One line: how much the file holds and whether it was recovered."""
         how = "complete" if self.complete else "recovered from a file without summary (recorder killed?)"
-        return f"{self.path}: {self.seconds:.1f} s, {len(self.messages)} messages on {len(self.counts())} channels, {how}"
+        return f"{self.path}: {self.seconds:.1f} s, {self.raw} messages on {len(self.counts())} channels, {how}"
 
 
 def read_recording(path: Path) -> Recording:
-    """Read a recording's raw channels; a file that is not MCAP, or cut inside its header, is a ConfigError.
+    """Open a recording (one scan: counts, times); a file that is not MCAP, or cut inside its header, is a ConfigError.
 
     A file without summary (a recorder killed mid-write) is read linearly up to the last record that
     reached the disk whole.
@@ -244,30 +261,30 @@ def read_recording(path: Path) -> Recording:
             summary = None
         rec = Recording(path, complete=summary is not None and bool(summary.chunk_indexes))
         f.seek(0)
-        try:
-            if rec.complete:
-                reader = make_reader(f)
-                _collect(rec, reader.iter_messages(log_time_order=True))
-                rec.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            else:
-                _collect(rec, NonSeekingReader(f).iter_messages(log_time_order=False))
-        except (McapError, EOFError, ValueError, OSError) as exc:
-            if rec.complete:
-                raise ConfigError(f"{path}: a damaged MCAP file: {exc}") from None
-        except Exception as exc:  # the end of a killed recorder's file: a record cut anywhere
-            if rec.complete:
-                raise ConfigError(f"{path}: a damaged MCAP file: {type(exc).__name__}") from None
-    if not rec.complete:
-        rec.messages.sort(key=lambda m: m[2])
-    if not rec.messages and not rec.complete:
+        for _schema, channel, message in _messages(f, rec.complete, path):
+            if channel.message_encoding != "msgpack":
+                rec.views[channel.topic] = rec.views.get(channel.topic, 0) + 1
+                continue
+            rec._counts.setdefault(channel.topic, ChannelCount()).add(message.sequence)
+            rec.first_ns = message.log_time if not rec.raw else min(rec.first_ns, message.log_time)
+            rec.last_ns = max(rec.last_ns, message.log_time)
+            rec.raw += 1
+        if rec.complete:
+            f.seek(0)
+            rec.metadata = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    if not rec.raw and not rec.complete:
         raise ConfigError(f"{path}: an MCAP file with no complete chunk (nothing could be recovered)")
     return rec
 
 
-def _collect(rec: Recording, it: Iterator) -> None:
-    for _schema, channel, message in it:
-        if channel.message_encoding == "msgpack":
-            rec.messages.append((channel.topic, dict(channel.metadata), message.log_time, message.sequence,
-                                 bytes(message.data)))
+def _messages(f, complete: bool, path: Path) -> Iterator:
+    """``(schema, channel, message)``: a complete file's in log-time order; a cut file's as written, to the cut."""
+    try:
+        if complete:
+            yield from make_reader(f).iter_messages(log_time_order=True)
         else:
-            rec.views[channel.topic] = rec.views.get(channel.topic, 0) + 1
+            yield from NonSeekingReader(f).iter_messages(log_time_order=False)
+    except Exception as exc:  # a killed recorder's file ends in a record cut anywhere: mcap raises many types
+        if complete:
+            detail = str(exc) if isinstance(exc, (McapError, EOFError, ValueError, OSError)) else type(exc).__name__
+            raise ConfigError(f"{path}: a damaged MCAP file: {detail}") from None

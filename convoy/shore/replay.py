@@ -52,8 +52,8 @@ def replay(rec: Recording, opts: NetworkOptions, *, rename_to: str | None = None
         tokens: dict[str, Any] = {}
         try:
             while not stop.is_set():
-                t0, first = clock(), rec.messages[0][2] if rec.messages else 0
-                for topic, meta, log_time, _seq, data in rec.messages:
+                t0, first = clock(), rec.first_ns
+                for topic, meta, log_time, _seq, data in rec:  # streamed from the file, chunk by chunk
                     wait = (log_time - first) / 1e9 / rate - (clock() - t0)
                     if wait > 0 and stop.wait(wait):
                         break

@@ -47,7 +47,7 @@ class Replayed:
 
 
 def fleet_of(rec: Recording) -> str:
-    for topic, *_ in rec.messages:
+    for topic in rec.counts():
         parts = topic.split("/")
         if len(parts) > 2 and parts[0] == keys.ROOT:
             return parts[1]
@@ -58,14 +58,14 @@ def hear(rec: Recording, warmup_s: float = DEFAULT_WARMUP_S) -> Replayed:
     """Feed a recording through a session-less station, as the demo's station heard it live."""
     fleet = fleet_of(rec)
     ranks: dict[str, int] = {}
-    for topic, meta, *_ in rec.messages:
-        if meta.get("liveliness") == "true" and (parsed := keys.parse_alive(fleet, topic)):
-            ranks.setdefault(parsed[1], parsed[0])
+    for topic in rec.counts():
+        if (parsed := keys.parse_alive(fleet, topic)) is not None:
+            ranks[parsed[1]] = min(parsed[0], ranks.get(parsed[1], parsed[0]))
     chain = sorted(ranks, key=lambda r: (ranks[r], r))
     recorder = ConvoyRecorder(chain)
     station = ShoreStation(NetworkOptions(fleet=fleet), recorder)
     modes: dict[str, list[tuple[float, str]]] = {}
-    for topic, meta, log_time, _seq, data in rec.messages:
+    for topic, meta, log_time, _seq, data in rec:
         if meta.get("liveliness") == "true":
             station.hear_alive(topic, msgpack.unpackb(data).get("alive") is True, log_time / 1e9, log_time)
             continue
@@ -96,7 +96,7 @@ def report(rec: Recording, out: Path, warmup_s: float = DEFAULT_WARMUP_S) -> dic
         "fleet": heard.fleet,
         "complete": rec.complete,
         "recovered_s": round(rec.seconds, 3),
-        "messages": len(rec.messages),
+        "messages": rec.raw,
         "chain": heard.chain,
         "followers": [s.summary() for s in stats.values()],
         "channels": rec.counts(),
