@@ -25,6 +25,7 @@ test-all: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check convoy tests
+	$(BIN)/ruff format --check convoy tests
 
 bench: $(STAMP)
 	$(BIN)/convoy bench transport --format json

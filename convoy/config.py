@@ -127,7 +127,11 @@ def load_topology(path: str | Path, overrides: Sequence[str] = ()) -> Topology:
     topo_overrides, robot_overrides = [], []
     for text in overrides:
         head = text.split("=", 1)[0].split(".", 1)[0].strip()
-        (robot_overrides if "." in text.split("=", 1)[0] and head not in ("network", "simulation") else topo_overrides).append(text)
+        (
+            robot_overrides
+            if "." in text.split("=", 1)[0] and head not in ("network", "simulation")
+            else topo_overrides
+        ).append(text)
     raw = apply_overrides(read_toml(p), topo_overrides)
     spec = build(TopologyFile, raw, source=str(p))
     fleet = spec.fleet or spec.name
@@ -158,7 +162,9 @@ def load_topology(path: str | Path, overrides: Sequence[str] = ()) -> Topology:
             f"with ranks {[r.rank for r in robots]}"
         )
     if robots[0].role != "leader" and spec.simulation is not None:
-        raise ConfigError(f"{files[0]}: the head of a simulated convoy must have role = \"leader\", got {robots[0].role!r}")
+        raise ConfigError(
+            f'{files[0]}: the head of a simulated convoy must have role = "leader", got {robots[0].role!r}'
+        )
     return Topology(
         name=spec.name,
         fleet=fleet,

@@ -27,8 +27,15 @@ class Supervisor:
         self.cwd, self.grace, self.kill_after = cwd, grace, kill_after
         self._reported: set[str] = set()
 
-    def start(self, name: str, argv: Sequence[str], *, env: Mapping[str, str] | None = None,
-              log: Path | None = None, pipe: bool = False) -> subprocess.Popen:
+    def start(
+        self,
+        name: str,
+        argv: Sequence[str],
+        *,
+        env: Mapping[str, str] | None = None,
+        log: Path | None = None,
+        pipe: bool = False,
+    ) -> subprocess.Popen:
         """Start ``argv`` as ``name`` (reusable once that child exited), ``env`` added to the environment.
 
         Its stdout and stderr go to the file ``log``, or with ``pipe`` to ``proc.stdout`` (bytes), or nowhere.
@@ -38,9 +45,17 @@ class Supervisor:
         self._reported.discard(name)
         self.forced.discard(name)
         # The child keeps its own copy of the log file; ours is closed at once.
-        with open(log, "wb") if log is not None else nullcontext(subprocess.PIPE if pipe else subprocess.DEVNULL) as out:
-            self.procs[name] = subprocess.Popen(list(argv), cwd=self.cwd, env={**os.environ, **(env or {})},
-                                                stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+        with (
+            open(log, "wb") if log is not None else nullcontext(subprocess.PIPE if pipe else subprocess.DEVNULL) as out
+        ):
+            self.procs[name] = subprocess.Popen(
+                list(argv),
+                cwd=self.cwd,
+                env={**os.environ, **(env or {})},
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
         return self.procs[name]
 
     def exited(self) -> dict[str, int]:

@@ -93,7 +93,9 @@ def _coerce(value: Any, tp: Any, where: str, source: str) -> Any:
     if origin is typing.Literal:
         allowed = typing.get_args(tp)
         if value not in allowed:
-            raise ConfigError(f"{source}: {where} must be one of {', '.join(map(repr, allowed))}, got {_describe(value)}")
+            raise ConfigError(
+                f"{source}: {where} must be one of {', '.join(map(repr, allowed))}, got {_describe(value)}"
+            )
         return value
     if origin is tuple:
         args = typing.get_args(tp)

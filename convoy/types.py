@@ -47,7 +47,9 @@ class Box:
 
     def clipped(self) -> Box:
         x0, y0, x1, y1 = self.xyxy()
-        return Box.from_xyxy(min(max(x0, 0.0), 1.0), min(max(y0, 0.0), 1.0), min(max(x1, 0.0), 1.0), min(max(y1, 0.0), 1.0))
+        return Box.from_xyxy(
+            min(max(x0, 0.0), 1.0), min(max(y0, 0.0), 1.0), min(max(x1, 0.0), 1.0), min(max(y1, 0.0), 1.0)
+        )
 
     def iou(self, other: Box) -> float:
         ax0, ay0, ax1, ay1 = self.xyxy()

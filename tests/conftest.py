@@ -99,7 +99,9 @@ def shore_once(fleet: str, *extra: str, timeout: float = 30.0) -> dict:
     return json.loads(out.stdout)
 
 
-def wait_until(condition: Callable[[], Any], timeout: float, what: str = "condition", interval: float = 0.01) -> tuple[float, Any]:
+def wait_until(
+    condition: Callable[[], Any], timeout: float, what: str = "condition", interval: float = 0.01
+) -> tuple[float, Any]:
     """Poll ``condition()`` until it returns something true; ``(seconds it took, that value)``.
 
     Tests wait on what they need, never for a fixed time; past ``timeout`` the test fails naming ``what``.

@@ -100,7 +100,7 @@ def find_cycle(edges: dict[str, set[str]]) -> list[str] | None:
         stack.append(node)
         for nxt in sorted(edges.get(node, ())):
             if state.get(nxt) == 1:
-                return [*stack[stack.index(nxt):], nxt]
+                return [*stack[stack.index(nxt) :], nxt]
             if nxt not in state and (found := visit(nxt)):
                 return found
         stack.pop()
@@ -122,7 +122,9 @@ def own(edges):
 
 def test_every_unit_has_a_layer() -> None:
     units = {unit(m) for m in GRAPH} - {""}
-    assert units <= set(LAYER_OF), f"not in LAYERS (add them to the README's picture too): {sorted(units - set(LAYER_OF))}"
+    assert units <= set(LAYER_OF), (
+        f"not in LAYERS (add them to the README's picture too): {sorted(units - set(LAYER_OF))}"
+    )
 
 
 @pytest.mark.parametrize("module", sorted(GRAPH))
@@ -141,8 +143,11 @@ def test_imports_go_down_the_layers(module: str) -> None:
 
 @pytest.mark.parametrize("module", sorted(GRAPH))
 def test_functions_import_only_heavy_libraries(module: str) -> None:
-    nested = [f"{module} imports {target} inside a function at line {line}"
-              for target, line, inside in GRAPH[module] if inside and target.split(".")[0] not in LAZY]
+    nested = [
+        f"{module} imports {target} inside a function at line {line}"
+        for target, line, inside in GRAPH[module]
+        if inside and target.split(".")[0] not in LAZY
+    ]
     assert not nested, "; ".join(nested) + f" (only {', '.join(sorted(LAZY))} may be imported lazily)"
 
 
@@ -170,4 +175,3 @@ def test_the_checker_sees_an_upward_import(tmp_path: Path) -> None:
     assert imports(fake, tmp_path / "convoy") == [("convoy.agent.core", 2, True)]
     assert LAYER_OF[unit("convoy.agent.core")] > LAYER_OF[unit("convoy.wire.bad")]
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
-

@@ -44,7 +44,9 @@ def test_stop_escalates_only_as_far_as_needed(tmp_path: Path, ignore: tuple[str,
 
 def test_a_death_is_reported_once_with_its_code_and_env_reaches_the_child(tmp_path: Path) -> None:
     with Supervisor() as sup:
-        sup.start("dies", [sys.executable, "-c", "import os, sys; sys.exit(int(os.environ['CODE']))"], env={"CODE": "3"})
+        sup.start(
+            "dies", [sys.executable, "-c", "import os, sys; sys.exit(int(os.environ['CODE']))"], env={"CODE": "3"}
+        )
         sup.start("lives", child(), pipe=True)
         assert sup.procs["lives"].stdout.readline() == b"ready\n"
         seen: dict[str, int] = {}

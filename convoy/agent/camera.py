@@ -32,8 +32,9 @@ def parse_source(text: str) -> tuple[str, str | int]:
 class LocalCamera:
     """Reads frames in a thread; :meth:`latest` returns the newest (image, stamp) once, then None."""
 
-    def __init__(self, kind: str, arg: str | int, clock: Callable[[], float] = time.monotonic,
-                 loop: bool = False) -> None:
+    def __init__(
+        self, kind: str, arg: str | int, clock: Callable[[], float] = time.monotonic, loop: bool = False
+    ) -> None:
         import cv2
 
         self._cap = cv2.VideoCapture(arg)

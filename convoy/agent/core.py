@@ -251,8 +251,9 @@ class AgentCore:
         stamp: float | None,
     ) -> StepResult:
         timings_ms = {k: round(float(v), 4) for k, v in timings.items()}
-        return self._result(StepResult(out.command, out.mode, best, n, track, out.errors, out.saturated, stamp,
-                                       timings_ms, issue))
+        return self._result(
+            StepResult(out.command, out.mode, best, n, track, out.errors, out.saturated, stamp, timings_ms, issue)
+        )
 
     def _result(self, result: StepResult) -> StepResult:
         self.last_command = result.command

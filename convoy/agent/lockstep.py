@@ -60,8 +60,9 @@ class Lockstep:
             core.set_context(i > 0)
 
     @classmethod
-    def from_topology(cls, topology, *, detector: str | None = None, seed: int | None = None,
-                      feed_forward: bool | None = None) -> Lockstep:
+    def from_topology(
+        cls, topology, *, detector: str | None = None, seed: int | None = None, feed_forward: bool | None = None
+    ) -> Lockstep:
         """The convoy of a topology with a ``[simulation]``, every core built as ``convoy agent`` builds it.
 
         ``detector`` overrides every follower's detector name (``"oracle"``: the true box with noise,
@@ -83,8 +84,9 @@ class Lockstep:
                 oracle = OracleDetector(seed * 1000 + i)
             elif detector is not None:
                 robot = dataclasses.replace(robot, detector=dataclasses.replace(robot.detector, name=detector))
-            cores.append(build_core(robot, path.parent, mission=sim.mission if i == 0 else None, seed=seed,
-                                    detector=oracle))
+            cores.append(
+                build_core(robot, path.parent, mission=sim.mission if i == 0 else None, seed=seed, detector=oracle)
+            )
         return cls(world, cores)
 
     @property
@@ -113,7 +115,9 @@ class Lockstep:
             result = core.step_encoded(data, t, t)
             commands[rid] = result.command
             a, b = self.world.pose(rid), self.world.pose(ahead)
-            frames.append(FollowerFrame(t, rid, ahead, view, truth, result, math.dist((a.x, a.y, a.z), (b.x, b.y, b.z))))
+            frames.append(
+                FollowerFrame(t, rid, ahead, view, truth, result, math.dist((a.x, a.y, a.z), (b.x, b.y, b.z)))
+            )
         self.world.step(commands, self.period)
         self.steps += 1
         return frames

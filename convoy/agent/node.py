@@ -350,8 +350,9 @@ class AgentNode:
         """Take a pipeline step's command and publish its telemetry (``frame_stamp``: wall clock)."""
         self.command = result.command
         self.target_visible = result.track is not None
-        msg = telemetry_message(self.robot.id, self._next_seq("telemetry"), self._wall(), frame_stamp, result,
-                                pipe.counters)
+        msg = telemetry_message(
+            self.robot.id, self._next_seq("telemetry"), self._wall(), frame_stamp, result, pipe.counters
+        )
         tele_pub.put(encode(msg))
 
 

@@ -30,7 +30,9 @@ from convoy.sim.water import Water
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", type=Path, default=shipped("robots") / "aqua-1.toml", help="robot TOML (default: the shipped aqua-1)")
+    p.add_argument(
+        "--robot", type=Path, default=shipped("robots") / "aqua-1.toml", help="robot TOML (default: the shipped aqua-1)"
+    )
     p.add_argument("--detector", default="", help="detector name override; 'none' skips detection")
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--steps", type=int, default=400)
@@ -39,7 +41,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _frames(cfg, n: int) -> list[bytes]:
-
 
     cam = cfg.camera
     renderer = Renderer(cam, Water.of_type("II"), seed=1)

@@ -33,7 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-runs", type=int, default=5)
 
 
-def _time(fn: Callable[[], Any], seconds: float, min_runs: int, clock: Callable[[], float] = time.perf_counter) -> np.ndarray:
+def _time(
+    fn: Callable[[], Any], seconds: float, min_runs: int, clock: Callable[[], float] = time.perf_counter
+) -> np.ndarray:
     for _ in range(max(3, min_runs)):  # oneDNN and ORT build their kernels on the first calls
         fn()
     out = []
@@ -50,7 +52,6 @@ def _time(fn: Callable[[], Any], seconds: float, min_runs: int, clock: Callable[
 def run(args: argparse.Namespace) -> list[dict]:
     import torch
 
-
     torch.set_num_threads(args.threads)
     rows = []
     camera = np.random.default_rng(0).integers(0, 256, (240, 320, 3), dtype=np.uint8)
@@ -63,27 +64,33 @@ def run(args: argparse.Namespace) -> list[dict]:
             x = np.random.default_rng(1).random((1, 3, h, w), dtype=np.float32)
             for backend in args.backends:
                 if backend == "onnx":
-                    engine: Any = OnnxBackend(export_onnx(model, sp.input_size, Path(tmp) / f"{name}.onnx"), args.threads)
+                    engine: Any = OnnxBackend(
+                        export_onnx(model, sp.input_size, Path(tmp) / f"{name}.onnx"), args.threads
+                    )
                 else:
                     engine = TorchBackend(model, args.threads)
                 times = _time(lambda e=engine, x=x: e.run(x), args.seconds, args.min_runs)
                 settings = DetectorSettings(name=name, backend=backend, threads=args.threads)
                 det = _REGISTRY[name].with_backend(settings, engine)  # type: ignore[attr-defined]
                 dtimes = _time(lambda d=det: d.detect(camera, 0.0), args.seconds / 2, args.min_runs)
-                rows.append({
-                    "model": name,
-                    "backend": backend,
-                    "threads": args.threads,
-                    "input": f"{w}x{h}",
-                    "fps": round(float(1.0 / times.mean()), 2),
-                    "p50_ms": round(percentile(times, 50) * 1e3, 3),
-                    "p99_ms": round(percentile(times, 99) * 1e3, 3),
-                    "runs": int(times.size),
-                    "detect_fps": round(float(1.0 / dtimes.mean()), 2),
-                    "params": int(sum(p.numel() for p in model.parameters())),
-                })
+                rows.append(
+                    {
+                        "model": name,
+                        "backend": backend,
+                        "threads": args.threads,
+                        "input": f"{w}x{h}",
+                        "fps": round(float(1.0 / times.mean()), 2),
+                        "p50_ms": round(percentile(times, 50) * 1e3, 3),
+                        "p99_ms": round(percentile(times, 99) * 1e3, 3),
+                        "runs": int(times.size),
+                        "detect_fps": round(float(1.0 / dtimes.mean()), 2),
+                        "params": int(sum(p.numel() for p in model.parameters())),
+                    }
+                )
     by = {(r["model"], r["backend"]): r for r in rows}
     for b in args.backends:
         if ("reduced_yolo", b) in by and ("tiny_yolov2", b) in by:
-            by[("reduced_yolo", b)]["speedup_vs_tiny_yolov2"] = round(by[("reduced_yolo", b)]["fps"] / by[("tiny_yolov2", b)]["fps"], 1)
+            by[("reduced_yolo", b)]["speedup_vs_tiny_yolov2"] = round(
+                by[("reduced_yolo", b)]["fps"] / by[("tiny_yolov2", b)]["fps"], 1
+            )
     return rows

@@ -39,7 +39,6 @@ def run(args: argparse.Namespace) -> dict:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import cv2
 
-
     if args.frames < 1:
         raise ConfigError(f"--frames must be ≥ 1, got {args.frames}")
     if args.water not in WATER_TYPES:
@@ -47,7 +46,9 @@ def run(args: argparse.Namespace) -> dict:
     if args.background not in BACKGROUNDS:
         raise ConfigError(f"--background must be one of {', '.join(BACKGROUNDS)}, got {args.background!r}")
     cv2.setNumThreads(1)
-    sim = SimulationSettings(seed=args.seed, water=args.water, background=args.background, depth_m=5.0, floor_depth_m=8.0)
+    sim = SimulationSettings(
+        seed=args.seed, water=args.water, background=args.background, depth_m=5.0, floor_depth_m=8.0
+    )
     world = World(sim, [RobotSpec("aqua-0", 0, "leader"), RobotSpec("aqua-1", 1)])
     follow = Command(forward=0.5)  # both swim straight on, so the leader stays in view
     in_view = 0

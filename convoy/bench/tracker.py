@@ -179,8 +179,14 @@ def evaluate(
 
 
 FIT_KEYS = (
-    "pos_level_std", "pos_dev_std", "pos_tau_s", "size_level_std", "size_dev_std", "size_tau_s",
-    "meas_pos_std", "meas_size_std",
+    "pos_level_std",
+    "pos_dev_std",
+    "pos_tau_s",
+    "size_level_std",
+    "size_dev_std",
+    "size_tau_s",
+    "meas_pos_std",
+    "meas_size_std",
 )
 """The noise settings ``--fit`` searches (the filter's; the gates and lifetimes are policy)."""
 
@@ -191,7 +197,11 @@ def score(result: dict, name: str = "kalman") -> float:
 
 
 def fit(
-    paths: Sequence[Path], base: TrackerSettings, scenario: Scenario, seeds: Sequence[int], rounds: int = 3,
+    paths: Sequence[Path],
+    base: TrackerSettings,
+    scenario: Scenario,
+    seeds: Sequence[int],
+    rounds: int = 3,
     log: Callable[[str], None] | None = None,
 ) -> tuple[TrackerSettings, float]:
     """Coordinate search of :data:`FIT_KEYS` in log steps (×/÷ 2, then 1.41, then 1.19), scored by :func:`score`."""
@@ -213,8 +223,12 @@ def fit(
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=Path, default=None,
-                   help=f"the diver-trajectories folder (default: ${DATA_ENV}, else {DEFAULT_DATA} from the current directory)")
+    p.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help=f"the diver-trajectories folder (default: ${DATA_ENV}, else {DEFAULT_DATA} from the current directory)",
+    )
     p.add_argument("--split", choices=("valid", "train"), default="valid")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate assumed for the files (unstated by the source)")
     p.add_argument("--seeds", type=int, default=3)
@@ -222,9 +236,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--noise", type=float, default=0.03, help="detection noise, in box sizes (centre) and log size")
     p.add_argument("--trackers", default="kalman,hold", help="comma-separated tracker names")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a tracker setting")
-    p.add_argument("--fit", action="store_true",
-                   help="fit the filter's noise settings on the train split (coordinate search scored by the benchmark, "
-                        "--seeds seeds from the --set values), then report the fitted settings on --split")
+    p.add_argument(
+        "--fit",
+        action="store_true",
+        help="fit the filter's noise settings on the train split (coordinate search scored by the benchmark, "
+        "--seeds seeds from the --set values), then report the fitted settings on --split",
+    )
     p.add_argument("--rounds", type=int, default=3, help="--fit: rounds of the coordinate search")
 
 
@@ -242,8 +259,14 @@ def run(args: argparse.Namespace) -> dict:
     sc = Scenario(fps=args.fps, drop=args.drop, noise=args.noise)
     fitted = None
     if args.fit:
-        base, train_score = fit(_paths(args, "train"), base, sc, range(args.seeds), args.rounds,
-                                log=lambda line: print(f"convoy bench tracker --fit: {line}", file=sys.stderr, flush=True))
+        base, train_score = fit(
+            _paths(args, "train"),
+            base,
+            sc,
+            range(args.seeds),
+            args.rounds,
+            log=lambda line: print(f"convoy bench tracker --fit: {line}", file=sys.stderr, flush=True),
+        )
         fitted = {"settings": {k: round(getattr(base, k), 4) for k in FIT_KEYS}, "train_score": round(train_score, 4)}
     trackers = {name: replace(base, name=name) for name in args.trackers.split(",") if name}
     result = evaluate(paths, trackers, sc, seeds=range(args.seeds))

@@ -34,7 +34,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict:
     import zenoh
 
-
     fleet = args.fleet or f"bench{uuid.uuid4().hex[:8]}"
     lock = threading.Lock()
     hops: list[float] = []
@@ -49,15 +48,31 @@ def run(args: argparse.Namespace) -> dict:
                 hops.append((arrival - msg.t) * 1000.0)
                 seqs.setdefault(msg.sender, []).append(msg.seq)
 
-    with tempfile.TemporaryDirectory() as tmp, open_session(NetworkOptions(fleet=fleet)) as session, \
-            Supervisor(grace=10.0) as sup:
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        open_session(NetworkOptions(fleet=fleet)) as session,
+        Supervisor(grace=10.0) as sup,
+    ):
         sub = session.declare_subscriber(keys.all_robots(fleet, "state"), on_state)
         try:
             for i in range(args.robots):
                 cfg = Path(tmp) / f"r{i}.toml"
                 cfg.write_text(f'id = "r{i}"\nrank = {i}\nrole = "{"leader" if i == 0 else "follower"}"\n')
-                sup.start(f"r{i}", [sys.executable, "-m", "convoy.cli.main", "agent", "--config", str(cfg),
-                                    "--fleet", fleet, "--perception", "off"])
+                sup.start(
+                    f"r{i}",
+                    [
+                        sys.executable,
+                        "-m",
+                        "convoy.cli.main",
+                        "agent",
+                        "--config",
+                        str(cfg),
+                        "--fleet",
+                        fleet,
+                        "--perception",
+                        "off",
+                    ],
+                )
             # Wait until every robot is heard, then measure a clean window.
             deadline = time.monotonic() + 60
             measuring.set()

@@ -18,10 +18,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, required=True, help="the robot's TOML (robots/aqua-N.toml)")
     p.add_argument("--topology", type=Path, help="the convoy's topology: fleet name and, for the leader, its mission")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a config value")
-    p.add_argument("--perception", choices=("auto", "off"), default="auto",
-                   help="off: membership and state only, every command zero (no model is loaded)")
-    p.add_argument("--camera", default="zenoh", metavar="SOURCE",
-                   help="zenoh (frames on robot/<id>/camera, default), video:PATH or device:N (OpenCV)")
+    p.add_argument(
+        "--perception",
+        choices=("auto", "off"),
+        default="auto",
+        help="off: membership and state only, every command zero (no model is loaded)",
+    )
+    p.add_argument(
+        "--camera",
+        default="zenoh",
+        metavar="SOURCE",
+        help="zenoh (frames on robot/<id>/camera, default), video:PATH or device:N (OpenCV)",
+    )
     p.add_argument("--log-level", default="WARNING")
     add_network_arguments(p)
 

@@ -28,7 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _table(result: dict | list[dict]) -> str:
-    return "\n".join("  ".join(f"{k}={v}" for k, v in row.items()) for row in (result if isinstance(result, list) else [result]))
+    return "\n".join(
+        "  ".join(f"{k}={v}" for k, v in row.items()) for row in (result if isinstance(result, list) else [result])
+    )
 
 
 def run(args: argparse.Namespace) -> int:

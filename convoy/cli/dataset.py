@@ -17,16 +17,31 @@ from convoy.sim.settings import APPEARANCES
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
-    g = sub.add_parser("generate", help="render a dataset (YOLO layout + manifest.json; first-person also MOTChallenge)")
-    g.add_argument("--kind", required=True, choices=("third-person", "overlay", "first-person", "convoy"),
-                   help="convoy: followers' frames from a lockstep convoy, every visible robot labelled")
+    g = sub.add_parser(
+        "generate", help="render a dataset (YOLO layout + manifest.json; first-person also MOTChallenge)"
+    )
+    g.add_argument(
+        "--kind",
+        required=True,
+        choices=("third-person", "overlay", "first-person", "convoy"),
+        help="convoy: followers' frames from a lockstep convoy, every visible robot labelled",
+    )
     g.add_argument("--count", required=True, type=int, help="number of images")
     g.add_argument("--seed", required=True, type=int)
     g.add_argument("--out", required=True, type=Path)
-    g.add_argument("--conditions", choices=("train", "test"), default=None,
-                   help="water/light/appearance table (default: test for first-person, train otherwise)")
-    g.add_argument("--appearance", action="append", default=None, choices=APPEARANCES,
-                   help="draw only these robot appearances (repeatable; default: the conditions' table)")
+    g.add_argument(
+        "--conditions",
+        choices=("train", "test"),
+        default=None,
+        help="water/light/appearance table (default: test for first-person, train otherwise)",
+    )
+    g.add_argument(
+        "--appearance",
+        action="append",
+        default=None,
+        choices=APPEARANCES,
+        help="draw only these robot appearances (repeatable; default: the conditions' table)",
+    )
     g.add_argument("--sequence-length", type=int, default=150, help="first-person frames per sequence")
     g.add_argument("--sequence-seconds", type=float, default=40.0, help="convoy: simulated seconds per convoy")
     g.add_argument("--every", type=int, default=4, help="convoy: keep every N-th camera frame of each follower")
@@ -36,46 +51,81 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
 
-
     if args.action == "info":
-
         with usage_errors(DatasetError):
             fmt = detect_format(args.path)
             samples = read_dataset(args.path, fmt)
         with_robot = sum(1 for s in samples if s.boxes)
         seqs = sorted({s.sequence for s in samples if s.sequence})
-        print(json.dumps({"path": str(args.path), "format": fmt, "images": len(samples), "with_robot": with_robot,
-                          "without_robot": len(samples) - with_robot, "sequences": len(seqs)}))
+        print(
+            json.dumps(
+                {
+                    "path": str(args.path),
+                    "format": fmt,
+                    "images": len(samples),
+                    "with_robot": with_robot,
+                    "without_robot": len(samples) - with_robot,
+                    "sequences": len(seqs),
+                }
+            )
+        )
         return 0
 
     if args.kind == "convoy":
-
         with usage_errors(ValueError):
-            m = generate_convoy_views(args.count, args.seed, args.out, args.conditions or "train",
-                                      seconds_per_sequence=args.sequence_seconds, every=args.every,
-                                      appearances=tuple(args.appearance or ()))
+            m = generate_convoy_views(
+                args.count,
+                args.seed,
+                args.out,
+                args.conditions or "train",
+                seconds_per_sequence=args.sequence_seconds,
+                every=args.every,
+                appearances=tuple(args.appearance or ()),
+            )
         print(json.dumps({"out": str(args.out), **{k: m[k] for k in ("images", "sequences", "boxes", "water")}}))
         return 0
 
-
     table = args.conditions or ("test" if args.kind == "first-person" else "train")  # generate()'s own default
     cond = conditions_named(table, **({"appearances": tuple(args.appearance)} if args.appearance else {}))
-    command = "convoy dataset generate " + " ".join(
-        f"--{k.replace('_', '-')} {v}" for k, v in (("kind", args.kind), ("count", args.count), ("seed", args.seed),
-                                                     ("out", args.out), ("conditions", args.conditions),
-                                                     ("sequence_length", args.sequence_length)) if v is not None) + "".join(
-        f" --appearance {a}" for a in args.appearance or ())
+    command = (
+        "convoy dataset generate "
+        + " ".join(
+            f"--{k.replace('_', '-')} {v}"
+            for k, v in (
+                ("kind", args.kind),
+                ("count", args.count),
+                ("seed", args.seed),
+                ("out", args.out),
+                ("conditions", args.conditions),
+                ("sequence_length", args.sequence_length),
+            )
+            if v is not None
+        )
+        + "".join(f" --appearance {a}" for a in args.appearance or ())
+    )
     tty = sys.stderr.isatty()
     step = max(1, args.count // 20)
 
     def progress(done: int, total: int) -> None:
         if done % step == 0 or done == total:
-            print(f"\r{done}/{total} images" if tty else f"{done}/{total} images", end="" if tty else "\n",
-                  file=sys.stderr, flush=True)
+            print(
+                f"\r{done}/{total} images" if tty else f"{done}/{total} images",
+                end="" if tty else "\n",
+                file=sys.stderr,
+                flush=True,
+            )
 
     with usage_errors(ValueError):
-        manifest = generate(args.kind, args.count, args.seed, args.out, cond, sequence_length=args.sequence_length,
-                            command=command, progress=progress)
+        manifest = generate(
+            args.kind,
+            args.count,
+            args.seed,
+            args.out,
+            cond,
+            sequence_length=args.sequence_length,
+            command=command,
+            progress=progress,
+        )
     if tty:
         print(file=sys.stderr)
     print(json.dumps({"out": str(args.out), **manifest["stats"]}))

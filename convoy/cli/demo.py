@@ -39,7 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--perception", choices=("auto", "off"), default="auto")
     p.add_argument("--format", choices=("table", "json"), default="table", help="summary format")
     p.add_argument("--no-dashboard", action="store_true", help="no live table (for scripts and CI)")
-    p.add_argument("--warmup", type=float, default=DEFAULT_WARMUP_S, help="seconds at the start left out of the summary")
+    p.add_argument(
+        "--warmup", type=float, default=DEFAULT_WARMUP_S, help="seconds at the start left out of the summary"
+    )
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the demo (see convoy record)")
     add_foxglove_arguments(p)
 
@@ -48,13 +50,27 @@ def run(args: argparse.Namespace) -> int:
 
     topo = load_topology(args.topology, args.set)
     fleet = f"demo-{uuid.uuid4().hex[:8]}"
-    launch_args = argparse.Namespace(topology=args.topology, set=args.set, fleet=fleet, perception=args.perception,
-                                     no_world=False, shore=False, log_level="INFO")
+    launch_args = argparse.Namespace(
+        topology=args.topology,
+        set=args.set,
+        fleet=fleet,
+        perception=args.perception,
+        no_world=False,
+        shore=False,
+        log_level="INFO",
+    )
     children = plan(launch_args)
     logdir = Path(tempfile.mkdtemp(prefix="convoy-demo-"))
     net = topo.network
-    opts = shore_network(net.shape, fleet, host=net.host, base_port=net.base_port, hub=net.hub_endpoint,
-                         lease_ms=net.lease_ms, debounce_ms=net.debounce_ms or None)
+    opts = shore_network(
+        net.shape,
+        fleet,
+        host=net.host,
+        base_port=net.base_port,
+        hub=net.hub_endpoint,
+        lease_ms=net.lease_ms,
+        debounce_ms=net.debounce_ms or None,
+    )
     recorder = ConvoyRecorder([r.id for r in topo.robots])
     sinks = [McapSink(args.record, fleet)] if args.record is not None else []
     sinks += foxglove_sinks(args, fleet)
@@ -79,8 +95,10 @@ def run(args: argparse.Namespace) -> int:
                     station.poll()
                     died.update(exited)
                     if live is not None:
-                        footer = Text(f"demo fleet {fleet} · {time.monotonic() - t0:5.0f} s · logs in {logdir} · Ctrl-C to stop"
-                                      + (f" · exited: {died}" if died else ""))
+                        footer = Text(
+                            f"demo fleet {fleet} · {time.monotonic() - t0:5.0f} s · logs in {logdir} · Ctrl-C to stop"
+                            + (f" · exited: {died}" if died else "")
+                        )
                         live.update(Group(station.render(), footer))
             finally:
                 if live is not None:
@@ -96,19 +114,28 @@ def run(args: argparse.Namespace) -> int:
             if rc != 0 and name not in died:
                 died[name] = rc
     recorder.trim(args.warmup)
-    summary = {"fleet": fleet, "seconds": round(time.monotonic() - t0, 1), "followers": recorder.summary(),
-               "exited": died, "logs": str(logdir)}
+    summary = {
+        "fleet": fleet,
+        "seconds": round(time.monotonic() - t0, 1),
+        "followers": recorder.summary(),
+        "exited": died,
+        "logs": str(logdir),
+    }
     if args.record is not None:
         summary["record"] = str(args.record)
     if args.format == "json":
         print(json.dumps(summary))
     else:
         print(f"\nconvoy demo: {summary['seconds']:.0f} s, fleet {fleet} (logs: {logdir})")
-        print(f"{'follower':<10}{'in view':>9}{'tracks':>8}{'mean track s':>14}{'longest s':>11}{'mean distance m':>17}")
+        print(
+            f"{'follower':<10}{'in view':>9}{'tracks':>8}{'mean track s':>14}{'longest s':>11}{'mean distance m':>17}"
+        )
         for f in summary["followers"]:
             dist = "-" if f["mean_distance_m"] is None else f"{f['mean_distance_m']:.2f}"
-            print(f"{f['id']:<10}{f['in_view'] * 100:>8.1f}%{f['tracks']:>8}{f['mean_track_s']:>14.1f}"
-                  f"{f['longest_track_s']:>11.1f}{dist:>17}")
+            print(
+                f"{f['id']:<10}{f['in_view'] * 100:>8.1f}%{f['tracks']:>8}{f['mean_track_s']:>14.1f}"
+                f"{f['longest_track_s']:>11.1f}{dist:>17}"
+            )
         bad = {k: v for k, v in died.items() if v not in (0, -2)}
         if bad:
             print(f"processes that failed: {bad} (see {logdir})", file=sys.stderr)

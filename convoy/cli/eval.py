@@ -23,28 +23,68 @@ from convoy.settings import UsageError, usage_errors
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--detector", required=True, action="append", choices=list(DETECTORS),
-                   help="registry name (repeat to compare several)")
-    p.add_argument("--weights", type=Path, action="append", default=None,
-                   help="weights file per --detector, in the same order (default: the shipped ones)")
+    p.add_argument(
+        "--detector",
+        required=True,
+        action="append",
+        choices=list(DETECTORS),
+        help="registry name (repeat to compare several)",
+    )
+    p.add_argument(
+        "--weights",
+        type=Path,
+        action="append",
+        default=None,
+        help="weights file per --detector, in the same order (default: the shipped ones)",
+    )
     p.add_argument("--backend", choices=("onnx", "torch"), default="onnx")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--data", required=True, type=Path, action="append",
-                   help="labelled dataset (any format convoy.data reads); repeat to score several as one")
-    p.add_argument("--threshold", type=float, default=None, help="score at this confidence instead of the PR-curve choice")
-    p.add_argument("--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)")
+    p.add_argument(
+        "--data",
+        required=True,
+        type=Path,
+        action="append",
+        help="labelled dataset (any format convoy.data reads); repeat to score several as one",
+    )
+    p.add_argument(
+        "--threshold", type=float, default=None, help="score at this confidence instead of the PR-curve choice"
+    )
+    p.add_argument(
+        "--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)"
+    )
     p.add_argument("--limit", type=int, default=0, help="score only the first N images")
-    p.add_argument("--every", type=int, default=1, help="score every K-th image only (a budget for slow detectors; breaks sequences)")
-    p.add_argument("--pr-curve", type=Path, default=None, help="write the precision-recall curve(s) here (PNG; one per detector)")
-    p.add_argument("--breakdown", action="store_true",
-                   help="also score per water/background/appearance (from a generated set's manifest) and per box area")
-    p.add_argument("--frames", action="store_true", help="also list every frame: truth, best detection, IoU (JSON: a 'frames' list)")
-    p.add_argument("--store-threshold", action="store_true",
-                   help="write the chosen threshold into the --weights file as its default confidence floor "
-                        "(one network detector; its ONNX export beside it is redone)")
-    p.add_argument("--tracker", choices=("none", *TRACKERS), default="none",
-                   help="score the detector's boxes through this box tracker, sequence by sequence in time order "
-                        "(none: the detector alone)")
+    p.add_argument(
+        "--every",
+        type=int,
+        default=1,
+        help="score every K-th image only (a budget for slow detectors; breaks sequences)",
+    )
+    p.add_argument(
+        "--pr-curve", type=Path, default=None, help="write the precision-recall curve(s) here (PNG; one per detector)"
+    )
+    p.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="also score per water/background/appearance (from a generated set's manifest) and per box area",
+    )
+    p.add_argument(
+        "--frames",
+        action="store_true",
+        help="also list every frame: truth, best detection, IoU (JSON: a 'frames' list)",
+    )
+    p.add_argument(
+        "--store-threshold",
+        action="store_true",
+        help="write the chosen threshold into the --weights file as its default confidence floor "
+        "(one network detector; its ONNX export beside it is redone)",
+    )
+    p.add_argument(
+        "--tracker",
+        choices=("none", *TRACKERS),
+        default="none",
+        help="score the detector's boxes through this box tracker, sequence by sequence in time order "
+        "(none: the detector alone)",
+    )
     p.add_argument("--format", choices=("json", "markdown"), default="markdown")
 
 
@@ -75,16 +115,28 @@ def _frame_row(sample, truth, pred) -> dict:
     def box(b):
         return None if b is None else [round(v, 4) for v in (b.cx, b.cy, b.w, b.h)]
 
-    return {"image": str(sample.image), "truth": box(truth), "best": box(pred.box) if pred else None,
-            "confidence": round(pred.confidence, 4) if pred else None,
-            "iou": round(truth.iou(pred.box), 4) if pred is not None and truth is not None else None}
+    return {
+        "image": str(sample.image),
+        "truth": box(truth),
+        "best": box(pred.box) if pred else None,
+        "confidence": round(pred.confidence, 4) if pred else None,
+        "iou": round(truth.iou(pred.box), 4) if pred is not None and truth is not None else None,
+    }
 
 
 def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
     """Record ``row``'s threshold in the weights file and re-export its ONNX beside it."""
     rule = "given by --threshold" if args.threshold is not None else "best recall with precision ≥ 0.95 (PR curve)"
-    store_threshold(pt, float(row["threshold"]), {"data": _data_desc(args.data), "rule": rule, "frames": row["frames"],
-                                                  **{k: round(float(row[k]), 4) for k in ("precision", "recall", "iou", "lfr")}})
+    store_threshold(
+        pt,
+        float(row["threshold"]),
+        {
+            "data": _data_desc(args.data),
+            "rule": rule,
+            "frames": row["frames"],
+            **{k: round(float(row[k]), 4) for k in ("precision", "recall", "iou", "lfr")},
+        },
+    )
     onnx = export_for(pt, args.detector[0], pt.with_suffix(".onnx"))
     print(f"convoy eval: stored threshold {row['threshold']:.4f} in {pt} (ONNX re-exported: {onnx})", file=sys.stderr)
 
@@ -103,24 +155,44 @@ def run(args: argparse.Namespace) -> int:
         samples = samples[: args.limit]
     rows = []
     for i, name in enumerate(args.detector):
-        settings = DetectorSettings(name=name, weights=str(weights[i]) if weights else "", backend=args.backend,
-                                    threads=args.threads, confidence=0.0)
+        settings = DetectorSettings(
+            name=name,
+            weights=str(weights[i]) if weights else "",
+            backend=args.backend,
+            threads=args.threads,
+            confidence=0.0,
+        )
         with usage_errors(ValueError):
             det = create(settings, Path.cwd())
             # First-person frames carry no own turn rates, so the focal length (the simulated Aqua's) is unused.
-            tracker = None if args.tracker == "none" else functools.partial(
-                create_tracker, TrackerSettings(name=args.tracker), focal=focal_from_fov(74.0, 4 / 3))
+            tracker = (
+                None
+                if args.tracker == "none"
+                else functools.partial(
+                    create_tracker, TrackerSettings(name=args.tracker), focal=focal_from_fov(74.0, 4 / 3)
+                )
+            )
             run_ = run_detector(det, samples, fps=args.fps, tracker=tracker)
         scores, row = score_run(run_, args.threshold)
         row = {"detector": name, "tracker": args.tracker, "backend": args.backend, "data": _data_desc(args.data), **row}
         if args.breakdown:
-            row["breakdown"] = breakdown(samples, run_.frames, scores.threshold, {k: v for d in args.data for k, v in _conditions(d).items()})
+            row["breakdown"] = breakdown(
+                samples, run_.frames, scores.threshold, {k: v for d in args.data for k, v in _conditions(d).items()}
+            )
         if args.frames:
-            row["frames_detail"] = [_frame_row(s, truth, pred) for s, (truth, pred) in zip(samples, run_.frames, strict=True)]
+            row["frames_detail"] = [
+                _frame_row(s, truth, pred) for s, (truth, pred) in zip(samples, run_.frames, strict=True)
+            ]
         rows.append(row)
         if args.pr_curve:
-            path = args.pr_curve if len(args.detector) == 1 else args.pr_curve.with_name(f"{args.pr_curve.stem}-{name}{args.pr_curve.suffix}")
-            save_pr_curve(run_.frames, path, f"{name} on {' + '.join(d.name for d in args.data)}", dataclasses.replace(scores))
+            path = (
+                args.pr_curve
+                if len(args.detector) == 1
+                else args.pr_curve.with_name(f"{args.pr_curve.stem}-{name}{args.pr_curve.suffix}")
+            )
+            save_pr_curve(
+                run_.frames, path, f"{name} on {' + '.join(d.name for d in args.data)}", dataclasses.replace(scores)
+            )
     if args.store_threshold:
         with usage_errors(ValueError, OSError):
             _store(args, weights[0], rows[0])
@@ -130,8 +202,12 @@ def run(args: argparse.Namespace) -> int:
         print(markdown(rows))
         for r in rows:
             for group, g in r.get("breakdown", {}).items():
-                print(f"{r['detector']}  {group:24s} frames={g['frames']:5d}  P={g['precision']:.3f}  R={g['recall']:.3f}  "
-                      f"IoU={g['iou']:.3f}  LFR={g['lfr']:.2f}  fp={g['fp']}  fn={g['fn']}")
+                print(
+                    f"{r['detector']}  {group:24s} frames={g['frames']:5d}  P={g['precision']:.3f}  R={g['recall']:.3f}  "
+                    f"IoU={g['iou']:.3f}  LFR={g['lfr']:.2f}  fp={g['fp']}  fn={g['fn']}"
+                )
             for f in r.get("frames_detail", []):
-                print(f"{r['detector']}  {f['image']}  truth={f['truth']}  best={f['best']}  conf={f['confidence']}  iou={f['iou']}")
+                print(
+                    f"{r['detector']}  {f['image']}  truth={f['truth']}  best={f['best']}  conf={f['confidence']}  iou={f['iou']}"
+                )
     return 0

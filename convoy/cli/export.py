@@ -19,7 +19,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, choices=sorted(MODELS))
     p.add_argument("--weights", required=True, type=Path, help=".pt weights written by `convoy train`")
     p.add_argument("--onnx", required=True, type=Path, help="ONNX file to write")
-    p.add_argument("--tolerance", type=float, default=1e-4, help="largest allowed |torch − onnxruntime| on the raw outputs")
+    p.add_argument(
+        "--tolerance", type=float, default=1e-4, help="largest allowed |torch − onnxruntime| on the raw outputs"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -24,7 +24,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("topology", type=Path)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override topology or robot values")
     p.add_argument("--fleet", help="fleet name (default: the topology's)")
-    p.add_argument("--duration", type=float, default=0.0, help="stop everything after this many seconds (0: until Ctrl-C)")
+    p.add_argument(
+        "--duration", type=float, default=0.0, help="stop everything after this many seconds (0: until Ctrl-C)"
+    )
     p.add_argument("--perception", choices=("auto", "off"), default="auto", help="passed to every agent")
     p.add_argument("--no-world", action="store_true", help="do not start the simulated world")
     p.add_argument("--shore", action="store_true", help="also start a shore dashboard")
@@ -44,8 +46,13 @@ def plan(args: argparse.Namespace) -> list[Child]:
     topo = load_topology(args.topology, args.set)
     fleet = args.fleet or topo.fleet
     net = topo.network
-    common = dict(host=net.host, base_port=net.base_port, hub=net.hub_endpoint, lease_ms=net.lease_ms,
-                  debounce_ms=net.debounce_ms or None)
+    common = dict(
+        host=net.host,
+        base_port=net.base_port,
+        hub=net.hub_endpoint,
+        lease_ms=net.lease_ms,
+        debounce_ms=net.debounce_ms or None,
+    )
     exe = [sys.executable, "-m", "convoy.cli.main"]
     sets = [a for s in args.set for a in ("--set", s)]
     children = []
@@ -65,8 +72,17 @@ def plan(args: argparse.Namespace) -> list[Child]:
     for i, (robot, path) in enumerate(zip(topo.robots, topo.robot_files)):
         opts = robot_network(net.shape, fleet, i, **common)
         robot_sets = [a for s in robot_overrides_for(robot.id, args.set) for a in ("--set", s)]
-        argv = exe + ["agent", "--config", str(path), "--topology", str(args.topology), "--perception", args.perception,
-                "--log-level", args.log_level]
+        argv = exe + [
+            "agent",
+            "--config",
+            str(path),
+            "--topology",
+            str(args.topology),
+            "--perception",
+            args.perception,
+            "--log-level",
+            args.log_level,
+        ]
         children.append(Child(robot.id, argv + robot_sets + as_flags(opts)))
     if args.shore or topo.shore:
         opts = shore_network(net.shape, fleet, **common)

@@ -54,14 +54,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"convoy record: {sink.failed}; the file keeps the chunks written before", file=sys.stderr)
         return 1
     counts = {k: c.as_dict() for k, c in sorted(sink.counts.items())}
-    result = {"file": str(args.out), "fleet": opts.fleet, "seconds": round(time.monotonic() - t0, 1),
-              "messages": sum(c["messages"] for c in counts.values()),
-              "missing": sum(c["missing"] for c in counts.values()), "dropped": dropped, "channels": counts}
+    result = {
+        "file": str(args.out),
+        "fleet": opts.fleet,
+        "seconds": round(time.monotonic() - t0, 1),
+        "messages": sum(c["messages"] for c in counts.values()),
+        "missing": sum(c["missing"] for c in counts.values()),
+        "dropped": dropped,
+        "channels": counts,
+    }
     if args.format == "json":
         print(json.dumps(result))
     else:
-        print(f"{args.out}: {result['seconds']:.0f} s, {result['messages']} messages, {result['missing']} missing "
-              f"by seq, {dropped} dropped from the queue")
+        print(
+            f"{args.out}: {result['seconds']:.0f} s, {result['messages']} messages, {result['missing']} missing "
+            f"by seq, {dropped} dropped from the queue"
+        )
         for key, c in counts.items():
             print(f"  {key:<48}{c['messages']:>8}  seq {c['first_seq']}..{c['last_seq']}  missing {c['missing']}")
     return 0

@@ -47,8 +47,16 @@ def _draw_truth(img, truth):
     for rid, t in truth.items():
         x0, y0, x1, y1 = t.box.xyxy()
         cv2.rectangle(img, (int(x0 * w), int(y0 * h)), (int(x1 * w), int(y1 * h)), (0, 255, 255), 1)
-        cv2.putText(img, f"{rid} {t.range_m:.1f}m {t.visible_fraction:.0%}", (int(x0 * w), max(10, int(y0 * h) - 3)),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(
+            img,
+            f"{rid} {t.range_m:.1f}m {t.visible_fraction:.0%}",
+            (int(x0 * w), max(10, int(y0 * h) - 3)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.35,
+            (0, 255, 255),
+            1,
+            cv2.LINE_AA,
+        )
     return img
 
 
@@ -78,7 +86,6 @@ def water_sheet(path: Path, seed: int = 3) -> None:
     """One row per water type, columns: seafloor, reef, open and surface scenes with robots ahead."""
     import cv2
 
-
     cam_s = CameraSettings()
     scenes = [
         ("seafloor", 6.0, 9.0, -0.25, [("aqua-yellow", 1.8, 0.1, -6.4, 0.3)]),
@@ -92,7 +99,10 @@ def water_sheet(path: Path, seed: int = 3) -> None:
         for k, (bg, depth, floor, pitch, robots) in enumerate(scenes):
             r = Renderer(cam_s, Water.of_type(wt), background=bg, floor_depth=floor, seed=seed + k)
             cam = CameraPose.looking([0.0, 0.0, -depth], yaw=0.0, pitch=pitch)
-            targets = [Target(f"r{i}", Pose(x=x, y=y, z=z, yaw=yaw), BodySettings(appearance=a)) for i, (a, x, y, z, yaw) in enumerate(robots)]
+            targets = [
+                Target(f"r{i}", Pose(x=x, y=y, z=z, yaw=yaw), BodySettings(appearance=a))
+                for i, (a, x, y, z, yaw) in enumerate(robots)
+            ]
             shot = r.render(cam, targets, 0.37 + 0.1 * k, np.random.default_rng(seed))
             row.append(_label(shot.image.copy(), f"{wt} {bg} {depth:.0f} m"))
         rows.append(np.hstack(row))
@@ -104,7 +114,6 @@ def water_sheet(path: Path, seed: int = 3) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import cv2
-
 
     if args.water_sheet:
         water_sheet(Path(args.water_sheet))

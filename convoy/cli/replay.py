@@ -35,10 +35,27 @@ def run(args: argparse.Namespace) -> int:
     opts = options_from_args(args, fleet=recorded)
     stop = threading.Event()
     install_signal_handlers(stop)
-    result = replay(rec, opts, rename_to=args.fleet if args.fleet and args.fleet != recorded else None,
-                    rate=args.rate, loop=args.loop, stop=stop)
-    print(json.dumps({"file": args.file, "fleet": opts.fleet, "recovered_s": round(rec.seconds, 3),
-                      "complete": rec.complete, "messages": result.messages, "tokens": result.tokens,
-                      "loops": result.loops, "seconds": result.seconds}), flush=True)
+    result = replay(
+        rec,
+        opts,
+        rename_to=args.fleet if args.fleet and args.fleet != recorded else None,
+        rate=args.rate,
+        loop=args.loop,
+        stop=stop,
+    )
+    print(
+        json.dumps(
+            {
+                "file": args.file,
+                "fleet": opts.fleet,
+                "recovered_s": round(rec.seconds, 3),
+                "complete": rec.complete,
+                "messages": result.messages,
+                "tokens": result.tokens,
+                "loops": result.loops,
+                "seconds": result.seconds,
+            }
+        ),
+        flush=True,
+    )
     return 0
-

@@ -19,8 +19,12 @@ from convoy.shore.report import DEFAULT_WARMUP_S, report
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", metavar="FILE.mcap")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the plots and summary.json")
-    p.add_argument("--warmup", type=float, default=DEFAULT_WARMUP_S,
-                   help="seconds at the start left out of the summary (as convoy demo)")
+    p.add_argument(
+        "--warmup",
+        type=float,
+        default=DEFAULT_WARMUP_S,
+        help="seconds at the start left out of the summary (as convoy demo)",
+    )
 
 
 def read(file: str) -> Recording:

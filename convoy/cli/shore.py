@@ -18,16 +18,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.add_argument("--wait", type=float, default=1.5, help="with --once: seconds to listen before the snapshot")
-    p.add_argument("--expect", type=int, default=0, metavar="N",
-                   help="with --once: return as soon as N robots form one chain (or --timeout passes, exit 1)")
+    p.add_argument(
+        "--expect",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --once: return as soon as N robots form one chain (or --timeout passes, exit 1)",
+    )
     p.add_argument("--timeout", type=float, default=10.0, help="with --expect: give up after this many seconds")
     p.add_argument("--refresh", type=float, default=0.25, help="dashboard refresh period, seconds")
     add_foxglove_arguments(p)
 
 
 def add_foxglove_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--foxglove", action="store_true",
-                   help="serve the fleet live over Foxglove's WebSocket protocol on 127.0.0.1")
+    p.add_argument(
+        "--foxglove", action="store_true", help="serve the fleet live over Foxglove's WebSocket protocol on 127.0.0.1"
+    )
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help="with --foxglove: the port (0: any free one)")
 
 
@@ -47,8 +53,10 @@ def _table(snapshot: dict) -> str:
     lines.append(f"{'robot':<12}{'rank':>5}  {'predecessor':<12}{'mode':<11}{'age_s':>7}{'rate':>7}{'invalid':>8}")
     for r in snapshot["robots"]:
         age = "-" if r["age_s"] is None else f"{r['age_s']:.2f}"
-        lines.append(f"{r['id']:<12}{r['rank']:>5}  {r['predecessor'] or '-':<12}{r['mode'] or '-':<11}{age:>7}"
-                     f"{r['rate_hz']:>7.1f}{r['invalid'] + r['invalid_rx']:>8}")
+        lines.append(
+            f"{r['id']:<12}{r['rank']:>5}  {r['predecessor'] or '-':<12}{r['mode'] or '-':<11}{age:>7}"
+            f"{r['rate_hz']:>7.1f}{r['invalid'] + r['invalid_rx']:>8}"
+        )
     return "\n".join(lines)
 
 
@@ -76,5 +84,3 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(snap) if args.format == "json" else _table(snap))
             return 0 if ok else 1
         return station.dashboard(args.refresh, args.format)
-
-

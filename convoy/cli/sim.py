@@ -17,16 +17,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--topology", type=Path, required=True)
     p.add_argument("--duration", type=float, default=120.0, help="simulated seconds")
     p.add_argument("--seed", type=int, default=None, help="override the topology's simulation seed")
-    p.add_argument("--detector", default=None,
-                   help="override every follower's detector (a registry name, or 'oracle': true box + noise, for development)")
-    p.add_argument("--feed-forward", choices=("config", "on", "off"), default="config",
-                   help="use the robot ahead's state on top of vision (default: as each robot's config says)")
+    p.add_argument(
+        "--detector",
+        default=None,
+        help="override every follower's detector (a registry name, or 'oracle': true box + noise, for development)",
+    )
+    p.add_argument(
+        "--feed-forward",
+        choices=("config", "on", "off"),
+        default="config",
+        help="use the robot ahead's state on top of vision (default: as each robot's config says)",
+    )
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--format", choices=("json", "table"), default="table")
 
 
 def run(args: argparse.Namespace) -> int:
-
 
     if not args.duration > 0:
         raise ConfigError(f"--duration must be > 0, got {args.duration}")
@@ -35,18 +41,30 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     progress = None
     if args.format == "table" and sys.stderr.isatty():
+
         def progress(t: float) -> None:
             print(f"\r  simulated {t:6.0f} / {args.duration:.0f} s", end="", file=sys.stderr, flush=True)
-    result = simulate(topo, args.duration, detector=args.detector, seed=args.seed, feed_forward=ff,
-                      progress=progress)
+
+    result = simulate(topo, args.duration, detector=args.detector, seed=args.seed, feed_forward=ff, progress=progress)
     result["wall_s"] = round(time.perf_counter() - t0, 2)
     result["realtime_factor"] = round(result["duration_s"] / result["wall_s"], 2)
     if args.format == "json":
         print(json.dumps(result))
         return 0
-    print(f"\n{result['topology']}: {result['duration_s']:.0f} s simulated in {result['wall_s']:.0f} s "
-          f"({result['realtime_factor']}× real time), detector {result['detector']}, seed {result['seed']}")
-    cols = ("id", "in_view", "max_gap_s", "tracks", "mean_track_s", "longest_track_s", "mean_distance_m", "area_error_rms")
+    print(
+        f"\n{result['topology']}: {result['duration_s']:.0f} s simulated in {result['wall_s']:.0f} s "
+        f"({result['realtime_factor']}× real time), detector {result['detector']}, seed {result['seed']}"
+    )
+    cols = (
+        "id",
+        "in_view",
+        "max_gap_s",
+        "tracks",
+        "mean_track_s",
+        "longest_track_s",
+        "mean_distance_m",
+        "area_error_rms",
+    )
     print("  ".join(f"{c:>15}" for c in cols))
     for f in result["followers"]:
         print("  ".join(f"{f[c]!s:>15}" for c in cols))

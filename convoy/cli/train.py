@@ -19,9 +19,16 @@ from convoy.train.trainer import TrainSettings, train
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, choices=[*sorted(MODELS), "rrolo"], help="network to train")
-    p.add_argument("--data", required=True, type=Path, action="append",
-                   help="dataset (YOLO dir, COCO .json, <seq>/img+groundtruth_rect.txt, MOTChallenge); repeatable")
-    p.add_argument("--val", type=Path, default=None, help="validation dataset (default: hold out --val-fraction of --data)")
+    p.add_argument(
+        "--data",
+        required=True,
+        type=Path,
+        action="append",
+        help="dataset (YOLO dir, COCO .json, <seq>/img+groundtruth_rect.txt, MOTChallenge); repeatable",
+    )
+    p.add_argument(
+        "--val", type=Path, default=None, help="validation dataset (default: hold out --val-fraction of --data)"
+    )
     p.add_argument("--val-fraction", type=float, default=0.1)
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--batch", type=int, default=0, help="images per step (default 16 for YOLO, 8 for VGG)")
@@ -31,14 +38,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads (default: all cores)")
     p.add_argument("--imagenet", type=Path, default=None, help="VGG: torchvision vgg16 state dict to start from")
     p.add_argument("--init", type=Path, default=None, help="fine-tune: start from these weights of the same model")
-    p.add_argument("--features-from", type=Path, default=Path("robots/weights/reduced_yolo.pt"),
-                   help="rrolo: the ReducedYOLO weights whose features it learns from")
+    p.add_argument(
+        "--features-from",
+        type=Path,
+        default=Path("robots/weights/reduced_yolo.pt"),
+        help="rrolo: the ReducedYOLO weights whose features it learns from",
+    )
     p.add_argument("--steps", type=int, default=3, help="rrolo: frames per window (n)")
     p.add_argument("--layers", type=int, default=1, help="rrolo: stacked LSTM layers (z)")
-    p.add_argument("--out", required=True, type=Path, help="weights file to write (the best epoch), e.g. robots/weights/reduced_yolo.pt")
-    p.add_argument("--water", type=float, default=0.0,
-                   help="YOLO/VGG: probability of the extra-water augmentation per image (0 = the paper's darknet augmentation)")
-    p.add_argument("--checkpoint", type=Path, default=None, help="resumable state (default runs/train/<out stem>/last.ckpt)")
+    p.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        help="weights file to write (the best epoch), e.g. robots/weights/reduced_yolo.pt",
+    )
+    p.add_argument(
+        "--water",
+        type=float,
+        default=0.0,
+        help="YOLO/VGG: probability of the extra-water augmentation per image (0 = the paper's darknet augmentation)",
+    )
+    p.add_argument(
+        "--checkpoint", type=Path, default=None, help="resumable state (default runs/train/<out stem>/last.ckpt)"
+    )
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
 
 
@@ -66,8 +88,15 @@ def run(args: argparse.Namespace) -> int:
             augment=AugmentSettings(water=args.water),
         )
         ck = args.checkpoint or Path("runs") / "train" / args.out.stem / "last.ckpt"
-        summary = train(ts, samples, args.out, ck, val_samples=val, resume=args.resume,
-                        data_desc=" ".join(str(d) for d in args.data) + (f" (limit {args.limit})" if args.limit else ""))
+        summary = train(
+            ts,
+            samples,
+            args.out,
+            ck,
+            val_samples=val,
+            resume=args.resume,
+            data_desc=" ".join(str(d) for d in args.data) + (f" (limit {args.limit})" if args.limit else ""),
+        )
     print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
     return 0
 
@@ -76,9 +105,16 @@ def _rrolo(args: argparse.Namespace) -> int:
 
     with usage_errors(ValueError):
         samples = [s for d in args.data for s in read_dataset(d)]
-        rs = RROLOSettings(steps=args.steps, layers=args.layers, epochs=args.epochs, batch=args.batch or 16,
-                           lr=args.lr or 1e-4, seed=args.seed, val_fraction=args.val_fraction if args.val_fraction != 0.1 else 0.15,
-                           threads=args.threads)
+        rs = RROLOSettings(
+            steps=args.steps,
+            layers=args.layers,
+            epochs=args.epochs,
+            batch=args.batch or 16,
+            lr=args.lr or 1e-4,
+            seed=args.seed,
+            val_fraction=args.val_fraction if args.val_fraction != 0.1 else 0.15,
+            threads=args.threads,
+        )
         summary = train_rrolo(rs, samples, args.features_from, args.out)
     print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
     return 0

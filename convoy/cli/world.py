@@ -31,7 +31,12 @@ def run(args: argparse.Namespace) -> int:
     topology = load_topology(args.topology, args.set)
     if topology.simulation is None:
         raise ConfigError(f"{topology.source}: has no [simulation] section, so there is no world to run")
-    node = WorldNode(topology.simulation, [RobotSpec.of(r) for r in topology.robots],
-                     options_from_args(args, fleet=topology.fleet), rate=args.rate, seed=args.seed)
+    node = WorldNode(
+        topology.simulation,
+        [RobotSpec.of(r) for r in topology.robots],
+        options_from_args(args, fleet=topology.fleet),
+        rate=args.rate,
+        seed=args.seed,
+    )
     install_signal_handlers(node.stop)
     return node.run()

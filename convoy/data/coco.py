@@ -21,7 +21,11 @@ def read_coco(path: Path, images_dir: Path | None = None, category: str | int | 
         doc = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{path}: not a readable JSON file ({exc})") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("images"), list) or not isinstance(doc.get("annotations", []), list):
+    if (
+        not isinstance(doc, dict)
+        or not isinstance(doc.get("images"), list)
+        or not isinstance(doc.get("annotations", []), list)
+    ):
         raise DatasetError(f"{path}: expected a COCO object with 'images' and 'annotations' lists")
     base = Path(images_dir) if images_dir is not None else path.parent
     cat_id: int | None = None

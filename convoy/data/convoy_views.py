@@ -78,18 +78,22 @@ def generate_convoy_views(
             background=str(rng.choice(cond.backgrounds)),
             spacing_m=float(rng.uniform(1.3, 2.6)),
             lateral_jitter_m=float(rng.uniform(0.0, 0.4)),
-            currents=CurrentSettings(velocity=tuple(float(v) for v in rng.normal(0, 0.05, 3) * (1, 1, 0.1)),
-                                     sigma=(0.03, 0.03, 0.005)),
+            currents=CurrentSettings(
+                velocity=tuple(float(v) for v in rng.normal(0, 0.05, 3) * (1, 1, 0.1)), sigma=(0.03, 0.03, 0.005)
+            ),
         )
         robots = []
         for i in range(n):
             body = BodySettings(appearance=str(rng.choice(cond.appearances)), scale=float(rng.uniform(0.9, 1.1)))
-            robots.append(RobotConfig(id=f"aqua-{i}", rank=i, role="leader" if i == 0 else "follower", body=body,
-                                      camera=camera))
+            robots.append(
+                RobotConfig(id=f"aqua-{i}", rank=i, role="leader" if i == 0 else "follower", body=body, camera=camera)
+            )
         world = World(sim, [RobotSpec.of(r) for r in robots], seed=sim.seed)
         cores = [build_core(robots[0], mission=sim.mission, seed=sim.seed)]
-        cores += [build_core(r, detector=OracleDetector(int(rng.integers(0, 2**31)), miss_rate=0.15, noise=0.05))
-                  for r in robots[1:]]
+        cores += [
+            build_core(r, detector=OracleDetector(int(rng.integers(0, 2**31)), miss_rate=0.15, noise=0.05))
+            for r in robots[1:]
+        ]
         run = Lockstep(world, cores)
         for k in range(int(seconds_per_sequence / run.period)):
             for frame in run.step():
@@ -105,8 +109,15 @@ def generate_convoy_views(
                     if progress is not None:
                         progress(stats["images"], count)
         seq += 1
-    manifest = {"kind": "convoy", "version": VERSION, "seed": seed, "count": count, "conditions": conditions,
-                "conditions_table": dataclasses.asdict(cond), "sequences": seq, **stats}
+    manifest = {
+        "kind": "convoy",
+        "version": VERSION,
+        "seed": seed,
+        "count": count,
+        "conditions": conditions,
+        "conditions_table": dataclasses.asdict(cond),
+        "sequences": seq,
+        **stats,
+    }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
     return manifest
-

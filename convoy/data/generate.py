@@ -146,7 +146,9 @@ def _view(scene: _Scene, rng: np.random.Generator) -> tuple[Any, float, float]:
     return cam, yaw, pitch
 
 
-def _third_person(scene: _Scene, cond: Conditions, rng: np.random.Generator, negative: bool, overlay: bool) -> tuple[np.ndarray, Box | None]:
+def _third_person(
+    scene: _Scene, cond: Conditions, rng: np.random.Generator, negative: bool, overlay: bool
+) -> tuple[np.ndarray, Box | None]:
 
     r = scene.renderer
     cam, yaw, pitch = _view(scene, rng)
@@ -163,7 +165,16 @@ def _third_person(scene: _Scene, cond: Conditions, rng: np.random.Generator, neg
     targets = []
     if not negative:
         pos = cam.position + rotation(0.0, 0.0, yaw) @ (rotation(0.0, pitch, 0.0) @ _direction(az, el)) * rng_m
-        targets = [_target(scene, pos, float(rng.uniform(-math.pi, math.pi)), float(rng.normal(0, 0.2)), float(rng.normal(0, 0.2)), rng)]
+        targets = [
+            _target(
+                scene,
+                pos,
+                float(rng.uniform(-math.pi, math.pi)),
+                float(rng.normal(0, 0.2)),
+                float(rng.normal(0, 0.2)),
+                rng,
+            )
+        ]
     if overlay:
         bg_cam, _, _ = _view(scene, rng)
         background = r.render(bg_cam, [], t, rng).image
@@ -265,7 +276,14 @@ def generate(
     images_dir.mkdir(parents=True, exist_ok=True)
     labels_dir.mkdir(parents=True, exist_ok=True)
     kind_id = KINDS.index(kind)
-    stats: dict[str, Any] = {"images": 0, "with_robot": 0, "without_robot": 0, "water": {}, "background": {}, "appearance": {}}
+    stats: dict[str, Any] = {
+        "images": 0,
+        "with_robot": 0,
+        "without_robot": 0,
+        "water": {},
+        "background": {},
+        "appearance": {},
+    }
 
     def record(name: str, image: np.ndarray | bytes, box: Box | None, scene: _Scene) -> bytes:
         data = image if isinstance(image, bytes) else encode_jpeg(image, 90)
@@ -282,7 +300,6 @@ def generate(
     sequences: list[str] = []
     scenes: dict[str, dict[str, Any]] = {}
     if kind == "first-person":
-
         camera = CameraSettings()
         n_seq = math.ceil(count / sequence_length)
         for q in range(n_seq):
@@ -291,8 +308,13 @@ def generate(
             length = min(sequence_length, count - q * sequence_length)
             seq = f"fp{seed}-{q:03d}"
             sequences.append(seq)
-            scenes[seq] = {"water": scene.water, "background": scene.background, "appearance": scene.appearance,
-                           "depth_m": round(scene.depth, 2), "visibility_m": round(scene.renderer.visibility_m, 2)}
+            scenes[seq] = {
+                "water": scene.water,
+                "background": scene.background,
+                "appearance": scene.appearance,
+                "depth_m": round(scene.depth, 2),
+                "visibility_m": round(scene.renderer.visibility_m, 2),
+            }
             frames = []
             for k, (image, box, vis) in enumerate(_first_person_sequence(scene, cond, rng, length, camera.rate_hz)):
                 data = record(f"{seq}_{k + 1:05d}", image, box, scene)
@@ -330,7 +352,6 @@ def renderer_digest() -> str:
 
     Recorded in every manifest: the same seed reproduces the same dataset only with the same renderer.
     """
-
 
     h = hashlib.sha256()
     root = Path(convoy.sim.__file__).parent

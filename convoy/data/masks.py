@@ -50,6 +50,14 @@ def read_masks(root: Path) -> list[Sample]:
             raise DatasetError(f"{mask_path}: not a readable mask image")
         ys, xs = np.nonzero(mask > 127)
         h, w = mask.shape
-        boxes = () if xs.size == 0 else (Box.from_xyxy(float(xs.min()) / w, float(ys.min()) / h, float(xs.max() + 1) / w, float(ys.max() + 1) / h),)
+        boxes = (
+            ()
+            if xs.size == 0
+            else (
+                Box.from_xyxy(
+                    float(xs.min()) / w, float(ys.min()) / h, float(xs.max() + 1) / w, float(ys.max() + 1) / h
+                ),
+            )
+        )
         out.append(Sample(img, boxes, "", i))
     return out

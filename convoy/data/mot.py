@@ -26,7 +26,9 @@ def write_sequence(
         (seq_dir / "img1" / f"{i + 1:06d}.jpg").write_bytes(jpeg)
         if box is not None:
             x0, y0, x1, y1 = box.xyxy()
-            lines.append(f"{i + 1},{target_id},{x0 * w:.2f},{y0 * h:.2f},{(x1 - x0) * w:.2f},{(y1 - y0) * h:.2f},1,1,{vis:.3f}")
+            lines.append(
+                f"{i + 1},{target_id},{x0 * w:.2f},{y0 * h:.2f},{(x1 - x0) * w:.2f},{(y1 - y0) * h:.2f},1,1,{vis:.3f}"
+            )
     (seq_dir / "gt" / "gt.txt").write_text("\n".join(lines) + ("\n" if lines else ""))
     (seq_dir / "seqinfo.ini").write_text(
         "[Sequence]\n"
@@ -63,4 +65,6 @@ def read_sequence(seq_dir: Path) -> list[Sample]:
         if not 1 <= frame <= n:
             raise DatasetError(f"{gt}:{i + 1}: frame {frame} outside 1..{n}")
         boxes.setdefault(frame, []).append(Box.from_xyxy(left / w, top / h, (left + bw) / w, (top + bh) / h).clipped())
-    return [Sample(seq_dir / im_dir / f"{k:06d}{ext}", tuple(boxes.get(k, ())), seq_dir.name, k) for k in range(1, n + 1)]
+    return [
+        Sample(seq_dir / im_dir / f"{k:06d}{ext}", tuple(boxes.get(k, ())), seq_dir.name, k) for k in range(1, n + 1)
+    ]

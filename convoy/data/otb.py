@@ -103,5 +103,7 @@ def write_sequence(seq_dir: Path, frames: list[tuple[bytes, Box | None]], size: 
             lines.append("0,0,0,0")
         else:
             x0, y0, x1, y1 = box.xyxy()
-            lines.append(f"{round(x0 * w)},{round(y0 * h)},{max(1, round((x1 - x0) * w))},{max(1, round((y1 - y0) * h))}")
+            lines.append(
+                f"{round(x0 * w)},{round(y0 * h)},{max(1, round((x1 - x0) * w))},{max(1, round((y1 - y0) * h))}"
+            )
     (seq_dir / "groundtruth_rect.txt").write_text("\n".join(lines) + "\n")

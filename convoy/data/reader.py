@@ -26,8 +26,10 @@ def detect_format(path: Path) -> str:
             return "otb"
         if masks.is_mask_dir(path):
             return "masks"
-    raise DatasetError(f"{path}: not a dataset I can read (formats: YOLO images/+labels/, COCO .json, "
-                       "<seq>/img + groundtruth_rect.txt, MOTChallenge <seq>/seqinfo.ini, <image> + <image>robot_mask.bmp)")
+    raise DatasetError(
+        f"{path}: not a dataset I can read (formats: YOLO images/+labels/, COCO .json, "
+        "<seq>/img + groundtruth_rect.txt, MOTChallenge <seq>/seqinfo.ini, <image> + <image>robot_mask.bmp)"
+    )
 
 
 def read_dataset(path: Path, fmt: str = "auto") -> list[Sample]:

@@ -72,7 +72,6 @@ def read_yolo_dir(root: Path) -> list[Sample]:
     sequences = False
     manifest = root / "manifest.json"
     if manifest.is_file():
-
         try:
             sequences = bool(json.loads(manifest.read_text()).get("sequences", False))
         except (json.JSONDecodeError, AttributeError):

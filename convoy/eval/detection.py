@@ -88,7 +88,10 @@ AREA_BUCKETS = ((0.01, "area<1%"), (0.05, "area 1-5%"), (0.2, "area 5-20%"), (fl
 
 
 def breakdown(
-    samples: Sequence[Sample], frames: Sequence[FrameOutcome], threshold: float, conditions: dict[str, dict] | None = None
+    samples: Sequence[Sample],
+    frames: Sequence[FrameOutcome],
+    threshold: float,
+    conditions: dict[str, dict] | None = None,
 ) -> dict[str, dict[str, float | int]]:
     """The figures at ``threshold`` per group: per condition of the sequence (water, background,
     appearance from a generated dataset's manifest ``sequence_conditions``) and per true box area.
@@ -107,6 +110,13 @@ def breakdown(
     out = {}
     for name in sorted(groups):
         sc = scores_at(groups[name], threshold)
-        out[name] = {"frames": sc.frames, "precision": sc.precision, "recall": sc.recall, "iou": sc.iou, "lfr": sc.lfr,
-                     "fp": sc.fp, "fn": sc.fn}
+        out[name] = {
+            "frames": sc.frames,
+            "precision": sc.precision,
+            "recall": sc.recall,
+            "iou": sc.iou,
+            "lfr": sc.lfr,
+            "fp": sc.fp,
+            "fn": sc.fn,
+        }
     return out

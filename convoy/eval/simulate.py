@@ -8,8 +8,15 @@ from convoy.agent.lockstep import Lockstep
 from convoy.eval.convoy import FollowerStats
 
 
-def simulate(topology, duration_s: float, *, detector: str | None = None, seed: int | None = None,
-             feed_forward: bool | None = None, progress: Callable[[float], None] | None = None) -> dict:
+def simulate(
+    topology,
+    duration_s: float,
+    *,
+    detector: str | None = None,
+    seed: int | None = None,
+    feed_forward: bool | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> dict:
     """Run a topology's convoy in lockstep for ``duration_s`` simulated seconds; its figures.
 
     See :meth:`convoy.agent.lockstep.Lockstep.from_topology` for ``detector``, ``seed`` and

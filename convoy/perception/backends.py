@@ -187,7 +187,10 @@ def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) ->
 def onnx_for(pt_path: Path, model_name: str) -> Path:
     """An ONNX file exported from exactly ``pt_path``: the one beside it or in the cache if current, else a new export."""
     digest = file_digest(pt_path)
-    for cand in (pt_path.with_suffix(".onnx"), Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"):
+    for cand in (
+        pt_path.with_suffix(".onnx"),
+        Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx",
+    ):
         if cand.is_file():
             meta = onnx_metadata(cand)
             if meta.get("convoy.source_sha256") == digest and meta.get("convoy.model") == model_name:

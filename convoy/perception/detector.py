@@ -185,7 +185,9 @@ class NetworkDetector(Detector):
     def _probe(self) -> None:
         probe = self.backend.run(np.zeros((1, 3, self.input_size[1], self.input_size[0]), np.float32))
         if tuple(probe.shape[1:]) != self.output_shape:
-            raise WeightsError(f"{self.weights_path}: network outputs {tuple(probe.shape[1:])}, {self.name} needs {self.output_shape}")
+            raise WeightsError(
+                f"{self.weights_path}: network outputs {tuple(probe.shape[1:])}, {self.name} needs {self.output_shape}"
+            )
 
     @classmethod
     def with_backend(cls, settings: DetectorSettings, backend: Any) -> NetworkDetector:

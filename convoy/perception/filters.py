@@ -71,7 +71,9 @@ class RevertingModel:
 
     def measurement_noise(self, w: float, h: float) -> np.ndarray:
         """``R`` for a box of size ``w × h``."""
-        return np.diag([(self.meas_pos_std * w) ** 2, (self.meas_pos_std * h) ** 2, self.meas_size_std**2, self.meas_size_std**2])
+        return np.diag(
+            [(self.meas_pos_std * w) ** 2, (self.meas_pos_std * h) ** 2, self.meas_size_std**2, self.meas_size_std**2]
+        )
 
     def initial(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """State and covariance from one measurement: the sum is known, its split into level and
@@ -184,13 +186,21 @@ class ImmBoxFilter(BoxFilter):
     (``jump_rate_hz`` into a jump, ``settle_rate_hz`` out of it), so they follow the real time step.
     """
 
-    def __init__(self, model: RevertingModel, z: np.ndarray, *, jump_factor: float, jump_rate_hz: float,
-                 settle_rate_hz: float) -> None:
+    def __init__(
+        self, model: RevertingModel, z: np.ndarray, *, jump_factor: float, jump_rate_hz: float, settle_rate_hz: float
+    ) -> None:
         if not (jump_factor >= 1 and jump_rate_hz > 0 and settle_rate_hz > 0):
-            raise ValueError(f"need jump_factor ≥ 1 and positive rates, got {jump_factor}, {jump_rate_hz}, {settle_rate_hz}")
+            raise ValueError(
+                f"need jump_factor ≥ 1 and positive rates, got {jump_factor}, {jump_rate_hz}, {settle_rate_hz}"
+            )
         super().__init__(model, z)
-        jump = RevertingModel(**{**vars(model), "pos_level_std": model.pos_level_std * jump_factor,
-                                 "size_level_std": model.size_level_std * jump_factor})
+        jump = RevertingModel(
+            **{
+                **vars(model),
+                "pos_level_std": model.pos_level_std * jump_factor,
+                "size_level_std": model.size_level_std * jump_factor,
+            }
+        )
         self.models = (model, jump)
         self.rates = (jump_rate_hz, settle_rate_hz)
         second = KalmanFilter(dim_x=8, dim_z=4)

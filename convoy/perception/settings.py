@@ -25,7 +25,9 @@ class DetectorSettings:
     backend: str = setting("onnx", choices=("torch", "onnx"), doc="inference engine")
     threads: int = setting(1, ge=1, le=64, doc="intra-op inference threads")
     confidence: float | None = setting(
-        None, ge=0, le=1,
+        None,
+        ge=0,
+        le=1,
         doc="detections below this confidence are dropped; unset = the threshold stored with the weights "
         "(chosen on validation data at precision ≥ 0.95), 0.5 when the weights carry none",
     )
@@ -44,7 +46,11 @@ class TrackerSettings:
     motion model is described in :mod:`convoy.perception.filters`.
     """
 
-    name: str = setting("kalman", choices=tuple(TRACKERS), doc="tracker from the registry: kalman (filtered) or hold (last box, a baseline)")
+    name: str = setting(
+        "kalman",
+        choices=tuple(TRACKERS),
+        doc="tracker from the registry: kalman (filtered) or hold (last box, a baseline)",
+    )
     drop_after_s: float = setting(
         2.0, gt=0, le=60, doc="drop the track this long after the last accepted detection (the paper's 2 s)"
     )
@@ -73,7 +79,8 @@ class TrackerSettings:
         "rejected the frame before: the target jumped, not a one-frame false positive",
     )
     motion: str = setting(
-        "reverting", choices=("reverting", "imm"),
+        "reverting",
+        choices=("reverting", "imm"),
         doc="the filter: one level-plus-reverting-deviation model, or an IMM of a quiet and a jump model of it",
     )
     jump_factor: float = setting(8.0, ge=1, doc="imm: the jump model's levels wander this many times faster")

@@ -45,7 +45,15 @@ from convoy.perception.registry import TRACKERS
 from convoy.perception.settings import TrackerSettings
 from convoy.types import Box, Detection, Track
 
-__all__ = ["MIN_SIZE", "TRACKERS", "BoxTracker", "HoldLastTracker", "KalmanBoxTracker", "create_tracker", "focal_from_fov"]
+__all__ = [
+    "MIN_SIZE",
+    "TRACKERS",
+    "BoxTracker",
+    "HoldLastTracker",
+    "KalmanBoxTracker",
+    "create_tracker",
+    "focal_from_fov",
+]
 
 
 class BoxTracker(ABC):
@@ -115,9 +123,14 @@ def model_of(settings: TrackerSettings) -> RevertingModel:
     """The motion model the settings describe (the noise values of ``[tracker]``)."""
     s = settings
     return RevertingModel(
-        pos_level_std=s.pos_level_std, pos_dev_std=s.pos_dev_std, pos_tau_s=s.pos_tau_s,
-        size_level_std=s.size_level_std, size_dev_std=s.size_dev_std, size_tau_s=s.size_tau_s,
-        meas_pos_std=s.meas_pos_std, meas_size_std=s.meas_size_std,
+        pos_level_std=s.pos_level_std,
+        pos_dev_std=s.pos_dev_std,
+        pos_tau_s=s.pos_tau_s,
+        size_level_std=s.size_level_std,
+        size_dev_std=s.size_dev_std,
+        size_tau_s=s.size_tau_s,
+        meas_pos_std=s.meas_pos_std,
+        meas_size_std=s.meas_size_std,
     )
 
 
@@ -178,9 +191,11 @@ class KalmanBoxTracker(BoxTracker):
         z = _measurement(det.box)
         s = self.settings
         self._filter = (
-            BoxFilter(self.model, z) if s.motion == "reverting"
-            else ImmBoxFilter(self.model, z, jump_factor=s.jump_factor, jump_rate_hz=s.jump_rate_hz,
-                              settle_rate_hz=s.settle_rate_hz)
+            BoxFilter(self.model, z)
+            if s.motion == "reverting"
+            else ImmBoxFilter(
+                self.model, z, jump_factor=s.jump_factor, jump_rate_hz=s.jump_rate_hz, settle_rate_hz=s.settle_rate_hz
+            )
         )
         self._state_t = t
         self._last_det_t = t
@@ -225,6 +240,7 @@ class KalmanBoxTracker(BoxTracker):
         self._posterior = f.state()
         self._coasting = False
         self._candidate = None
+
     def _select(self, detections: Sequence[Detection]) -> Detection | None:
         """The detection that continues the track, or None (gating, two confidence passes)."""
         s = self.settings

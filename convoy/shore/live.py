@@ -52,5 +52,6 @@ class FoxgloveSink:
         channel = self._channels.get(view.topic)
         if channel is None:
             channel = self._channels[view.topic] = self._foxglove.Channel(
-                view.topic, message_encoding="protobuf", schema=view.schema)
+                view.topic, message_encoding="protobuf", schema=view.schema
+            )
         channel.log(view.data, log_time=view.log_time)

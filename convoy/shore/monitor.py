@@ -54,8 +54,14 @@ class RobotView:
 class FleetMonitor:
     """Feed it samples with :meth:`on_alive` and :meth:`on_sample`; read :meth:`snapshot`."""
 
-    def __init__(self, fleet: str, *, debounce_s: float = 0.0, known: tuple[str, ...] = (),
-                 forget_after_s: float = FORGET_AFTER_S) -> None:
+    def __init__(
+        self,
+        fleet: str,
+        *,
+        debounce_s: float = 0.0,
+        known: tuple[str, ...] = (),
+        forget_after_s: float = FORGET_AFTER_S,
+    ) -> None:
         self.fleet = fleet
         self.robots: dict[str, RobotView] = {}
         self.invalid_unattributed = 0
@@ -149,8 +155,10 @@ class FleetMonitor:
         head = min(heads, key=lambda v: (v.rank or 0, v.id))
         out, seen = [head.id], {head.id}
         while True:
-            nxt = sorted((v for v in alive.values() if v.predecessor == out[-1] and v.id not in seen),
-                         key=lambda v: (v.rank or 0, v.id))
+            nxt = sorted(
+                (v for v in alive.values() if v.predecessor == out[-1] and v.id not in seen),
+                key=lambda v: (v.rank or 0, v.id),
+            )
             if not nxt:
                 return out
             out.append(nxt[0].id)

@@ -54,4 +54,3 @@ class ConvoyRecorder:
                 dist = math.dist((a.x, a.y, a.z), (b.x, b.y, b.z)) if a and b else math.nan
                 stats[follower].add(tr.t, truth is not None, iou, dist, tel.errors.area if track is not None else None)
         return stats
-

@@ -66,8 +66,14 @@ class ChannelCount:
             self.out_of_order += 1
 
     def as_dict(self) -> dict:
-        return {"messages": self.messages, "first_seq": self.first_seq, "last_seq": self.last_seq,
-                "missing": self.missing, "out_of_order": self.out_of_order, "invalid": self.invalid}
+        return {
+            "messages": self.messages,
+            "first_seq": self.first_seq,
+            "last_seq": self.last_seq,
+            "missing": self.missing,
+            "out_of_order": self.out_of_order,
+            "invalid": self.invalid,
+        }
 
 
 class McapSink:
@@ -96,8 +102,10 @@ class McapSink:
             if self.path.is_file():
                 free = shutil.disk_usage(self.path.parent.resolve()).free
                 if free < MIN_FREE_BYTES:
-                    raise ConfigError(f"{self.path}: only {free // 2**20} MiB free on its disk, "
-                                      f"a recording needs at least {MIN_FREE_BYTES // 2**20} MiB")
+                    raise ConfigError(
+                        f"{self.path}: only {free // 2**20} MiB free on its disk, "
+                        f"a recording needs at least {MIN_FREE_BYTES // 2**20} MiB"
+                    )
             self._writer = Writer(self._stream, chunk_size=CHUNK_BYTES, compression=CompressionType.LZ4)
             self._writer.start(profile=PROFILE, library=f"convoy (wire v{SCHEMA_VERSION})")
             self._stream.flush()
@@ -145,12 +153,17 @@ class McapSink:
             return
         channels = {k: json.dumps(c.as_dict()) for k, c in sorted(self.counts.items())}
         self._writer.add_metadata("convoy.channels", channels)
-        self._writer.add_metadata("convoy.recording", {
-            "fleet": self.fleet, "wire_version": str(SCHEMA_VERSION),
-            "start_ns": str(self._first or 0), "end_ns": str(self._last or 0),
-            "messages": str(sum(c.messages for c in self.counts.values())),
-            "missing": str(sum(c.missing for c in self.counts.values())),
-        })
+        self._writer.add_metadata(
+            "convoy.recording",
+            {
+                "fleet": self.fleet,
+                "wire_version": str(SCHEMA_VERSION),
+                "start_ns": str(self._first or 0),
+                "end_ns": str(self._last or 0),
+                "messages": str(sum(c.messages for c in self.counts.values())),
+                "missing": str(sum(c.missing for c in self.counts.values())),
+            },
+        )
         self._writer.finish()
         self._stream.close()
 
@@ -169,7 +182,8 @@ class McapSink:
             sid = self._schemas.get(view.schema.name)
             if sid is None:
                 sid = self._schemas[view.schema.name] = self._writer.register_schema(
-                    view.schema.name, view.schema.encoding, view.schema.data)
+                    view.schema.name, view.schema.encoding, view.schema.data
+                )
             cid = self._channels[view.topic] = self._writer.register_channel(view.topic, "protobuf", sid, {})
         self._write(cid, view.log_time, view.data, view.publish_time, 0)
 

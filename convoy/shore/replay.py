@@ -36,12 +36,20 @@ def rename(key: str, fleet: str | None) -> str:
     """``convoy/<old>/rest`` as ``convoy/<fleet>/rest`` (unchanged when ``fleet`` is None)."""
     if fleet is None or not key.startswith(ROOT):
         return key
-    rest = key[len(ROOT):].partition("/")[2]
+    rest = key[len(ROOT) :].partition("/")[2]
     return f"{keys.fleet_prefix(fleet)}/{rest}"
 
 
-def replay(rec: Recording, opts: NetworkOptions, *, rename_to: str | None = None, rate: float = 1.0,
-           loop: bool = False, stop: threading.Event | None = None, clock: Any = time.monotonic) -> ReplayResult:
+def replay(
+    rec: Recording,
+    opts: NetworkOptions,
+    *,
+    rename_to: str | None = None,
+    rate: float = 1.0,
+    loop: bool = False,
+    stop: threading.Event | None = None,
+    clock: Any = time.monotonic,
+) -> ReplayResult:
     """Put ``rec``'s raw messages on Zenoh ``rate`` times as fast as recorded, once or until ``stop``."""
     stop = stop or threading.Event()
     result = ReplayResult()

@@ -30,8 +30,14 @@ from convoy.transport import NetworkOptions
 from convoy.wire import State, WireError, decode, keys
 
 DEFAULT_WARMUP_S = 3.0  # as convoy demo
-MODE_COLOURS = {"leading": "tab:blue", "following": "tab:green", "searching": "tab:orange",
-                "stopped": "tab:red", "orphaned": "tab:purple", "starting": "tab:grey"}
+MODE_COLOURS = {
+    "leading": "tab:blue",
+    "following": "tab:green",
+    "searching": "tab:orange",
+    "stopped": "tab:red",
+    "orphaned": "tab:purple",
+    "starting": "tab:grey",
+}
 
 
 @dataclass
@@ -102,8 +108,12 @@ def report(rec: Recording, out: Path, warmup_s: float = DEFAULT_WARMUP_S) -> dic
         "channels": rec.counts(),
         "plots": [],
     }
-    for name, draw in (("trajectories", _trajectories), ("distance", _distance), ("modes", _modes),
-                       ("track_lengths", _track_lengths)):
+    for name, draw in (
+        ("trajectories", _trajectories),
+        ("distance", _distance),
+        ("modes", _modes),
+        ("track_lengths", _track_lengths),
+    ):
         path = out / f"{name}.png"
         draw(heard, stats, path)
         result["plots"].append(str(path))
@@ -157,8 +167,11 @@ def _distance(heard: Replayed, _stats, path: Path) -> None:
     plt, fig, ax = _figure("Distance to the robot ahead", "time (s)", "distance (m)")
     t0 = _t0(heard)
     for ahead, follower in zip(heard.chain, heard.chain[1:]):
-        pts = [(tr.t - t0, math.dist(*((tr.poses[r].x, tr.poses[r].y, tr.poses[r].z) for r in (follower, ahead))))
-               for tr in heard.truths if follower in tr.poses and ahead in tr.poses]
+        pts = [
+            (tr.t - t0, math.dist(*((tr.poses[r].x, tr.poses[r].y, tr.poses[r].z) for r in (follower, ahead))))
+            for tr in heard.truths
+            if follower in tr.poses and ahead in tr.poses
+        ]
         if pts:
             ax.plot([p[0] for p in pts], [p[1] for p in pts], label=f"{follower} → {ahead}")
     _warmup(ax, heard)
@@ -173,8 +186,12 @@ def _modes(heard: Replayed, _stats, path: Path) -> None:
     for row, robot in enumerate(followers):
         points = [(t - t0, m) for t, m in heard.modes.get(robot, [])]
         for (t, mode), (t_next, _) in zip(points, points[1:]):
-            ax.broken_barh([(t, t_next - t)], (row - 0.4, 0.8), color=MODE_COLOURS.get(mode, "black"),
-                           label=mode if mode not in seen else None)
+            ax.broken_barh(
+                [(t, t_next - t)],
+                (row - 0.4, 0.8),
+                color=MODE_COLOURS.get(mode, "black"),
+                label=mode if mode not in seen else None,
+            )
             seen.add(mode)
     _warmup(ax, heard)
     ax.set_yticks(range(len(followers)), followers)

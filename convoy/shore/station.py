@@ -46,7 +46,9 @@ class StampedInbox(PayloadInbox):
 class ShoreStation:
     """Opens a session, listens to liveliness, states and telemetry of one fleet. A context manager."""
 
-    def __init__(self, opts: NetworkOptions, recorder: ConvoyRecorder | None = None, sinks: Sequence[Sink] = ()) -> None:
+    def __init__(
+        self, opts: NetworkOptions, recorder: ConvoyRecorder | None = None, sinks: Sequence[Sink] = ()
+    ) -> None:
         """``recorder``: also keep every telemetry message and the world's ``sim/truth`` (demo summary).
         ``sinks``: also hear every key of the fleet and give each sample to each sink (closed on exit)."""
         self.opts = opts
@@ -72,7 +74,9 @@ class ShoreStation:
         fleet = self.opts.fleet
         self._session = open_session(self.opts).__enter__()
         s = self._session
-        self._alive = s.liveliness().declare_subscriber(keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True)
+        self._alive = s.liveliness().declare_subscriber(
+            keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True
+        )
         if self.sinks:
             self._all_box = StampedInbox(ALL_QUEUE)
             self._entities = [self._alive, s.declare_subscriber(keys.everything(fleet), self._all_box)]
@@ -157,7 +161,10 @@ class ShoreStation:
                         self.recorder.on_truth(decode(payload, expect=WorldTruth))
                     except WireError:
                         self.monitor.invalid_unattributed += 1
-            elif (parsed := keys.parse_robot_topic(self.opts.fleet, key)) is None or parsed[1] in ("state", "telemetry"):
+            elif (parsed := keys.parse_robot_topic(self.opts.fleet, key)) is None or parsed[1] in (
+                "state",
+                "telemetry",
+            ):
                 self._on_robot_sample(key, payload, now)
         except Exception:
             self.monitor.on_error("robot")
@@ -223,7 +230,12 @@ class ShoreStation:
         from rich.table import Table
 
         snap = self.monitor.snapshot(time.monotonic())
-        table = Table(box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True, title=f"convoy fleet {snap['fleet']} — chain: {' ← '.join(snap['chain']) or '(none)'}")
+        table = Table(
+            box=box.SIMPLE_HEAD,
+            pad_edge=False,
+            collapse_padding=True,
+            title=f"convoy fleet {snap['fleet']} — chain: {' ← '.join(snap['chain']) or '(none)'}",
+        )
         for col in ("robot", "rank", "ahead", "mode", "model", "age s", "Hz", "bad", "box/stale"):
             table.add_column(col, justify="right" if col in ("rank", "age s", "Hz", "bad") else "left", no_wrap=True)
         for r in snap["robots"]:
@@ -234,9 +246,20 @@ class ShoreStation:
                 target = f"{tel.track.box.w:.2f}×{tel.track.box.h:.2f}/{tel.track.stale_s:.1f}s"
             age = "-" if r["age_s"] is None else f"{r['age_s']:.2f}"
             health = view.state.health if view.state is not None else {}
-            perception = ("failed" if health.get("perception_failed") else
-                          "ready" if health.get("perception_ready") else "off")
+            perception = (
+                "failed" if health.get("perception_failed") else "ready" if health.get("perception_ready") else "off"
+            )
             style = "red" if r["age_s"] is None or r["age_s"] > 1.0 else None
-            table.add_row(r["id"], str(r["rank"]), r["predecessor"] or "-", r["mode"] or "-", perception, age,
-                          f"{r['rate_hz']:.1f}", str(r["invalid"] + r["invalid_rx"]), target, style=style)
+            table.add_row(
+                r["id"],
+                str(r["rank"]),
+                r["predecessor"] or "-",
+                r["mode"] or "-",
+                perception,
+                age,
+                f"{r['rate_hz']:.1f}",
+                str(r["invalid"] + r["invalid_rx"]),
+                target,
+                style=style,
+            )
         return table

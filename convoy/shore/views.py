@@ -49,8 +49,12 @@ def quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, flo
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
 
 
 class ViewBuilder:
@@ -86,8 +90,12 @@ class ViewBuilder:
         if self._chain == list(chain):
             return []
         self._chain = list(chain)
-        msg = Log(timestamp=Timestamp(log_time // 10**9, log_time % 10**9), level=LogLevel.Info, name="chain",
-                  message="chain: " + (" <- ".join(chain) if chain else "(none)"))
+        msg = Log(
+            timestamp=Timestamp(log_time // 10**9, log_time % 10**9),
+            level=LogLevel.Info,
+            name="chain",
+            message="chain: " + (" <- ".join(chain) if chain else "(none)"),
+        )
         return [View("/chain", Log.get_schema(), msg.encode(), log_time, log_time)]
 
     def _camera(self, robot: str, frame: CameraFrame, log_time: int) -> list[View]:
@@ -104,8 +112,10 @@ class ViewBuilder:
 
         w, h = self._size.get(robot, (320, 240))
         points, texts = [], []
-        for box, rgba in ((tel.detection.box if tel.detection else None, DETECTION_RGBA),
-                          (tel.track.box if tel.track else None, TRACK_RGBA)):
+        for box, rgba in (
+            (tel.detection.box if tel.detection else None, DETECTION_RGBA),
+            (tel.track.box if tel.track else None, TRACK_RGBA),
+        ):
             if box is not None:
                 points.append(_outline(box, w, h, rgba, tel.frame_stamp))
         caption = f"{robot} {tel.mode}"
@@ -113,12 +123,26 @@ class ViewBuilder:
             caption += f"  det {tel.detection.confidence:.2f}"
         if tel.track is not None:
             caption += f"  track {tel.track.track_id} stale {tel.track.stale_s:.1f}s"
-        texts.append(TextAnnotation(timestamp=_stamp(tel.frame_stamp), position=Point2(x=4.0, y=14.0), text=caption,
-                                    font_size=12.0, text_color=Color(r=1.0, g=1.0, b=1.0, a=1.0),
-                                    background_color=Color(r=0.0, g=0.0, b=0.0, a=0.5)))
+        texts.append(
+            TextAnnotation(
+                timestamp=_stamp(tel.frame_stamp),
+                position=Point2(x=4.0, y=14.0),
+                text=caption,
+                font_size=12.0,
+                text_color=Color(r=1.0, g=1.0, b=1.0, a=1.0),
+                background_color=Color(r=0.0, g=0.0, b=0.0, a=0.5),
+            )
+        )
         msg = ImageAnnotations(points=points, texts=texts)
-        return [View(f"/{robot}/camera/annotations", ImageAnnotations.get_schema(), msg.encode(), log_time,
-                     ns(tel.frame_stamp))]
+        return [
+            View(
+                f"/{robot}/camera/annotations",
+                ImageAnnotations.get_schema(),
+                msg.encode(),
+                log_time,
+                ns(tel.frame_stamp),
+            )
+        ]
 
     def _truth(self, truth: WorldTruth, log_time: int) -> list[View]:
         from foxglove.messages import (
@@ -137,20 +161,46 @@ class ViewBuilder:
         stamp, transforms, entities = _stamp(truth.t), [], []
         for robot, p in sorted(truth.poses.items()):
             qx, qy, qz, qw = quaternion(p.roll, p.pitch, p.yaw)
-            transforms.append(FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=robot,
-                                             translation=Vector3(x=p.x, y=p.y, z=p.z),
-                                             rotation=Quaternion(x=qx, y=qy, z=qz, w=qw)))
+            transforms.append(
+                FrameTransform(
+                    timestamp=stamp,
+                    parent_frame_id="world",
+                    child_frame_id=robot,
+                    translation=Vector3(x=p.x, y=p.y, z=p.z),
+                    rotation=Quaternion(x=qx, y=qy, z=qz, w=qw),
+                )
+            )
             pose = Pose(position=Vector3(x=p.x, y=p.y, z=p.z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
             label = Pose(position=Vector3(x=p.x, y=p.y, z=p.z + 0.4), orientation=Quaternion(w=1.0))
-            entities.append(SceneEntity(
-                timestamp=stamp, frame_id="world", id=robot,
-                cubes=[CubePrimitive(pose=pose, size=Vector3(x=ROBOT_SIZE_M[0], y=ROBOT_SIZE_M[1], z=ROBOT_SIZE_M[2]),
-                                     color=Color(r=1.0, g=0.35, b=0.1, a=0.9))],
-                texts=[TextPrimitive(pose=label, billboard=True, font_size=14.0, scale_invariant=True,
-                                     color=Color(r=1.0, g=1.0, b=1.0, a=1.0), text=robot)]))
+            entities.append(
+                SceneEntity(
+                    timestamp=stamp,
+                    frame_id="world",
+                    id=robot,
+                    cubes=[
+                        CubePrimitive(
+                            pose=pose,
+                            size=Vector3(x=ROBOT_SIZE_M[0], y=ROBOT_SIZE_M[1], z=ROBOT_SIZE_M[2]),
+                            color=Color(r=1.0, g=0.35, b=0.1, a=0.9),
+                        )
+                    ],
+                    texts=[
+                        TextPrimitive(
+                            pose=label,
+                            billboard=True,
+                            font_size=14.0,
+                            scale_invariant=True,
+                            color=Color(r=1.0, g=1.0, b=1.0, a=1.0),
+                            text=robot,
+                        )
+                    ],
+                )
+            )
         pt = ns(truth.t)
-        return [View("/tf", FrameTransforms.get_schema(), FrameTransforms(transforms=transforms).encode(), log_time, pt),
-                View("/scene", SceneUpdate.get_schema(), SceneUpdate(entities=entities).encode(), log_time, pt)]
+        return [
+            View("/tf", FrameTransforms.get_schema(), FrameTransforms(transforms=transforms).encode(), log_time, pt),
+            View("/scene", SceneUpdate.get_schema(), SceneUpdate(entities=entities).encode(), log_time, pt),
+        ]
 
 
 def _stamp(t: float) -> Any:
@@ -166,5 +216,10 @@ def _outline(box: Box, w: int, h: int, rgba: tuple[float, ...], t: float) -> Any
     x0, x1 = (box.cx - box.w / 2) * w, (box.cx + box.w / 2) * w
     y0, y1 = (box.cy - box.h / 2) * h, (box.cy + box.h / 2) * h
     corners = [Point2(x=x0, y=y0), Point2(x=x1, y=y0), Point2(x=x1, y=y1), Point2(x=x0, y=y1)]
-    return PointsAnnotation(timestamp=_stamp(t), type=PointsAnnotationType.LineLoop, points=corners, thickness=2.0,
-                            outline_color=Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]))
+    return PointsAnnotation(
+        timestamp=_stamp(t),
+        type=PointsAnnotationType.LineLoop,
+        points=corners,
+        thickness=2.0,
+        outline_color=Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+    )

@@ -85,8 +85,10 @@ class WorldNode:
         physics_dt = 1.0 / self.sim.physics_hz
         with open_session(self.network) as session:
             enc_cam = zenoh.Encoding("application/msgpack")
-            cams = {r.id: session.declare_publisher(keys.robot_topic(fleet, r.id, "camera"), encoding=enc_cam)
-                    for r in robots}
+            cams = {
+                r.id: session.declare_publisher(keys.robot_topic(fleet, r.id, "camera"), encoding=enc_cam)
+                for r in robots
+            }
             truth_pub = session.declare_publisher(keys.truth(fleet), encoding=enc_cam)
             # A ring (drop-oldest): a flood on the cmd keys can neither block Zenoh nor grow memory.
             cmd_sub = session.declare_subscriber(keys.all_robots(fleet, "cmd"), zenoh.handlers.RingChannel(4096))
@@ -110,21 +112,46 @@ class WorldNode:
                         view = self.world.render(r.id)
                         observers.append(r.id)
                         data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, r.camera.jpeg_quality)
-                        frame = CameraFrame(sender=SENDER, seq=self._next(r.id), t=stamp, encoding="jpeg",
-                                            width=r.camera.width, height=r.camera.height, data=data)
+                        frame = CameraFrame(
+                            sender=SENDER,
+                            seq=self._next(r.id),
+                            t=stamp,
+                            encoding="jpeg",
+                            width=r.camera.width,
+                            height=r.camera.height,
+                            data=data,
+                        )
                         cams[r.id].put(encode(frame))
                         self.frames_published += 1
-                        boxes += [TruthBox(r.id, target, tr.box, float(tr.visible_fraction), float(tr.range_m))
-                                  for target, tr in view.truth.items()]
+                        boxes += [
+                            TruthBox(r.id, target, tr.box, float(tr.visible_fraction), float(tr.range_m))
+                            for target, tr in view.truth.items()
+                        ]
                     if observers:
-                        poses = {rid: BodyPose(p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
-                                 for rid, p in self.world.poses().items()}
-                        truth_pub.put(encode(WorldTruth(sender=SENDER, seq=self._next("truth"), t=stamp,
-                                                        poses=poses, observers=tuple(observers),
-                                                        boxes=tuple(boxes))))
+                        poses = {
+                            rid: BodyPose(p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
+                            for rid, p in self.world.poses().items()
+                        }
+                        truth_pub.put(
+                            encode(
+                                WorldTruth(
+                                    sender=SENDER,
+                                    seq=self._next("truth"),
+                                    t=stamp,
+                                    poses=poses,
+                                    observers=tuple(observers),
+                                    boxes=tuple(boxes),
+                                )
+                            )
+                        )
             finally:
                 for e in (cmd_sub, truth_pub, *cams.values()):
                     e.undeclare()
-        log.info("world stopped at t=%.1f s: %d frames, %d commands, %d invalid", self.world.time,
-                 self.frames_published, self.commands_applied, self.invalid_commands)
+        log.info(
+            "world stopped at t=%.1f s: %d frames, %d commands, %d invalid",
+            self.world.time,
+            self.frames_published,
+            self.commands_applied,
+            self.invalid_commands,
+        )
         return 0

@@ -323,7 +323,11 @@ class Renderer:
             # colour on the coarse grid from the low-frequency tile (padded by one texel for wrap)
             cuv = (tuv / 8.0 + 1.0 - 0.5).astype(np.float32)
             colour = cv2.remap(
-                self._colour, cuv[0].reshape(lh, lw), cuv[1].reshape(lh, lw), cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+                self._colour,
+                cuv[0].reshape(lh, lw),
+                cuv[1].reshape(lh, lw),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_WRAP,
             )
             light = self.water.ambient(self.floor_depth) * gain * 0.9
             fw = down.reshape(lh, lw)  # no floor along rays that go up
@@ -402,7 +406,9 @@ class Renderer:
         kd_g = float(self.water.kd[1])
         return 0.9 * math.exp(-kd_g * depth) * (1.0 if depth < 15.0 else max(0.0, 1.0 - (depth - 15.0) / 5.0))
 
-    def _draw_robots(self, cam, targets, t, gain, radiance, rng_map, labels) -> tuple[dict[str, TargetTruth], tuple[int, int]]:
+    def _draw_robots(
+        self, cam, targets, t, gain, radiance, rng_map, labels
+    ) -> tuple[dict[str, TargetTruth], tuple[int, int]]:
         """Fill the robots into the planes; their truth, and the rows [y0, y1) they may cover."""
         h, w = self.camera.height, self.camera.width
         r_cw = cam.rotation.T
@@ -475,7 +481,11 @@ class Renderer:
                 tj != ti and bx[0] < x1 and bx[2] > x0 and bx[1] < y1 and bx[3] > y0 for tj, (bx, _) in boxes.items()
             )
             # a silhouette wholly in the image and overlapped by nobody is all visible: skip the redraw
-            full = float(visible) if inside and not overlapped else self._silhouette_area(drawn_faces[ti], parts_all, ti, (x0, y0, x1, y1))
+            full = (
+                float(visible)
+                if inside and not overlapped
+                else self._silhouette_area(drawn_faces[ti], parts_all, ti, (x0, y0, x1, y1))
+            )
             frac = min(1.0, visible / max(full, 1.0))
             box = Box.from_xyxy(x0 / w, y0 / h, x1 / w, y1 / h).clipped()
             truth[targets[ti].id] = TargetTruth(box, frac, dist)
@@ -490,7 +500,9 @@ class Renderer:
         m = model(body.appearance, body.scale)
         wob = math.radians(body.gait_wobble_deg)
         ph = 2 * math.pi * body.gait_hz * t + tg.gait_phase
-        r_wb = Pose(roll=tg.pose.roll + wob * math.sin(ph), pitch=tg.pose.pitch + 0.6 * wob * math.cos(ph), yaw=tg.pose.yaw).rotation()
+        r_wb = Pose(
+            roll=tg.pose.roll + wob * math.sin(ph), pitch=tg.pose.pitch + 0.6 * wob * math.cos(ph), yaw=tg.pose.yaw
+        ).rotation()
         quad, fnorm = m.flippers(t, body.gait_hz, body.flipper_amplitude_deg, tg.gait_phase)
         verts_b = np.concatenate([m.vertices, quad.reshape(-1, 3)])
         r_cb = r_cw @ r_wb
@@ -539,7 +551,10 @@ class Renderer:
         if polys:
             at = {fi: i for i, fi in enumerate(vis.tolist())}
             clipped = {at[fi]: poly for fi, poly in polys.items() if fi in at}
-            pts_list = [np.round(clipped[i] * 16.0).astype(np.int32) if i in clipped else pts_all[f] for i, f in enumerate(faces)]
+            pts_list = [
+                np.round(clipped[i] * 16.0).astype(np.int32) if i in clipped else pts_all[f]
+                for i, f in enumerate(faces)
+            ]
         else:
             clipped = {}
             pts_list = [pts_all[f] for f in faces]
@@ -586,7 +601,15 @@ class Renderer:
     # -- water and camera ----------------------------------------------------------------------------
 
     def _water(
-        self, radiance, rng_map, veil_factor, cam: CameraPose, gain, t: float, snow: bool = True, rows: tuple[int, int] | None = None
+        self,
+        radiance,
+        rng_map,
+        veil_factor,
+        cam: CameraPose,
+        gain,
+        t: float,
+        snow: bool = True,
+        rows: tuple[int, int] | None = None,
     ) -> np.ndarray:
         """Planar image after attenuation, forward scatter, backscatter and marine snow.
 

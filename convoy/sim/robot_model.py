@@ -26,10 +26,30 @@ FLIPPER_MEAN_DEG = 25.0
 
 # albedo per part in B, G, R (linear reflectance)
 _COLOURS = {
-    "aqua-red": {"top": (0.10, 0.08, 0.50), "side": (0.72, 0.72, 0.70), "bottom": (0.30, 0.30, 0.30), "flipper": (0.60, 0.62, 0.58)},
-    "aqua-yellow": {"top": (0.04, 0.50, 0.72), "side": (0.04, 0.42, 0.62), "bottom": (0.22, 0.22, 0.22), "flipper": (0.05, 0.05, 0.06)},
-    "aqua-grey": {"top": (0.50, 0.50, 0.47), "side": (0.42, 0.42, 0.40), "bottom": (0.20, 0.20, 0.20), "flipper": (0.05, 0.05, 0.06)},
-    "aqua-sensor-pack": {"top": (0.04, 0.50, 0.72), "side": (0.04, 0.42, 0.62), "bottom": (0.22, 0.22, 0.22), "flipper": (0.05, 0.05, 0.06)},
+    "aqua-red": {
+        "top": (0.10, 0.08, 0.50),
+        "side": (0.72, 0.72, 0.70),
+        "bottom": (0.30, 0.30, 0.30),
+        "flipper": (0.60, 0.62, 0.58),
+    },
+    "aqua-yellow": {
+        "top": (0.04, 0.50, 0.72),
+        "side": (0.04, 0.42, 0.62),
+        "bottom": (0.22, 0.22, 0.22),
+        "flipper": (0.05, 0.05, 0.06),
+    },
+    "aqua-grey": {
+        "top": (0.50, 0.50, 0.47),
+        "side": (0.42, 0.42, 0.40),
+        "bottom": (0.20, 0.20, 0.20),
+        "flipper": (0.05, 0.05, 0.06),
+    },
+    "aqua-sensor-pack": {
+        "top": (0.04, 0.50, 0.72),
+        "side": (0.04, 0.42, 0.62),
+        "bottom": (0.22, 0.22, 0.22),
+        "flipper": (0.05, 0.05, 0.06),
+    },
 }
 _POD = (0.04, 0.04, 0.045)
 _PLATE = (0.03, 0.03, 0.035)
@@ -80,7 +100,9 @@ def _prism(outline: np.ndarray, z0: float, z1: float, top: tuple, side: tuple, b
 
 
 def _box(cx: float, cy: float, cz: float, lx: float, ly: float, lz: float, colour: tuple, base: int, top=None):
-    outline = np.array([(cx + lx / 2, cy - ly / 2), (cx + lx / 2, cy + ly / 2), (cx - lx / 2, cy + ly / 2), (cx - lx / 2, cy - ly / 2)])
+    outline = np.array(
+        [(cx + lx / 2, cy - ly / 2), (cx + lx / 2, cy + ly / 2), (cx - lx / 2, cy + ly / 2), (cx - lx / 2, cy - ly / 2)]
+    )
     return _prism(outline, cz - lz / 2, cz + lz / 2, top or colour, colour, colour, base)
 
 
@@ -152,7 +174,9 @@ class RobotModel:
             2 * math.pi * gait_hz * t + self.phases + phase
         )
 
-    def flippers(self, t: float, gait_hz: float, amplitude_deg: float, phase: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    def flippers(
+        self, t: float, gait_hz: float, amplitude_deg: float, phase: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Flipper corner vertices (6, 4, 3) and plate normals (6, 3) in the body frame at time ``t``."""
         th = self.flipper_angles(t, gait_hz, amplitude_deg, phase)
         d = np.zeros((6, 3))  # along the flipper

@@ -63,7 +63,9 @@ class BodySettings:
     turn_speed_loss: float = setting(0.2, ge=0, le=1, doc="fraction of forward speed lost at the full yaw rate")
     roll_restoring: float = setting(0.5, ge=0, le=20, doc="rate at which roll returns to level, 1/s")
     pitch_restoring: float = setting(0.0, ge=0, le=20, doc="rate at which pitch returns to level, 1/s")
-    command_timeout_s: float = setting(0.5, gt=0, le=10, doc="with no new command for this long the body coasts to a stop")
+    command_timeout_s: float = setting(
+        0.5, gt=0, le=10, doc="with no new command for this long the body coasts to a stop"
+    )
     gait_hz: float = setting(2.5, ge=1.0, le=3.0, doc="flipper beat frequency, Hz")
     flipper_amplitude_deg: float = setting(25.0, ge=0, le=60, doc="flipper oscillation amplitude, degrees")
     gait_wobble_deg: float = setting(1.0, ge=0, le=10, doc="body pitch/roll wobble at the gait frequency, degrees")
@@ -73,8 +75,13 @@ class BodySettings:
     @property
     def drag_per_m(self) -> float:
         """Quadratic surge drag per unit effective mass, ½ρC_dA/(m(1+added)), in 1/m."""
-        return 0.5 * 1025.0 * self.drag_coefficient * self.frontal_area_m2 * self.scale**2 / (
-            self.mass_kg * (1.0 + self.added_mass)
+        return (
+            0.5
+            * 1025.0
+            * self.drag_coefficient
+            * self.frontal_area_m2
+            * self.scale**2
+            / (self.mass_kg * (1.0 + self.added_mass))
         )
 
 

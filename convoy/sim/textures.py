@@ -16,7 +16,9 @@ TEXEL_M = 0.02
 """Sea-floor tile: 512 texels at 2 cm, a 10.24 m period."""
 
 
-def fractal_noise(rng: np.random.Generator, size: int, beta: float, lo: float = 1.0, hi: float | None = None) -> np.ndarray:
+def fractal_noise(
+    rng: np.random.Generator, size: int, beta: float, lo: float = 1.0, hi: float | None = None
+) -> np.ndarray:
     """Tileable 1/f^beta noise on a size×size grid, normalised to zero mean and unit std.
 
     Frequencies (cycles per tile) outside [lo, hi] are removed.

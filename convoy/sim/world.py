@@ -189,7 +189,9 @@ class World:
         pose = body.pose()
         wob = math.radians(spec.body.gait_wobble_deg)
         ph = 2 * math.pi * spec.body.gait_hz * self._time + 1.3 * i
-        cam = camera_pose(pose, spec.camera.mount_offset, spec.camera.mount_pitch_deg, (wob * math.sin(ph), 0.6 * wob * math.cos(ph)))
+        cam = camera_pose(
+            pose, spec.camera.mount_offset, spec.camera.mount_pitch_deg, (wob * math.sin(ph), 0.6 * wob * math.cos(ph))
+        )
         seq = self._frames[i]
         self._frames[i] += 1
         rng = np.random.default_rng([self.seed, 3, i, seq])

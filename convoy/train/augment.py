@@ -33,11 +33,19 @@ class AugmentSettings:
 
 # Per-metre attenuation β (R, G, B) of Jerlov water types (UWCNN, Li et al. 2020), the range of waters
 # :func:`add_water` draws from: clear ocean (I) to turbid coastal (7).
-WATER_BETA = np.array([
-    [0.163, 0.040, 0.018], [0.174, 0.046, 0.025], [0.186, 0.051, 0.033], [0.223, 0.078, 0.062],
-    [0.288, 0.122, 0.117], [0.288, 0.122, 0.134], [0.342, 0.198, 0.223], [0.400, 0.315, 0.400],
-    [0.478, 0.494, 0.693],
-])
+WATER_BETA = np.array(
+    [
+        [0.163, 0.040, 0.018],
+        [0.174, 0.046, 0.025],
+        [0.186, 0.051, 0.033],
+        [0.223, 0.078, 0.062],
+        [0.288, 0.122, 0.117],
+        [0.288, 0.122, 0.134],
+        [0.342, 0.198, 0.223],
+        [0.400, 0.315, 0.400],
+        [0.478, 0.494, 0.693],
+    ]
+)
 
 
 NONE = AugmentSettings(jitter=0.0, flip=False, hue=0.0, saturation=1.0, exposure=1.0)
@@ -75,7 +83,9 @@ def augment(
         m = np.array([[-sx, 0.0, ow + sx * cx0], [0.0, sy, -sy * cy0]])
     else:
         m = np.array([[sx, 0.0, -sx * cx0], [0.0, sy, -sy * cy0]])
-    out = cv2.warpAffine(image, m, (ow, oh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(127, 127, 127))
+    out = cv2.warpAffine(
+        image, m, (ow, oh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(127, 127, 127)
+    )
     new = []
     for b in boxes:
         x0, y0, x1, y1 = b.xyxy()

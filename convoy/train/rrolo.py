@@ -47,7 +47,10 @@ def extract_features(samples: Sequence[Sample], weights: Path, threads: int = 1)
         if not s.sequence:
             raise DatasetError(f"{s.image}: RROLO trains on sequences; this dataset has none (use first-person data)")
         seqs.setdefault(s.sequence, []).append(s)
-    det = create(DetectorSettings(name="reduced_yolo", weights=str(weights), backend="onnx", threads=threads, confidence=0.0), Path.cwd())
+    det = create(
+        DetectorSettings(name="reduced_yolo", weights=str(weights), backend="onnx", threads=threads, confidence=0.0),
+        Path.cwd(),
+    )
     out = {}
     for name, items in seqs.items():
         items = sorted(items, key=lambda s: s.frame)
@@ -58,11 +61,17 @@ def extract_features(samples: Sequence[Sample], weights: Path, threads: int = 1)
             t = s.truth
             boxes.append([t.cx, t.cy, t.w, t.h] if t else [0.0] * 4)
             present.append(1.0 if t else 0.0)
-        out[name] = {"features": np.stack(feats), "boxes": np.asarray(boxes, np.float32), "present": np.asarray(present, np.float32)}
+        out[name] = {
+            "features": np.stack(feats),
+            "boxes": np.asarray(boxes, np.float32),
+            "present": np.asarray(present, np.float32),
+        }
     return out
 
 
-def _dataset(seqs: dict[str, dict[str, np.ndarray]], names: Sequence[str], n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _dataset(
+    seqs: dict[str, dict[str, np.ndarray]], names: Sequence[str], n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     x = np.concatenate([windows(seqs[k]["features"], n) for k in names])
     y = np.concatenate([seqs[k]["boxes"] for k in names])
     p = np.concatenate([seqs[k]["present"] for k in names])
@@ -99,8 +108,10 @@ def train_rrolo(
     val_names, train_names = order[:n_val], order[n_val:]
     x, y, p = _dataset(seqs, train_names, rs.steps)
     xv, yv, pv = _dataset(seqs, val_names, rs.steps) if val_names else (x, y, p)
-    log(f"train rrolo n={rs.steps} z={rs.layers}: {len(x)} windows from {len(train_names)} sequences, "
-        f"{len(xv)} validation windows; features in {clock() - t0:.0f} s")
+    log(
+        f"train rrolo n={rs.steps} z={rs.layers}: {len(x)} windows from {len(train_names)} sequences, "
+        f"{len(xv)} validation windows; features in {clock() - t0:.0f} s"
+    )
     torch.manual_seed(rs.seed)
     model = RROLO(layers=rs.layers)
     opt = torch.optim.Adam(model.parameters(), lr=rs.lr)
@@ -123,15 +134,39 @@ def train_rrolo(
             pred = torch.cat([model(torch.from_numpy(xv[i : i + 256])) for i in range(0, len(xv), 256)]).numpy()
         scores = evaluate(_frames(pred, yv, pv)).as_dict()
         score = scores["recall"] * scores["iou"]
-        row = {"epoch": epoch, "loss": round(float(np.mean(losses)), 4), "score": round(score, 4),
-               **{k: round(scores[k], 4) for k in ("precision", "recall", "iou", "lfr", "threshold")}}
+        row = {
+            "epoch": epoch,
+            "loss": round(float(np.mean(losses)), 4),
+            "score": round(score, 4),
+            **{k: round(scores[k], 4) for k in ("precision", "recall", "iou", "lfr", "threshold")},
+        }
         history.append(row)
         improved = score > best
         if improved:
             best, best_epoch = score, epoch
-            save_rrolo(out, model, rs.steps, sha, {"trained": {**asdict(rs), "features_from": str(features_from),
-                                                         "train_sequences": len(train_names), "val_sequences": len(val_names)},
-                                             "epoch": epoch, "val": scores, "threshold": scores["threshold"],
-                                             "train_seconds": round(clock() - t0, 1)})
+            save_rrolo(
+                out,
+                model,
+                rs.steps,
+                sha,
+                {
+                    "trained": {
+                        **asdict(rs),
+                        "features_from": str(features_from),
+                        "train_sequences": len(train_names),
+                        "val_sequences": len(val_names),
+                    },
+                    "epoch": epoch,
+                    "val": scores,
+                    "threshold": scores["threshold"],
+                    "train_seconds": round(clock() - t0, 1),
+                },
+            )
         log(" ".join(f"{k}={v}" for k, v in row.items()) + (" *best" if improved else ""))
-    return {"best_epoch": best_epoch, "best_score": best, "history": history, "out": str(out), "train_seconds": round(clock() - t0, 1)}
+    return {
+        "best_epoch": best_epoch,
+        "best_score": best,
+        "history": history,
+        "out": str(out),
+        "train_seconds": round(clock() - t0, 1),
+    }

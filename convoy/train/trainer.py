@@ -101,8 +101,14 @@ class _Progress:
         if sys.stderr.isatty():
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-            self.bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                                TextColumn("{task.fields[info]}"), transient=True)
+            self.bar = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[info]}"),
+                transient=True,
+            )
             self.bar.start()
             self.task = self.bar.add_task(desc, total=total, info="")
 
@@ -118,7 +124,9 @@ class _Progress:
 def evaluate_model(model: Any, model_name: str, samples: Sequence[Sample], batch: int = 16) -> tuple[dict, list]:
     """The paper's metrics of an in-memory torch model on ``samples`` (no augmentation); (scores, frames)."""
     threads = torch.get_num_threads()
-    det = DETECTORS[model_name].with_backend(DetectorSettings(name=model_name, confidence=0.0), TorchBackend(model, threads))
+    det = DETECTORS[model_name].with_backend(
+        DetectorSettings(name=model_name, confidence=0.0), TorchBackend(model, threads)
+    )
     frames = []
     for i in range(0, len(samples), batch):
         chunk = samples[i : i + batch]
@@ -175,7 +183,15 @@ def train(
     steps_per_epoch = math.ceil(len(train_s) / ts.batch)
     total_steps = steps_per_epoch * ts.epochs
 
-    state: dict[str, Any] = {"epoch": 0, "step": 0, "seen": 0, "best_score": -math.inf, "best_epoch": 0, "history": [], "train_s": 0.0}
+    state: dict[str, Any] = {
+        "epoch": 0,
+        "step": 0,
+        "seen": 0,
+        "best_score": -math.inf,
+        "best_epoch": 0,
+        "history": [],
+        "train_s": 0.0,
+    }
     if resume and checkpoint.is_file():
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
         old, new = dict(ck.get("settings") or {}), asdict(ts)
@@ -185,14 +201,18 @@ def train(
             old["augment"] = {**asdict(AugmentSettings()), **old["augment"]}
         if old != new:
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-            raise ValueError(f"{checkpoint}: was made with other settings ({', '.join(diff)} differ); start afresh or pass the same ones")
+            raise ValueError(
+                f"{checkpoint}: was made with other settings ({', '.join(diff)} differ); start afresh or pass the same ones"
+            )
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         torch.set_rng_state(ck["torch_rng"])
         state = ck["state"]
         log(f"resumed {checkpoint} after epoch {state['epoch']}")
 
-    log(f"train {ts.model}: {len(train_s)} train / {len(val_s)} val images, {ts.epochs} epochs × {steps_per_epoch} steps, init {init}")
+    log(
+        f"train {ts.model}: {len(train_s)} train / {len(val_s)} val images, {ts.epochs} epochs × {steps_per_epoch} steps, init {init}"
+    )
     for epoch in range(state["epoch"] + 1, ts.epochs + 1):
         t0 = clock()
         model.train()
@@ -235,13 +255,25 @@ def train(
         elapsed = clock() - t0
         state["train_s"] += elapsed
         state["epoch"] = epoch
-        row = {"epoch": epoch, "loss": round(train_loss, 5), "score": round(score, 5), "seconds": round(elapsed, 1), **{k: round(scores[k], 4) for k in ("precision", "recall", "iou", "lfr", "threshold") if k in scores}}
+        row = {
+            "epoch": epoch,
+            "loss": round(train_loss, 5),
+            "score": round(score, 5),
+            "seconds": round(elapsed, 1),
+            **{k: round(scores[k], 4) for k in ("precision", "recall", "iou", "lfr", "threshold") if k in scores},
+        }
         state["history"].append(row)
         improved = score > state["best_score"]
         if improved:
             state["best_score"], state["best_epoch"] = score, epoch
             meta = {
-                "trained": {**asdict(ts), "data": data_desc, "train_images": len(train_s), "val_images": len(val_s), "init": init},
+                "trained": {
+                    **asdict(ts),
+                    "data": data_desc,
+                    "train_images": len(train_s),
+                    "val_images": len(val_s),
+                    "init": init,
+                },
                 "epoch": epoch,
                 "val": scores,
                 "threshold": scores.get("threshold", 0.5),
@@ -249,10 +281,26 @@ def train(
             }
             save_weights(out, ts.model, model, meta)
         with atomic_path(checkpoint) as tmp:
-            torch.save({"settings": asdict(ts), "model": model.state_dict(), "optimizer": opt.state_dict(),
-                        "torch_rng": torch.get_rng_state(), "state": state}, tmp)
+            torch.save(
+                {
+                    "settings": asdict(ts),
+                    "model": model.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "torch_rng": torch.get_rng_state(),
+                    "state": state,
+                },
+                tmp,
+            )
         write_atomic(checkpoint.parent / "history.json", json.dumps(state["history"], indent=1))
-        log(f"epoch {epoch}/{ts.epochs} loss {train_loss:.4f} val " + " ".join(f"{k}={v}" for k, v in row.items() if k not in ("epoch", "loss"))
-            + (" *best" if improved else ""))
-    return {"best_epoch": state["best_epoch"], "best_score": state["best_score"], "history": state["history"], "out": str(out),
-            "train_seconds": round(state["train_s"], 1)}
+        log(
+            f"epoch {epoch}/{ts.epochs} loss {train_loss:.4f} val "
+            + " ".join(f"{k}={v}" for k, v in row.items() if k not in ("epoch", "loss"))
+            + (" *best" if improved else "")
+        )
+    return {
+        "best_epoch": state["best_epoch"],
+        "best_score": state["best_score"],
+        "history": state["history"],
+        "out": str(out),
+        "train_seconds": round(state["train_s"], 1),
+    }

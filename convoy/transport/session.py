@@ -69,13 +69,20 @@ def multicast_port(fleet: str) -> int:
 def add_network_arguments(parser: argparse.ArgumentParser, fleet_required: bool = False) -> None:
     g = parser.add_argument_group("network")
     g.add_argument("--fleet", required=fleet_required, help="convoy (fleet) name; keys are convoy/<fleet>/...")
-    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447 (repeatable)"
+    )
     g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7501")
     g.add_argument("--mode", choices=MODES, help="Zenoh session mode (default peer)")
     g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a Zenoh JSON5 config file, flags applied on top")
     g.add_argument("--cfg", action="append", default=[], metavar="KEY:JSON5", help="any Zenoh config key (repeatable)")
-    g.add_argument("--debounce-ms", type=int, default=None, metavar="MS",
-                   help="a robot leaves the roster after its token is gone this long (default: half the lease)")
+    g.add_argument(
+        "--debounce-ms",
+        type=int,
+        default=None,
+        metavar="MS",
+        help="a robot leaves the roster after its token is gone this long (default: half the lease)",
+    )
 
 
 def options_from_args(args: argparse.Namespace, fleet: str | None = None) -> NetworkOptions:
@@ -120,7 +127,9 @@ def _cfg_int(cfg: tuple[str, ...] | list[str], key: str, allowed: tuple[int, int
         except ValueError:
             value = raw
         if isinstance(value, bool) or not isinstance(value, int) or not allowed[0] <= value <= allowed[1]:
-            raise ConfigError(f"--cfg {key}: must be an integer in [{allowed[0]}, {allowed[1]}], got {raw.strip()[:40]!r}")
+            raise ConfigError(
+                f"--cfg {key}: must be an integer in [{allowed[0]}, {allowed[1]}], got {raw.strip()[:40]!r}"
+            )
     return value
 
 
@@ -221,8 +230,17 @@ def open_session(opts: NetworkOptions) -> zenoh.Session:
         raise ConfigError(f"cannot open a Zenoh session on {where}: {exc}") from None
 
 
-def robot_network(shape: str, fleet: str, index: int, *, host: str, base_port: int, hub: str, lease_ms: int,
-                  debounce_ms: int | None = None) -> NetworkOptions:
+def robot_network(
+    shape: str,
+    fleet: str,
+    index: int,
+    *,
+    host: str,
+    base_port: int,
+    hub: str,
+    lease_ms: int,
+    debounce_ms: int | None = None,
+) -> NetworkOptions:
     """The options of robot number ``index`` (0 = head) of a convoy in the given network shape."""
     opts = NetworkOptions(fleet=fleet, lease_ms=lease_ms, debounce_ms=debounce_ms)
     if shape == "local":
@@ -235,8 +253,9 @@ def robot_network(shape: str, fleet: str, index: int, *, host: str, base_port: i
     raise ConfigError(f"network.shape must be local, mesh or hub, got {shape!r}")
 
 
-def shore_network(shape: str, fleet: str, *, host: str, base_port: int, hub: str, lease_ms: int,
-                  debounce_ms: int | None = None) -> NetworkOptions:
+def shore_network(
+    shape: str, fleet: str, *, host: str, base_port: int, hub: str, lease_ms: int, debounce_ms: int | None = None
+) -> NetworkOptions:
     """Where the shore station links: any peer (local), the head robot only (mesh), the hub (hub)."""
     opts = NetworkOptions(fleet=fleet, lease_ms=lease_ms, debounce_ms=debounce_ms)
     if shape == "local":
@@ -246,5 +265,3 @@ def shore_network(shape: str, fleet: str, *, host: str, base_port: int, hub: str
     if shape == "hub":
         return replace(opts, mode="client", connect=(hub,))
     raise ConfigError(f"network.shape must be local, mesh or hub, got {shape!r}")
-
-

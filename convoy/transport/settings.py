@@ -24,5 +24,10 @@ class NetworkSettings:
     base_port: int = setting(7600, ge=1024, le=65000, doc="first port of the mesh chain")
     hub_endpoint: str = setting("tcp/127.0.0.1:7447", doc="the hub router's endpoint")
     lease_ms: int = setting(1000, ge=100, le=60000, doc="link lease: a frozen peer is noticed after about this long")
-    debounce_ms: int = setting(0, ge=0, le=60000, doc="a robot leaves the roster once its token has been gone this "
-                               "long (0: half the lease); rides out a token that flaps on a lossy link")
+    debounce_ms: int = setting(
+        0,
+        ge=0,
+        le=60000,
+        doc="a robot leaves the roster once its token has been gone this "
+        "long (0: half the lease); rides out a token that flaps on a lossy link",
+    )

@@ -67,7 +67,9 @@ def text(max_len: int = 64, pattern: str | None = None) -> Check:
 
     def check(v: Any, path: str) -> str:
         if not isinstance(v, str) or len(v) > max_len or (rx is not None and not rx.match(v)):
-            raise _fail(path, f"must be a string of at most {max_len} characters" + (f" matching {pattern}" if rx else ""), v)
+            raise _fail(
+                path, f"must be a string of at most {max_len} characters" + (f" matching {pattern}" if rx else ""), v
+            )
         return v
 
     return check
@@ -282,15 +284,20 @@ Telemetry.SPEC = {
     "mode": MODE,
     "frame_stamp": num(-1e12, 1e12),
     "detection": optional(record(Detection, {"box": BOX, "confidence": num(0.0, 1.0)})),
-    "track": optional(record(Track, {
-        "box": BOX,
-        "velocity": array(num(-1e3, 1e3), 4, exact=4),
-        "stale_s": num(0.0, 1e6),
-        "sigma": num(0.0, 1e3),
-        "track_id": integer(0),
-        "confidence": num(0.0, 1.0),
-        "age_s": num(0.0, 1e9),
-    })),
+    "track": optional(
+        record(
+            Track,
+            {
+                "box": BOX,
+                "velocity": array(num(-1e3, 1e3), 4, exact=4),
+                "stale_s": num(0.0, 1e6),
+                "sigma": num(0.0, 1e3),
+                "track_id": integer(0),
+                "confidence": num(0.0, 1.0),
+                "age_s": num(0.0, 1e9),
+            },
+        )
+    ),
     "errors": record(ServoErrors, dict.fromkeys(("x", "y", "area"), num(-1e3, 1e3))),
     "command": COMMAND,
     "timings_ms": mapping(text(32, NAME), num(0, 1e7), 16),
@@ -307,8 +314,10 @@ WorldTruth.SPEC = {
     "poses": mapping(ROBOT, record(BodyPose, dict.fromkeys(("x", "y", "z", "roll", "pitch", "yaw"), _FINITE)), 256),
     "observers": array(ROBOT, 256),
     "boxes": array(
-        record(TruthBox, {"observer": ROBOT, "target": ROBOT, "box": BOX, "visible": num(0.0, 1.0),
-                          "range_m": num(0.0, 1e4)}),
+        record(
+            TruthBox,
+            {"observer": ROBOT, "target": ROBOT, "box": BOX, "visible": num(0.0, 1.0), "range_m": num(0.0, 1e4)},
+        ),
         4096,
     ),
 }

@@ -8,7 +8,12 @@ from convoy.cli.main import main
 
 
 def test_bench_rows(capsys):
-    assert main(["bench", "detect", "--format", "json", "--models", "reduced_yolo", "--seconds", "0.05", "--min-runs", "3"]) == 0
+    assert (
+        main(
+            ["bench", "detect", "--format", "json", "--models", "reduced_yolo", "--seconds", "0.05", "--min-runs", "3"]
+        )
+        == 0
+    )
     rows = json.loads(capsys.readouterr().out)
     assert [(r["model"], r["backend"]) for r in rows] == [("reduced_yolo", "onnx"), ("reduced_yolo", "torch")]
     for r in rows:

@@ -36,26 +36,35 @@ def test_every_command_answers_help(command: str) -> None:
     assert out.stdout.startswith(f"usage: convoy {command}")
 
 
-@pytest.mark.parametrize(("command", "allowed"), [
-    ("shore", ()),
-    ("agent", ("zenoh",)),  # the detector (and torch or onnxruntime) loads only in `run`
-    ("launch", ()),
-    ("router", ()),
-])
+@pytest.mark.parametrize(
+    ("command", "allowed"),
+    [
+        ("shore", ()),
+        ("agent", ("zenoh",)),  # the detector (and torch or onnxruntime) loads only in `run`
+        ("launch", ()),
+        ("router", ()),
+    ],
+)
 def test_light_commands_do_not_import_heavy_libraries(command: str, allowed: tuple[str, ...]) -> None:
     loaded = imported_after(f"from convoy.cli.main import build_parser; build_parser({command!r})")
     assert set(loaded) <= set(allowed), f"convoy {command} imports {loaded} before it runs"
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (("sim", "--topology", "nowhere.toml"), "nowhere.toml: no such file"),
-    (("sim", "--topology", "topology/demo.toml", "--duration", "-1"), "--duration must be > 0, got -1.0"),
-    (("sim", "--topology", "topology/demo.toml", "--set", "simulation.water=X"), "simulation.water must be one of"),
-    (("world", "--topology", "topology/demo.toml", "--rate", "0"), "--rate must be > 0, got 0.0"),
-    (("agent", "--config", "robots/aqua-1.toml", "--set", "servo.desired_area=3"), "servo.desired_area must be ≤ 1"),
-    (("eval", "--detector", "reduced_yolo", "--data", "nowhere"), "nowhere"),
-    (("bench", "render", "--frames", "0"), "--frames must be ≥ 1"),
-])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("sim", "--topology", "nowhere.toml"), "nowhere.toml: no such file"),
+        (("sim", "--topology", "topology/demo.toml", "--duration", "-1"), "--duration must be > 0, got -1.0"),
+        (("sim", "--topology", "topology/demo.toml", "--set", "simulation.water=X"), "simulation.water must be one of"),
+        (("world", "--topology", "topology/demo.toml", "--rate", "0"), "--rate must be > 0, got 0.0"),
+        (
+            ("agent", "--config", "robots/aqua-1.toml", "--set", "servo.desired_area=3"),
+            "servo.desired_area must be ≤ 1",
+        ),
+        (("eval", "--detector", "reduced_yolo", "--data", "nowhere"), "nowhere"),
+        (("bench", "render", "--frames", "0"), "--frames must be ≥ 1"),
+    ],
+)
 def test_bad_usage_is_one_line_and_exit_2(args: tuple[str, ...], message: str) -> None:
     out = run_convoy(*args)
     assert out.returncode == 2, (out.stdout, out.stderr)
@@ -64,13 +73,31 @@ def test_bad_usage_is_one_line_and_exit_2(args: tuple[str, ...], message: str) -
 
 
 def test_sim_prints_the_per_follower_figures_as_json() -> None:
-    out = run_convoy("sim", "--topology", "topology/demo.toml", "--duration", "3", "--detector", "oracle",
-                     "--format", "json", timeout=120)
+    out = run_convoy(
+        "sim",
+        "--topology",
+        "topology/demo.toml",
+        "--duration",
+        "3",
+        "--detector",
+        "oracle",
+        "--format",
+        "json",
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
     assert result["detector"] == "oracle" and result["duration_s"] == pytest.approx(3.0)
     assert [f["id"] for f in result["followers"]] == ["aqua-1", "aqua-2"]
     for f in result["followers"]:
-        assert set(f) == {"id", "in_view", "max_gap_s", "mean_track_s", "tracks", "longest_track_s",
-                          "mean_distance_m", "area_error_rms"}
+        assert set(f) == {
+            "id",
+            "in_view",
+            "max_gap_s",
+            "mean_track_s",
+            "tracks",
+            "longest_track_s",
+            "mean_distance_m",
+            "area_error_rms",
+        }
         assert f["in_view"] > 0.9  # three seconds in, the robot ahead is in view

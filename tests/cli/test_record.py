@@ -38,8 +38,9 @@ def last_json(log: str) -> dict:
 
 
 @pytest.mark.zenoh
-def test_record_then_replay_into_a_second_recorder_gives_the_same_messages(procs: Processes, fleet: str,
-                                                                            tmp_path: Path) -> None:
+def test_record_then_replay_into_a_second_recorder_gives_the_same_messages(
+    procs: Processes, fleet: str, tmp_path: Path
+) -> None:
     first, second = tmp_path / "first.mcap", tmp_path / "second.mcap"
     procs.start("rec", "record", "--fleet", fleet, "--out", str(first), "--format", "json")
     started(procs, "rec")
@@ -66,7 +67,8 @@ def test_record_then_replay_into_a_second_recorder_gives_the_same_messages(procs
     out = run_convoy("replay", str(first), "--fleet", other, "--rate", "2", timeout=60)
     assert out.returncode == 0, out.stderr
     assert "complete" in out.stderr and json.loads(out.stdout)["messages"] == sum(
-        c["messages"] for k, c in rec.counts().items() if "/alive/" not in k)
+        c["messages"] for k, c in rec.counts().items() if "/alive/" not in k
+    )
     time.sleep(0.5)
     assert procs.stop("rec2") == 0
     again = read_recording(second)
@@ -84,8 +86,9 @@ def test_record_then_replay_into_a_second_recorder_gives_the_same_messages(procs
 @pytest.mark.zenoh
 @pytest.mark.parametrize("seconds, recovered", [(4.0, 3.0), pytest.param(20.0, 19.0, marks=pytest.mark.slow)])
 # recovered: all but the chunk being filled (~0.15 s) and the world's frames not yet flushed at the kill
-def test_a_killed_recorder_leaves_a_file_that_replay_and_report_recover(procs: Processes, fleet: str, tmp_path: Path,
-                                                                       seconds: float, recovered: float) -> None:
+def test_a_killed_recorder_leaves_a_file_that_replay_and_report_recover(
+    procs: Processes, fleet: str, tmp_path: Path, seconds: float, recovered: float
+) -> None:
     path = tmp_path / "killed.mcap"
     procs.start("world", "world", "--topology", DEMO, "--fleet", fleet)
     time.sleep(3.0)  # the world renders before the recorder starts: the recorder's 20 s are all data
@@ -107,8 +110,9 @@ def test_a_killed_recorder_leaves_a_file_that_replay_and_report_recover(procs: P
 
 @pytest.mark.parametrize("content", [b"not a recording\n", b"\x89MCAP0\r\n\x01"])
 @pytest.mark.parametrize("command", ["report", "replay"])
-def test_a_file_that_is_not_mcap_or_cut_in_its_header_is_one_line_and_exit_2(tmp_path: Path, command: str,
-                                                                             content: bytes) -> None:
+def test_a_file_that_is_not_mcap_or_cut_in_its_header_is_one_line_and_exit_2(
+    tmp_path: Path, command: str, content: bytes
+) -> None:
     path = tmp_path / "x.mcap"
     path.write_bytes(content)
     out = run_convoy(command, str(path), *(["--out", str(tmp_path / "o")] if command == "report" else []), timeout=30)
@@ -149,8 +153,11 @@ async def _foxglove_client(port: int, want: set[str], timeout: float) -> tuple[d
                 if op["op"] == "advertise":
                     new = [c for c in op["channels"] if c["id"] not in channels]
                     channels.update({c["id"]: c for c in new})
-                    await ws.send(json.dumps({"op": "subscribe",
-                                              "subscriptions": [{"id": c["id"], "channelId": c["id"]} for c in new]}))
+                    await ws.send(
+                        json.dumps(
+                            {"op": "subscribe", "subscriptions": [{"id": c["id"], "channelId": c["id"]} for c in new]}
+                        )
+                    )
             elif msg[0] == 1:  # message data: opcode, subscription id, log time, payload
                 sub, _log_time = struct.unpack_from("<IQ", msg, 1)
                 c = channels[sub]
@@ -197,15 +204,19 @@ def test_replay_loop_starts_again_until_stopped(procs: Processes, fleet: str, tm
 @pytest.mark.zenoh
 def test_a_recorded_60_s_demo_has_every_message_and_its_report_is_the_demo_summary(tmp_path: Path) -> None:
     path = tmp_path / "demo.mcap"
-    out = run_convoy("demo", "--duration", "60", "--no-dashboard", "--format", "json", "--record", str(path),
-                     timeout=180)
+    out = run_convoy(
+        "demo", "--duration", "60", "--no-dashboard", "--format", "json", "--record", str(path), timeout=180
+    )
     assert out.returncode == 0, out.stderr
     demo = json.loads(out.stdout)
     rec = read_recording(path)
     for key, c in rec.counts().items():  # every publisher's messages, seq 1 to its last, none missing
         assert c["first_seq"] == 1 and c["messages"] == c["last_seq"] and c["missing"] == 0, (key, c)
-    world_frames = int(next(line for line in (Path(demo["logs"]) / "world.log").read_text().splitlines()
-                            if "world stopped" in line).split(" frames")[0].rsplit(" ", 1)[1])
+    world_frames = int(
+        next(line for line in (Path(demo["logs"]) / "world.log").read_text().splitlines() if "world stopped" in line)
+        .split(" frames")[0]
+        .rsplit(" ", 1)[1]
+    )
     assert world_frames == sum(c["messages"] for k, c in rec.counts().items() if k.endswith("/camera"))
     report = run_convoy("report", str(path), "--out", str(tmp_path / "report"), timeout=120)
     assert report.returncode == 0, report.stderr

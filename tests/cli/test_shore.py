@@ -25,8 +25,13 @@ def test_shore_never_imports_torch() -> None:
 @pytest.mark.zenoh
 def test_shore_once_on_an_empty_fleet_starts_and_answers_fast(fleet: str) -> None:
     t0 = time.monotonic()
-    out = subprocess.run(convoy_argv("shore", "--fleet", fleet, "--once", "--format", "json", "--wait", "0"),
-                         cwd=ROOT, capture_output=True, text=True, timeout=30)
+    out = subprocess.run(
+        convoy_argv("shore", "--fleet", fleet, "--once", "--format", "json", "--wait", "0"),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     took = time.monotonic() - t0
     assert out.returncode == 0, out.stderr
     assert '"robots": []' in out.stdout
@@ -40,7 +45,10 @@ def test_the_dashboards_first_frame_already_shows_the_chain(procs, fleet: str) -
         procs.start(r, "agent", "--config", str(ROOT / "robots" / f"{r}.toml"), "--fleet", fleet, "--perception", "off")
     assert shore_once(fleet, "--expect", "3", "--timeout", "10")["chain"] == robots
     procs.start("shore", "shore", "--fleet", fleet, "--format", "json", "--refresh", "0.5")
-    _, first = wait_until(lambda: next((ln for ln in procs.log("shore").splitlines() if ln.startswith("{")), None),
-                          20.0, "the shore's first frame")
+    _, first = wait_until(
+        lambda: next((ln for ln in procs.log("shore").splitlines() if ln.startswith("{")), None),
+        20.0,
+        "the shore's first frame",
+    )
     assert json.loads(first)["chain"] == robots, first
     assert procs.stop("shore") == 0

@@ -24,8 +24,10 @@ def test_shipped_topologies_load(path: Path) -> None:
 
 
 def test_overrides_apply_per_robot_and_to_the_network() -> None:
-    t = load_topology(ROOT / "topology" / "mesh-5.toml", ["aqua-2.servo.rate_hz=5", "network.base_port=7700",
-                                                          "robots.tracker.drop_after_s=1.5"])
+    t = load_topology(
+        ROOT / "topology" / "mesh-5.toml",
+        ["aqua-2.servo.rate_hz=5", "network.base_port=7700", "robots.tracker.drop_after_s=1.5"],
+    )
     assert t.network.base_port == 7700
     assert t.robots[2].servo.rate_hz == 5.0 and t.robots[1].servo.rate_hz == 10.0
     assert all(r.tracker.drop_after_s == 1.5 for r in t.robots)

@@ -36,7 +36,11 @@ def test_first_person_sequences_in_yolo_and_mot_layouts(tmp_path):
         if a.boxes:
             assert a.boxes[0].iou(b.boxes[0]) > 0.95
     manifest = json.loads((tmp_path / "fp" / "manifest.json").read_text())
-    assert manifest["seed"] == 7 and manifest["version"] == 1 and manifest["conditions"]["appearances"] == ["aqua-sensor-pack"]
+    assert (
+        manifest["seed"] == 7
+        and manifest["version"] == 1
+        and manifest["conditions"]["appearances"] == ["aqua-sensor-pack"]
+    )
 
 
 def test_refuses_to_overwrite_and_bad_arguments(tmp_path):
@@ -53,8 +57,26 @@ def test_cli_appearance_narrows_the_table_and_is_recorded(tmp_path):
     from convoy.cli.main import main
 
     out = tmp_path / "pack"
-    rc = main(["dataset", "generate", "--kind", "first-person", "--conditions", "train", "--appearance",
-               "aqua-sensor-pack", "--count", "10", "--seed", "4", "--out", str(out), "--sequence-length", "5"])
+    rc = main(
+        [
+            "dataset",
+            "generate",
+            "--kind",
+            "first-person",
+            "--conditions",
+            "train",
+            "--appearance",
+            "aqua-sensor-pack",
+            "--count",
+            "10",
+            "--seed",
+            "4",
+            "--out",
+            str(out),
+            "--sequence-length",
+            "5",
+        ]
+    )
     assert rc == 0
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["conditions"]["appearances"] == ["aqua-sensor-pack"]
@@ -66,6 +88,20 @@ def test_cli_unknown_appearance_exits_2(tmp_path, capsys):
     from convoy.cli.main import main
 
     with pytest.raises(SystemExit) as e:
-        main(["dataset", "generate", "--kind", "overlay", "--appearance", "aqua-pink", "--count", "1", "--seed", "0",
-              "--out", str(tmp_path / "x")])
+        main(
+            [
+                "dataset",
+                "generate",
+                "--kind",
+                "overlay",
+                "--appearance",
+                "aqua-pink",
+                "--count",
+                "1",
+                "--seed",
+                "0",
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
     assert e.value.code == 2 and "aqua-pink" in capsys.readouterr().err

@@ -83,10 +83,14 @@ def test_coco_json(tmp_path):
     _jpeg(tmp_path / "im" / "a.jpg", 200, 100)
     _jpeg(tmp_path / "im" / "b.jpg", 200, 100)
     doc = {
-        "images": [{"id": 1, "file_name": "im/a.jpg", "width": 200, "height": 100},
-                   {"id": 2, "file_name": "im/b.jpg", "width": 200, "height": 100}],
-        "annotations": [{"image_id": 1, "bbox": [20, 10, 40, 30], "category_id": 5},
-                        {"image_id": 1, "bbox": [0, 0, 10, 10], "category_id": 6}],
+        "images": [
+            {"id": 1, "file_name": "im/a.jpg", "width": 200, "height": 100},
+            {"id": 2, "file_name": "im/b.jpg", "width": 200, "height": 100},
+        ],
+        "annotations": [
+            {"image_id": 1, "bbox": [20, 10, 40, 30], "category_id": 5},
+            {"image_id": 1, "bbox": [0, 0, 10, 10], "category_id": 6},
+        ],
         "categories": [{"id": 5, "name": "robot"}, {"id": 6, "name": "diver"}],
     }
     path = tmp_path / "ann.json"
@@ -108,7 +112,7 @@ def test_coco_json(tmp_path):
 @pytest.mark.parametrize(
     "lines, expected",
     [
-        (["20,12,40,24", "0,0,0,0"], [Box(0.625, 0.5, 0.625, 0.5), None]),   # integer pixels x1,y1,w,h
+        (["20,12,40,24", "0,0,0,0"], [Box(0.625, 0.5, 0.625, 0.5), None]),  # integer pixels x1,y1,w,h
         (["20\t12\t40\t24", "0 0 0 0"], [Box(0.625, 0.5, 0.625, 0.5), None]),  # tab / space separated
         (["0.5,0.25,0.5,0.25", "0,0,0,0"], [Box(0.5, 0.25, 0.5, 0.25), None]),  # normalised cx,cy,w,h
     ],

@@ -10,7 +10,7 @@ from convoy.types import Box, Detection
 GT = Box(0.5, 0.5, 0.2, 0.2)
 EXACT = Box(0.5, 0.5, 0.2, 0.2)
 HALF = Box(0.55, 0.5, 0.2, 0.2)  # IoU = 0.1·0.2 / (0.08 − 0.02)·… = 0.6
-POOR = Box(0.6, 0.5, 0.2, 0.2)   # IoU = 1/3
+POOR = Box(0.6, 0.5, 0.2, 0.2)  # IoU = 1/3
 
 
 def D(box: Box, c: float) -> Detection:
@@ -18,12 +18,12 @@ def D(box: Box, c: float) -> Detection:
 
 
 FRAMES = [
-    (GT, D(EXACT, 0.9)),   # TP, IoU 1
-    (GT, D(POOR, 0.8)),    # TP, IoU 1/3 (a localisation failure)
-    (GT, D(HALF, 0.3)),    # TP at τ ≤ 0.3, else FN
-    (GT, None),            # FN
-    (None, D(EXACT, 0.6)), # FP at τ ≤ 0.6, else TN
-    (None, None),          # TN
+    (GT, D(EXACT, 0.9)),  # TP, IoU 1
+    (GT, D(POOR, 0.8)),  # TP, IoU 1/3 (a localisation failure)
+    (GT, D(HALF, 0.3)),  # TP at τ ≤ 0.3, else FN
+    (GT, None),  # FN
+    (None, D(EXACT, 0.6)),  # FP at τ ≤ 0.6, else TN
+    (None, None),  # TN
 ]
 
 

@@ -49,10 +49,16 @@ def test_in_time_order_sorts_frames_within_each_sequence(image: Path) -> None:
 
 
 @pytest.mark.parametrize(("name", "filled"), [("kalman", True), ("hold", True), ("none", False)])
-def test_a_missed_frame_is_filled_by_the_tracker_and_each_sequence_starts_afresh(image: Path, name: str, filled: bool) -> None:
+def test_a_missed_frame_is_filled_by_the_tracker_and_each_sequence_starts_afresh(
+    image: Path, name: str, filled: bool
+) -> None:
     samples = in_time_order(_samples(image, {"a": 5, "b": 5}))
     det = Scripted(missed={3 / 15})
-    factory = None if name == "none" else functools.partial(create_tracker, TrackerSettings(name=name), focal=focal_from_fov(74.0, 4 / 3))
+    factory = (
+        None
+        if name == "none"
+        else functools.partial(create_tracker, TrackerSettings(name=name), focal=focal_from_fov(74.0, 4 / 3))
+    )
     run = run_detector(det, samples, fps=15.0, tracker=factory)
     outcomes = [pred for _, pred in run.frames]
     missed = [i for i, s in enumerate(samples) if s.frame == 3]

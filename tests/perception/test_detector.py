@@ -137,7 +137,12 @@ def test_truncated_weights_file_is_named(tmp_path, weights_dir):
 
 def test_weights_of_another_model_are_refused(tmp_path, weights_dir):
     with pytest.raises(WeightsError, match="holds weights of model 'reduced_yolo', expected 'tiny_yolov2'"):
-        create(DetectorSettings(name="tiny_yolov2", weights=str(weights_dir / "weights" / "reduced_yolo.pt"), backend="torch"), tmp_path)
+        create(
+            DetectorSettings(
+                name="tiny_yolov2", weights=str(weights_dir / "weights" / "reduced_yolo.pt"), backend="torch"
+            ),
+            tmp_path,
+        )
 
 
 def test_weights_with_wrong_shapes_are_refused(tmp_path):

@@ -19,8 +19,10 @@ def _perfect_raw(box: tuple[float, float, float, float], s: int = 6) -> torch.Te
     i, j = int(cx * s), int(cy * s)
     inter = np.minimum(ANCHORS[:, 0], w) * np.minimum(ANCHORS[:, 1], h)
     a = int(np.argmax(inter / (ANCHORS[:, 0] * ANCHORS[:, 1] + w * h - inter)))
+
     def logit(p: float) -> float:
         return float(np.log(p / (1 - p)))
+
     raw[0, a * 6 + 0, j, i] = logit(cx * s - i)
     raw[0, a * 6 + 1, j, i] = logit(cy * s - j)
     raw[0, a * 6 + 2, j, i] = float(np.log(w / ANCHORS[a, 0]))

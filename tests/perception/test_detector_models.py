@@ -25,8 +25,11 @@ def _layers(model: nn.Module) -> list[tuple]:
 def _sizes(model: nn.Module, size: int) -> list[int]:
     """Spatial side after each conv / pool on a size×size input."""
     sides: list[int] = []
-    hooks = [m.register_forward_hook(lambda _m, _i, o: sides.append(o.shape[-1]))
-             for m in model.modules() if isinstance(m, (nn.Conv2d, nn.MaxPool2d))]
+    hooks = [
+        m.register_forward_hook(lambda _m, _i, o: sides.append(o.shape[-1]))
+        for m in model.modules()
+        if isinstance(m, (nn.Conv2d, nn.MaxPool2d))
+    ]
     with torch.no_grad():
         model.eval()(torch.zeros(1, 3, size, size))
     for h in hooks:
@@ -37,11 +40,20 @@ def _sizes(model: nn.Module, size: int) -> list[int]:
 def test_reduced_yolo_is_table_ii():
     m = spec("reduced_yolo").build()
     assert _layers(m) == [
-        ("conv", 16, 7, 2), ("pool", 4, 4),
-        ("conv", 4, 1, 1), ("conv", 4, 1, 1), ("conv", 8, 3, 1), ("pool", 2, 2),
-        ("conv", 8, 1, 1), ("conv", 8, 1, 1), ("conv", 16, 3, 1), ("pool", 2, 2),
-        ("conv", 32, 3, 1), ("pool", 2, 2),
-        ("conv", 64, 3, 1), ("conv", 30, 1, 1),
+        ("conv", 16, 7, 2),
+        ("pool", 4, 4),
+        ("conv", 4, 1, 1),
+        ("conv", 4, 1, 1),
+        ("conv", 8, 3, 1),
+        ("pool", 2, 2),
+        ("conv", 8, 1, 1),
+        ("conv", 8, 1, 1),
+        ("conv", 16, 3, 1),
+        ("pool", 2, 2),
+        ("conv", 32, 3, 1),
+        ("pool", 2, 2),
+        ("conv", 64, 3, 1),
+        ("conv", 30, 1, 1),
     ]
     assert _sizes(m, 416) == [208, 52, 52, 52, 52, 26, 26, 26, 26, 13, 13, 6, 6, 6]
     assert sum(isinstance(x, nn.BatchNorm2d) for x in m.modules()) == 9  # all convs but the head
@@ -109,7 +121,9 @@ def test_registry_covers_every_model():
         spec("yolo9000")
 
 
-def _raw_with(cell: tuple[int, int], anchor: int, t: tuple[float, float, float, float, float], s: int = 6) -> np.ndarray:
+def _raw_with(
+    cell: tuple[int, int], anchor: int, t: tuple[float, float, float, float, float], s: int = 6
+) -> np.ndarray:
     raw = np.zeros((30, s, s), np.float32)
     raw[4::6] = -20.0  # every objectness off
     col, row = cell

@@ -64,8 +64,13 @@ def test_train_and_detect_end_to_end(tmp_path):
     torch.manual_seed(0)
     save_weights(robot / "weights" / "reduced_yolo.pt", "reduced_yolo", spec("reduced_yolo").build())
     rs = RROLOSettings(steps=3, layers=1, epochs=1, batch=8)
-    summary = train_rrolo(rs, read_dataset(tmp_path / "fp"), robot / "weights" / "reduced_yolo.pt",
-                          robot / "weights" / "rrolo.pt", log=lambda m: None)
+    summary = train_rrolo(
+        rs,
+        read_dataset(tmp_path / "fp"),
+        robot / "weights" / "reduced_yolo.pt",
+        robot / "weights" / "rrolo.pt",
+        log=lambda m: None,
+    )
     assert summary["best_epoch"] == 1
     det = create(DetectorSettings(name="rrolo", backend="onnx", confidence=0.0), robot)
     img = np.zeros((240, 320, 3), np.uint8)

@@ -23,8 +23,18 @@ def test_every_detector_name_resolves_to_a_factory_in_its_module(name):
 
 
 def test_the_papers_detectors_and_baselines_are_registered():
-    assert set(DETECTORS) == {"reduced_yolo", "tiny_yolov2", "vgg16a", "vgg16b", "vgg16c", "vgg15", "vgg8", "rrolo",
-                              "mdpm", "model_free"}
+    assert set(DETECTORS) == {
+        "reduced_yolo",
+        "tiny_yolov2",
+        "vgg16a",
+        "vgg16b",
+        "vgg16c",
+        "vgg15",
+        "vgg8",
+        "rrolo",
+        "mdpm",
+        "model_free",
+    }
 
 
 def test_unknown_name_is_a_config_error_listing_the_known_ones():
@@ -35,7 +45,9 @@ def test_unknown_name_is_a_config_error_listing_the_known_ones():
 
 
 def test_settings_name_the_allowed_detectors():
-    with pytest.raises(ConfigError, match=r"robots/x\.toml: detector\.name must be one of 'mdpm', .*'reduced_yolo'.*, got 'yolo9000'"):
+    with pytest.raises(
+        ConfigError, match=r"robots/x\.toml: detector\.name must be one of 'mdpm', .*'reduced_yolo'.*, got 'yolo9000'"
+    ):
         build(DetectorSettings, {"name": "yolo9000"}, source="robots/x.toml", prefix="detector")
 
 

@@ -129,8 +129,12 @@ def test_nis_is_collected_and_mostly_within_the_95_percent_bound_on_matching_noi
     rng = random.Random(5)
     for k in range(600):
         w, h = 0.2, 0.1
-        box = Box(0.5 + rng.gauss(0, s.meas_pos_std) * w, 0.5 + rng.gauss(0, s.meas_pos_std) * h,
-                  w * math.exp(rng.gauss(0, s.meas_size_std)), h * math.exp(rng.gauss(0, s.meas_size_std)))
+        box = Box(
+            0.5 + rng.gauss(0, s.meas_pos_std) * w,
+            0.5 + rng.gauss(0, s.meas_pos_std) * h,
+            w * math.exp(rng.gauss(0, s.meas_size_std)),
+            h * math.exp(rng.gauss(0, s.meas_size_std)),
+        )
         tr.update([Detection(box, 0.9)], k / 30)
     inside = sum(v <= 9.4877 for v in tr.nis) / len(tr.nis)
     assert len(tr.nis) == 599 and inside > 0.9
@@ -154,11 +158,16 @@ def test_the_imm_option_mixes_two_filterpy_filters_and_coasts_and_replays() -> N
         st.tuples(
             st.floats(0.0, 2.5),  # time step
             st.booleans(),  # a detection this frame?
-            st.floats(-0.5, 1.5), st.floats(-0.5, 1.5), st.floats(0.0, 3.0), st.floats(0.0, 3.0),
+            st.floats(-0.5, 1.5),
+            st.floats(-0.5, 1.5),
+            st.floats(0.0, 3.0),
+            st.floats(0.0, 3.0),
             st.floats(0.0, 1.0),  # confidence
-            st.floats(-5.0, 5.0), st.floats(-5.0, 5.0),  # own rates
+            st.floats(-5.0, 5.0),
+            st.floats(-5.0, 5.0),  # own rates
         ),
-        min_size=1, max_size=40,
+        min_size=1,
+        max_size=40,
     )
 )
 @pytest.mark.parametrize("motion", ["reverting", "imm"])

@@ -89,7 +89,9 @@ def test_current_has_the_configured_mean_and_variance(velocity, sigma, tau) -> N
 
 def test_current_depth_profile_scales_the_current() -> None:
     c = Current(
-        CurrentSettings(velocity=(0.2, 0.0, 0.0), sigma=(0.0, 0.0, 0.0), profile_depths=(0.0, 10.0), profile_factors=(1.0, 0.0)),
+        CurrentSettings(
+            velocity=(0.2, 0.0, 0.0), sigma=(0.0, 0.0, 0.0), profile_depths=(0.0, 10.0), profile_factors=(1.0, 0.0)
+        ),
         np.random.default_rng(0),
     )
     assert c.velocity(5.0)[0] == pytest.approx(0.1)
@@ -126,7 +128,11 @@ def test_default_mission_is_gentle_enough_to_follow() -> None:
 
 
 def test_waypoints_by_dead_reckoning_stay_within_radius() -> None:
-    m = Mission((ManoeuvreSettings(kind="waypoints", duration_s=300, speed=0.6, yaw_rate=0.3, count=5, radius_m=6.0),), seed=2, loop=False)
+    m = Mission(
+        (ManoeuvreSettings(kind="waypoints", duration_s=300, speed=0.6, yaw_rate=0.3, count=5, radius_m=6.0),),
+        seed=2,
+        loop=False,
+    )
     x = y = yaw = 0.0
     for t in np.arange(0, 300, 0.05):
         c = m.command(t)
@@ -138,7 +144,9 @@ def test_waypoints_by_dead_reckoning_stay_within_radius() -> None:
 
 
 def test_figure8_returns_to_its_start() -> None:
-    m = Mission((ManoeuvreSettings(kind="figure8", speed=0.5, yaw_rate=0.25, jitter=0.0),), seed=0, loop=False, ramp_s=0.0)
+    m = Mission(
+        (ManoeuvreSettings(kind="figure8", speed=0.5, yaw_rate=0.25, jitter=0.0),), seed=0, loop=False, ramp_s=0.0
+    )
     x = y = yaw = 0.0
     for t in np.arange(0, 4 * math.pi / 0.25 + 1, 0.05):
         c = m.command(t)

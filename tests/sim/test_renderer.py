@@ -17,8 +17,17 @@ from convoy.sim.water import Water
 from convoy.sim.world import RobotSpec, World
 
 CLEAN = EffectSettings(
-    attenuation=True, backscatter=False, forward_scatter=False, marine_snow=0.0, caustics=False,
-    motion_blur=False, noise=False, vignetting=0.0, jpeg=False, white_balance=0.0, exposure=0.15,
+    attenuation=True,
+    backscatter=False,
+    forward_scatter=False,
+    marine_snow=0.0,
+    caustics=False,
+    motion_blur=False,
+    noise=False,
+    vignetting=0.0,
+    jpeg=False,
+    white_balance=0.0,
+    exposure=0.15,
 )
 STILL = BodySettings(flipper_amplitude_deg=0.0, gait_wobble_deg=0.0)
 CAM = CameraSettings()
@@ -60,7 +69,9 @@ def test_a_robot_at_a_known_pose_projects_to_the_analytic_box(pose: Pose, cam_pi
 def test_box_width_matches_the_pinhole_formula() -> None:
     r = Renderer(CAM, Water.of_type("IB"), background="open", effects=CLEAN)
     d = 6.0
-    shot = r.render(CameraPose.looking([0, 0, -5], 0.0), [Target("a", Pose(x=d, z=-5.0), STILL)], 0.0, np.random.default_rng(0))
+    shot = r.render(
+        CameraPose.looking([0, 0, -5], 0.0), [Target("a", Pose(x=d, z=-5.0), STILL)], 0.0, np.random.default_rng(0)
+    )
     half_width = float(np.abs(model("aqua-yellow", 1.0).extent(0.0, 2.5, 0.0)[:, 1]).max())
     nearest = d + float(model("aqua-yellow", 1.0).extent(0.0, 2.5, 0.0)[:, 0].min())
     assert shot.truth["a"].box.w * CAM.width == pytest.approx(2 * CAM.focal_px * half_width / nearest, rel=0.01)
@@ -92,7 +103,12 @@ def test_beyond_visibility_there_is_no_truth() -> None:
 def test_occlusion_by_a_nearer_robot_lowers_the_visible_fraction() -> None:
     r = Renderer(CAM, Water.of_type("IB"), background="open", effects=CLEAN)
     cam = CameraPose.looking([0, 0, -5], 0.0)
-    shot = r.render(cam, [Target("far", Pose(x=4.0, z=-5.0), STILL), Target("near", Pose(x=1.5, z=-5.0), STILL)], 0.0, np.random.default_rng(0))
+    shot = r.render(
+        cam,
+        [Target("far", Pose(x=4.0, z=-5.0), STILL), Target("near", Pose(x=1.5, z=-5.0), STILL)],
+        0.0,
+        np.random.default_rng(0),
+    )
     assert shot.truth["near"].visible_fraction > 0.95
     assert "far" not in shot.truth or shot.truth["far"].visible_fraction < 0.2
 
@@ -203,7 +219,12 @@ def test_the_floor_repeats_with_its_tile_wherever_the_camera_is(background: str)
     r = Renderer(CAM, Water.of_type("IB"), background=background, effects=fx, floor_depth=9.0, seed=2)
     period = 512 * 0.02
     a = r.render(CameraPose.looking([0.3, -0.2, -6.0], 0.3, pitch=-0.4), [], 0.25, np.random.default_rng(0)).image
-    b = r.render(CameraPose.looking([0.3 + 3 * period, -0.2 - 2 * period, -6.0], 0.3, pitch=-0.4), [], 0.25, np.random.default_rng(0)).image
+    b = r.render(
+        CameraPose.looking([0.3 + 3 * period, -0.2 - 2 * period, -6.0], 0.3, pitch=-0.4),
+        [],
+        0.25,
+        np.random.default_rng(0),
+    ).image
     assert a.std() > 3  # there is a textured floor in view
     assert np.abs(a.astype(int) - b).mean() < 0.05
 
@@ -217,7 +238,9 @@ ROW_CASES = [
 
 
 @pytest.mark.parametrize(("cam", "background"), ROW_CASES)
-def test_skipping_rows_without_signal_gives_the_frame_of_full_passes(monkeypatch, cam: CameraPose, background: str) -> None:
+def test_skipping_rows_without_signal_gives_the_frame_of_full_passes(
+    monkeypatch, cam: CameraPose, background: str
+) -> None:
     """Texture lookups skip rows with no floor, attenuation and forward scatter rows with no signal;
     the frame must be the one the passes over every row give."""
     fx = dataclasses.replace(EffectSettings(), noise=False, jpeg=False)

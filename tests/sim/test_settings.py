@@ -35,7 +35,11 @@ def test_a_full_table_builds() -> None:
         (SimulationSettings, {"background": "space"}, "simulation.background"),
         (SimulationSettings, {"physics_hz": 1}, "simulation.physics_hz"),
         (SimulationSettings, {"mission": {"manoeuvres": [{"kind": "hop"}]}}, "simulation.mission.manoeuvres[0].kind"),
-        (SimulationSettings, {"mission": {"manoeuvres": [{"kind": "turn", "duration_s": -1}]}}, "simulation.mission.manoeuvres[0].duration_s"),
+        (
+            SimulationSettings,
+            {"mission": {"manoeuvres": [{"kind": "turn", "duration_s": -1}]}},
+            "simulation.mission.manoeuvres[0].duration_s",
+        ),
         (SimulationSettings, {"currents": {"sigma": [0, 0, -1]}}, "simulation.currents.sigma"),
         (SimulationSettings, {"currents": {"velocity": [1, 2]}}, "simulation.currents.velocity"),
         (SimulationSettings, {"currents": {"profile_depths": [5, 1], "profile_factors": [1, 1]}}, "profile_depths"),

@@ -67,11 +67,22 @@ def test_same_seed_same_weights_and_resume_continues(tmp_path, data):
 
 def test_resume_with_other_settings_is_refused(tmp_path, data):
     samples = read_dataset(data)
-    train(TrainSettings(model="reduced_yolo", epochs=1, batch=4, val_fraction=0.0), samples, tmp_path / "a.pt",
-          tmp_path / "ck", log=_quiet)
+    train(
+        TrainSettings(model="reduced_yolo", epochs=1, batch=4, val_fraction=0.0),
+        samples,
+        tmp_path / "a.pt",
+        tmp_path / "ck",
+        log=_quiet,
+    )
     with pytest.raises(ValueError, match="batch differ"):
-        train(TrainSettings(model="reduced_yolo", epochs=1, batch=2, val_fraction=0.0), samples, tmp_path / "a.pt",
-              tmp_path / "ck", resume=True, log=_quiet)
+        train(
+            TrainSettings(model="reduced_yolo", epochs=1, batch=2, val_fraction=0.0),
+            samples,
+            tmp_path / "a.pt",
+            tmp_path / "ck",
+            resume=True,
+            log=_quiet,
+        )
 
 
 def test_split_keeps_sequences_whole():
@@ -83,8 +94,14 @@ def test_split_keeps_sequences_whole():
     assert split(samples, 0.2, 0) == (tr, va)
 
 
-@pytest.mark.parametrize("kwargs, message", [({"epochs": 0}, "epochs must be ≥ 1"), ({"lr": 0.0}, "lr must be > 0"),
-                                             ({"val_fraction": 1.0}, r"val_fraction must be in \[0, 1\)")])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"epochs": 0}, "epochs must be ≥ 1"),
+        ({"lr": 0.0}, "lr must be > 0"),
+        ({"val_fraction": 1.0}, r"val_fraction must be in \[0, 1\)"),
+    ],
+)
 def test_bad_settings(kwargs, message):
     with pytest.raises(ValueError, match=message):
         TrainSettings(model="reduced_yolo", **kwargs)
@@ -92,41 +109,157 @@ def test_bad_settings(kwargs, message):
 
 def test_cli_train_then_eval_and_export(tmp_path, data, capsys):
     out = tmp_path / "r.pt"
-    assert main(["train", "--model", "reduced_yolo", "--data", str(data), "--epochs", "1", "--batch", "4",
-                 "--threads", "1", "--out", str(out), "--checkpoint", str(tmp_path / "ck" / "last.ckpt")]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--model",
+                "reduced_yolo",
+                "--data",
+                str(data),
+                "--epochs",
+                "1",
+                "--batch",
+                "4",
+                "--threads",
+                "1",
+                "--out",
+                str(out),
+                "--checkpoint",
+                str(tmp_path / "ck" / "last.ckpt"),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
-    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--format", "json",
-                 "--pr-curve", str(tmp_path / "pr.png")]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--detector",
+                "reduced_yolo",
+                "--weights",
+                str(out),
+                "--data",
+                str(data),
+                "--format",
+                "json",
+                "--pr-curve",
+                str(tmp_path / "pr.png"),
+            ]
+        )
+        == 0
+    )
     row = json.loads(capsys.readouterr().out)
     assert {"accuracy", "precision", "recall", "iou", "lfr", "fps", "threshold"} <= set(row)
     assert row["frames"] == 12 and row["fps"] > 0 and (tmp_path / "pr.png").is_file()
-    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--data", str(data),
-                 "--format", "json"]) == 0  # several datasets scored as one
+    assert (
+        main(
+            [
+                "eval",
+                "--detector",
+                "reduced_yolo",
+                "--weights",
+                str(out),
+                "--data",
+                str(data),
+                "--data",
+                str(data),
+                "--format",
+                "json",
+            ]
+        )
+        == 0
+    )  # several datasets scored as one
     row = json.loads(capsys.readouterr().out)
     assert row["frames"] == 24 and row["data"] == f"{data} {data}"
-    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--format", "json",
-                 "--frames", "--breakdown", "--threshold", "0.0"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--detector",
+                "reduced_yolo",
+                "--weights",
+                str(out),
+                "--data",
+                str(data),
+                "--format",
+                "json",
+                "--frames",
+                "--breakdown",
+                "--threshold",
+                "0.0",
+            ]
+        )
+        == 0
+    )
     row = json.loads(capsys.readouterr().out)
     detail = row["frames_detail"]
-    assert sum(g["frames"] for k, g in row["breakdown"].items() if k.startswith("area")) == sum(1 for d in detail if d["truth"])
+    assert sum(g["frames"] for k, g in row["breakdown"].items() if k.startswith("area")) == sum(
+        1 for d in detail if d["truth"]
+    )
     assert len(detail) == 12 and {"image", "truth", "best", "confidence", "iou"} <= set(detail[0])
     assert main(["export", "--model", "reduced_yolo", "--weights", str(out), "--onnx", str(tmp_path / "r.onnx")]) == 0
     assert json.loads(capsys.readouterr().out)["max_abs_diff"] < 1e-4
     # calibrate the confidence floor on labelled footage: stored in the .pt, the ONNX beside it redone
     before = read_weights(out)["meta"]
-    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--format", "json",
-                 "--threshold", "0.25", "--store-threshold"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--detector",
+                "reduced_yolo",
+                "--weights",
+                str(out),
+                "--data",
+                str(data),
+                "--format",
+                "json",
+                "--threshold",
+                "0.25",
+                "--store-threshold",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     meta = read_weights(out)["meta"]
     assert meta["threshold"] == 0.25 and meta["threshold_trained"] == before["threshold"]
     assert meta["threshold_source"]["data"] == str(data) and meta["threshold_source"]["frames"] == 12
     assert onnx_metadata(tmp_path / "r.onnx")["convoy.threshold"] == "0.25"
     assert onnx_metadata(tmp_path / "r.onnx")["convoy.source_sha256"] == file_digest(out)
-    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(tmp_path / "r.onnx"), "--data", str(data),
-                 "--store-threshold"]) == 2
+    assert (
+        main(
+            [
+                "eval",
+                "--detector",
+                "reduced_yolo",
+                "--weights",
+                str(tmp_path / "r.onnx"),
+                "--data",
+                str(data),
+                "--store-threshold",
+            ]
+        )
+        == 2
+    )
     assert "--store-threshold needs one --detector and its --weights .pt file" in capsys.readouterr().err
-    assert main(["eval", "--detector", "reduced_yolo", "--weights", str(tmp_path / "r.onnx"), "--data", str(data),
-                 "--format", "markdown"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--detector",
+                "reduced_yolo",
+                "--weights",
+                str(tmp_path / "r.onnx"),
+                "--data",
+                str(data),
+                "--format",
+                "markdown",
+            ]
+        )
+        == 0
+    )
     assert "| reduced_yolo |" in capsys.readouterr().out
 
 

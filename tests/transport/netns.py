@@ -30,8 +30,23 @@ def unavailable() -> str | None:
         out = _run("ip", "netns", "add", probe)
         if out.returncode != 0:
             return f"cannot create a network namespace: {out.stderr.strip()}"
-        out = _run("ip", "netns", "exec", probe, "iptables", "-A", "OUTPUT", "-m", "statistic", "--mode",
-                   "random", "--probability", "0.1", "-j", "DROP")
+        out = _run(
+            "ip",
+            "netns",
+            "exec",
+            probe,
+            "iptables",
+            "-A",
+            "OUTPUT",
+            "-m",
+            "statistic",
+            "--mode",
+            "random",
+            "--probability",
+            "0.1",
+            "-j",
+            "DROP",
+        )
         if out.returncode != 0:
             return f"iptables statistic match unavailable: {out.stderr.strip()}"
     finally:
@@ -59,8 +74,20 @@ class LossyNamespace:
         for chain in ("INPUT", "OUTPUT"):
             _run(*self.prefix, "iptables", "-F", chain)
             if loss > 0:
-                self._check(*self.prefix, "iptables", "-A", chain, "-m", "statistic", "--mode", "random",
-                            "--probability", str(loss), "-j", "DROP")
+                self._check(
+                    *self.prefix,
+                    "iptables",
+                    "-A",
+                    chain,
+                    "-m",
+                    "statistic",
+                    "--mode",
+                    "random",
+                    "--probability",
+                    str(loss),
+                    "-j",
+                    "DROP",
+                )
         self.loss = loss
 
     @staticmethod
@@ -143,7 +170,8 @@ class DelayRelay:
 
         self._thread.start()
         self._server = asyncio.run_coroutine_threadsafe(
-            asyncio.start_server(self._client, *self.listen), self._loop).result(timeout=5)
+            asyncio.start_server(self._client, *self.listen), self._loop
+        ).result(timeout=5)
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -36,13 +36,23 @@ def test_corrupt_and_wrong_size_frames_are_counted_and_commands_stay_sane(procs:
             m = states.try_recv()
             st = decode(m.payload.to_bytes(), expect=State) if m is not None else None
             return st is not None and st.predecessor == "aqua-0" and st.health.get("perception_ready") == 1.0
+
         wait_until(following_and_ready, 30.0, "aqua-1 following aqua-0 with its pipeline built")
-        kinds = [("good", good), ("corrupt", good[: len(good) // 3] + b"\x00" * 50), ("garbage", b"\xff\xd8junk"),
-                 ("small", small)]
+        kinds = [
+            ("good", good),
+            ("corrupt", good[: len(good) // 3] + b"\x00" * 50),
+            ("garbage", b"\xff\xd8junk"),
+            ("small", small),
+        ]
         for i in range(120):
             name, data = kinds[i % len(kinds)]
-            cam.put(encode(CameraFrame(sender="world", seq=i + 1, t=time.time(), encoding="jpeg", width=320,
-                                       height=240, data=data)))
+            cam.put(
+                encode(
+                    CameraFrame(
+                        sender="world", seq=i + 1, t=time.time(), encoding="jpeg", width=320, height=240, data=data
+                    )
+                )
+            )
             time.sleep(1 / 30)  # a 30 fps camera
         tel, commands = [], []
 
@@ -53,6 +63,7 @@ def test_corrupt_and_wrong_size_frames_are_counted_and_commands_stay_sane(procs:
                 commands.append(decode(m.payload.to_bytes(), expect=CommandMsg))
             last = tel[-1].counters if tel else {}
             return last.get("corrupt_frame", 0) >= 20 and last.get("wrong_size", 0) >= 10
+
         wait_until(all_counted, 10.0, "the bad frames counted in aqua-1's telemetry")
         for e in (tele, cmds, states, cam, token):
             e.undeclare()

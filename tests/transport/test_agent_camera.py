@@ -32,8 +32,18 @@ def test_agent_reads_a_video_file(procs: Processes, fleet: str, tmp_path) -> Non
     _video(clip)
     with open_session(NetworkOptions(fleet=fleet)) as s:
         sub = s.declare_subscriber(keys.robot_topic(fleet, "aqua-1", "telemetry"), zenoh.handlers.FifoChannel(1024))
-        procs.start("aqua-1", "agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--fleet", fleet,
-                    "--camera", f"video:{clip}", "--set", "detector.name=mdpm")
+        procs.start(
+            "aqua-1",
+            "agent",
+            "--config",
+            str(ROOT / "robots" / "aqua-1.toml"),
+            "--fleet",
+            fleet,
+            "--camera",
+            f"video:{clip}",
+            "--set",
+            "detector.name=mdpm",
+        )
         got: list[Telemetry] = []
         deadline = time.monotonic() + 20
         while len(got) < 30 and time.monotonic() < deadline:
@@ -55,9 +65,18 @@ def test_agent_reads_a_video_file(procs: Processes, fleet: str, tmp_path) -> Non
 def test_bad_camera_source_exits_2(tmp_path) -> None:
     from tests.conftest import run_convoy
 
-    out = run_convoy("agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--fleet", "x",
-                     "--camera", "webcam", timeout=30)
+    out = run_convoy(
+        "agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--fleet", "x", "--camera", "webcam", timeout=30
+    )
     assert out.returncode == 2 and "--camera must be zenoh, video:PATH or device:N" in out.stderr
-    out = run_convoy("agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--fleet", "x",
-                     "--camera", f"video:{tmp_path}/none.avi", timeout=30)
+    out = run_convoy(
+        "agent",
+        "--config",
+        str(ROOT / "robots" / "aqua-1.toml"),
+        "--fleet",
+        "x",
+        "--camera",
+        f"video:{tmp_path}/none.avi",
+        timeout=30,
+    )
     assert out.returncode == 2 and "cannot open it" in out.stderr

@@ -15,13 +15,16 @@ pytestmark = pytest.mark.zenoh
 
 
 @pytest.mark.parametrize("after_s", [0.3, 1.0])
-def test_sigterm_while_perception_loads_withdraws_the_token_at_once(procs: Processes, fleet: str, after_s: float) -> None:
+def test_sigterm_while_perception_loads_withdraws_the_token_at_once(
+    procs: Processes, fleet: str, after_s: float
+) -> None:
     import zenoh
 
     events: list[tuple[float, zenoh.SampleKind]] = []
     with open_session(NetworkOptions(fleet=fleet)) as s:
-        sub = s.liveliness().declare_subscriber(keys.alive_all(fleet), lambda sample: events.append(
-            (time.monotonic(), sample.kind)))
+        sub = s.liveliness().declare_subscriber(
+            keys.alive_all(fleet), lambda sample: events.append((time.monotonic(), sample.kind))
+        )
         proc = procs.start("aqua-1", "agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--fleet", fleet)
         wait_until(lambda: any(k == zenoh.SampleKind.PUT for _, k in events), 30.0, "aqua-1's token")
         time.sleep(after_s)  # the scenario: a stop request this long after the robot joined, model still loading

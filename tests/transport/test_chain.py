@@ -20,8 +20,17 @@ FULL = ROBOTS
 
 
 def start_agent(procs: Processes, fleet: str, robot: str, *net: str) -> None:
-    procs.start(robot, "agent", "--config", str(ROOT / "robots" / f"{robot}.toml"), "--fleet", fleet,
-                "--perception", "off", *net)
+    procs.start(
+        robot,
+        "agent",
+        "--config",
+        str(ROOT / "robots" / f"{robot}.toml"),
+        "--fleet",
+        fleet,
+        "--perception",
+        "off",
+        *net,
+    )
 
 
 def wait_for(station: ShoreStation, pred: Callable[[dict], bool], timeout: float) -> tuple[float, dict]:
@@ -99,10 +108,12 @@ def test_orphaned_follower_holds_still(procs: Processes, fleet: str) -> None:
     # With perception on: the core is built and ticking, and still every command must be zero.
     procs.start("aqua-3", "agent", "--config", str(ROOT / "robots" / "aqua-3.toml"), "--fleet", fleet)
     with ShoreStation(NetworkOptions(fleet=fleet)) as station:
+
         def ready() -> bool:
             station.poll()
             view = station.monitor.robots.get("aqua-3")
             return view is not None and view.state is not None and view.state.health.get("perception_ready") == 1.0
+
         wait_until(ready, 60.0, "aqua-3's perception ready")
         seen = []
 
@@ -112,6 +123,7 @@ def test_orphaned_follower_holds_still(procs: Processes, fleet: str) -> None:
             if not seen or state.seq != seen[-1].seq:
                 seen.append(state)
             return len(seen) >= 10
+
         wait_until(ten_states, 5.0, "ten states of aqua-3")
     assert {s.mode for s in seen} == {"orphaned"} and {s.predecessor for s in seen} == {None}
     assert all(s.command.is_zero() for s in seen), [s.command for s in seen if not s.command.is_zero()]
@@ -121,8 +133,16 @@ def test_two_fleets_never_see_each_other(procs: Processes, fleet: str) -> None:
     other = fleet + "b"
     for robot in ROBOTS[:3]:
         start_agent(procs, fleet, robot)
-        procs.start(robot + "-b", "agent", "--config", str(ROOT / "robots" / f"{robot}.toml"), "--fleet", other,
-                    "--perception", "off")
+        procs.start(
+            robot + "-b",
+            "agent",
+            "--config",
+            str(ROOT / "robots" / f"{robot}.toml"),
+            "--fleet",
+            other,
+            "--perception",
+            "off",
+        )
     a = shore_once(fleet, "--expect", "3", "--timeout", "5")
     b = shore_once(other, "--expect", "3", "--timeout", "5")
     assert a["chain"] == b["chain"] == ROBOTS[:3]

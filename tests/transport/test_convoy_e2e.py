@@ -24,15 +24,28 @@ def test_world_and_three_agents_keep_the_robot_ahead_in_view(procs: Processes, f
     with ShoreStation(NetworkOptions(fleet=fleet), recorder) as station:
         procs.start("world", "world", "--topology", str(topo), "--fleet", fleet)
         for r in robots:
-            procs.start(r, "agent", "--config", str(ROOT / "robots" / f"{r}.toml"), "--topology", str(topo),
-                        "--fleet", fleet, "--log-level", "INFO")
+            procs.start(
+                r,
+                "agent",
+                "--config",
+                str(ROOT / "robots" / f"{r}.toml"),
+                "--topology",
+                str(topo),
+                "--fleet",
+                fleet,
+                "--log-level",
+                "INFO",
+            )
         # Wait until both followers report a ready pipeline, then measure 60 s.
         deadline = time.monotonic() + 60
         while True:
             station.poll()
             views = station.monitor.robots
-            ready = [r for r in robots[1:] if r in views and views[r].state is not None
-                     and views[r].state.health.get("perception_ready")]
+            ready = [
+                r
+                for r in robots[1:]
+                if r in views and views[r].state is not None and views[r].state.health.get("perception_ready")
+            ]
             if len(ready) == 2:
                 break
             assert time.monotonic() < deadline, {r: procs.log(r)[-500:] for r in robots}

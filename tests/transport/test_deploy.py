@@ -31,8 +31,15 @@ def test_hub_topology_launch_plan_starts_the_router_first() -> None:
 
     from convoy.cli.launch import plan
 
-    args = argparse.Namespace(topology=ROOT / "topology" / "hub-5.toml", set=[], fleet=None, perception="off", log_level="INFO",
-                              no_world=False, shore=False)
+    args = argparse.Namespace(
+        topology=ROOT / "topology" / "hub-5.toml",
+        set=[],
+        fleet=None,
+        perception="off",
+        log_level="INFO",
+        no_world=False,
+        shore=False,
+    )
     children = plan(args)
     assert [c.name for c in children] == ["router", "aqua-0", "aqua-1", "aqua-2", "aqua-3", "aqua-4"]
     assert "--mode" in children[1].argv and "client" in children[1].argv

@@ -49,7 +49,9 @@ def test_nested_payloads_on_every_key_take_nothing_down(procs: Processes, fleet:
         wait_for(station, lambda s: s["chain"] == DEMO, 20.0)
         with open_session(NetworkOptions(fleet=fleet)) as s:
             # The attacker's session must reach the world, the agents and both shores before it publishes.
-            wait_until(lambda: len(list(s.info.peers_zid())) >= len(DEMO) + 3, 10.0, "the attacker linked to every peer")
+            wait_until(
+                lambda: len(list(s.info.peers_zid())) >= len(DEMO) + 3, 10.0, "the attacker linked to every peer"
+            )
             sent = 0
             for depth in (1000, 990, 1023):
                 for field in ("sender", "t", "rank", "health", "command", "mode"):
@@ -63,7 +65,12 @@ def test_nested_payloads_on_every_key_take_nothing_down(procs: Processes, fleet:
 
         def counted(snap: dict) -> bool:
             rows = {r["id"]: r for r in snap["robots"]}
-            return "aqua-1" in rows and rows["aqua-1"]["invalid_rx"] >= sent and station.monitor.robots["aqua-0"].invalid >= sent
+            return (
+                "aqua-1" in rows
+                and rows["aqua-1"]["invalid_rx"] >= sent
+                and station.monitor.robots["aqua-0"].invalid >= sent
+            )
+
         _, snap = wait_for(station, lambda s: s["chain"] == DEMO and counted(s), 10.0)
         # The head's successor read every one of them on its predecessor's key and counted them.
         rows = {r["id"]: r for r in snap["robots"]}
@@ -89,6 +96,7 @@ def test_alias_tokens_do_not_remove_the_real_robot(procs: Processes, fleet: str)
 
         def relinks() -> dict[str, float]:
             return {r: station.monitor.robots[r].state.health["relinks"] for r in DEMO}
+
         before = relinks()  # start-up may cost a re-link or two (aqua-2 can see aqua-0 before aqua-1)
         with open_session(NetworkOptions(fleet=fleet)) as s:
             aliases = ["alive/01/aqua-1", "alive/000001/aqua-1", "alive/1/aqua-1", "alive/+1/aqua-1"]
@@ -155,8 +163,10 @@ def test_image_bombs_are_refused_from_the_header_and_state_keeps_10_hz(procs: Pr
         gap = arrivals.max_gap(start, end)
         rate = sum(start <= t <= end for t in arrivals.times) / (end - start)
         growth = peak - base
-        print(f"image bombs: RSS {base:.1f} -> peak {peak:.1f} MB (+{growth:.1f}), state {rate:.1f} Hz, "
-              f"max gap {gap * 1e3:.0f} ms")
+        print(
+            f"image bombs: RSS {base:.1f} -> peak {peak:.1f} MB (+{growth:.1f}), state {rate:.1f} Hz, "
+            f"max gap {gap * 1e3:.0f} ms"
+        )
         state_sub.undeclare()
         token.undeclare()
     assert proc.poll() is None, procs.log("aqua-1")[-3000:]
@@ -197,8 +207,10 @@ def test_a_flood_on_the_heads_state_key_is_counted_and_the_chain_holds(procs: Pr
         _, snap = wait_for(station, lambda s: s["chain"] == DEMO, 5.0)
         rows = {r["id"]: r for r in snap["robots"]}
         a1 = station.monitor.robots["aqua-1"].state.health
-    print(f"flood: {sent[0]} sent, aqua-1 counted {rows['aqua-1']['invalid_rx']} and dropped "
-          f"{a1.get('queue_dropped')} from a full queue; chain wrong in {wrong} samples")
+    print(
+        f"flood: {sent[0]} sent, aqua-1 counted {rows['aqua-1']['invalid_rx']} and dropped "
+        f"{a1.get('queue_dropped')} from a full queue; chain wrong in {wrong} samples"
+    )
     assert wrong == 0
     assert rows["aqua-1"]["invalid_rx"] + a1.get("queue_dropped", 0) >= 0.5 * sent[0], (sent, rows)
     for robot in DEMO:

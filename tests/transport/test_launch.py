@@ -17,8 +17,12 @@ pytestmark = pytest.mark.zenoh
 def test_launch_local_topology_then_kill_one_and_stop(tmp_path, fleet: str) -> None:
     log = tmp_path / "launch.log"
     with open(log, "wb") as out:
-        proc = subprocess.Popen(convoy_argv("launch", str(ROOT / "topology" / "local-5.toml"), "--fleet", fleet,
-                                            "--perception", "off"), cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            convoy_argv("launch", str(ROOT / "topology" / "local-5.toml"), "--fleet", fleet, "--perception", "off"),
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     try:
         snap = shore_once(fleet, "--expect", "5", "--timeout", "10")
         assert snap["chain"] == [f"aqua-{i}" for i in range(5)]

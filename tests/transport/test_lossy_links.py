@@ -53,29 +53,59 @@ def _watch(station: ShoreStation, seconds: float) -> dict:
         time.sleep(0.05)
     time.sleep(0.5)
     station.poll()
-    return {"wrong_share": wrong / max(samples, 1), "longest_wrong_s": longest, "relinks": relinks() - before,
-            "samples": samples}
+    return {
+        "wrong_share": wrong / max(samples, 1),
+        "longest_wrong_s": longest,
+        "relinks": relinks() - before,
+        "samples": samples,
+    }
 
 
 @pytest.mark.skipif(WHY is not None, reason=f"lossy links need a namespace and iptables: {WHY}")
 @pytest.mark.parametrize("loss, delay_s", [(0.2, 0.0), (0.05, 0.2)], ids=["20%-loss", "5%-loss-200ms"])
-def test_random_loss_on_the_hub_links_barely_moves_the_chain(procs: Processes, fleet: str, loss: float,
-                                                             delay_s: float) -> None:
+def test_random_loss_on_the_hub_links_barely_moves_the_chain(
+    procs: Processes, fleet: str, loss: float, delay_s: float
+) -> None:
     with contextlib.ExitStack() as stack:
         ns = stack.enter_context(netns.LossyNamespace(loss=0.0))
         port, shore_port = free_port(), free_port()
         hub = f"tcp/{ns.host_ip}:{port}"
-        procs.start("router", "router", "--listen", f"tcp/127.0.0.1:{port}" if delay_s else hub,
-                    "--listen", f"tcp/127.0.0.1:{shore_port}")  # the shore's own, loss-free link
+        procs.start(
+            "router",
+            "router",
+            "--listen",
+            f"tcp/127.0.0.1:{port}" if delay_s else hub,
+            "--listen",
+            f"tcp/127.0.0.1:{shore_port}",
+        )  # the shore's own, loss-free link
         if delay_s:  # the robots reach the router through a relay holding every chunk delay_s, both ways
             stack.enter_context(netns.DelayRelay((ns.host_ip, port), ("127.0.0.1", port), delay_s))
         wait_until(lambda: _accepts("127.0.0.1", shore_port), 20.0, "the router listening")
         cfg = [f"--cfg=transport/link/tx/lease:{LEASE_MS}", "--debounce-ms", str(DEBOUNCE_MS)]
         for robot in ROBOTS:
-            procs.start(robot, "agent", "--config", str(ROOT / "robots" / f"{robot}.toml"), "--fleet", fleet,
-                        "--perception", "off", "--mode", "client", "--connect", hub, *cfg, prefix=ns.prefix)
-        shore = NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{shore_port}",), lease_ms=LEASE_MS,
-                               debounce_ms=DEBOUNCE_MS)
+            procs.start(
+                robot,
+                "agent",
+                "--config",
+                str(ROOT / "robots" / f"{robot}.toml"),
+                "--fleet",
+                fleet,
+                "--perception",
+                "off",
+                "--mode",
+                "client",
+                "--connect",
+                hub,
+                *cfg,
+                prefix=ns.prefix,
+            )
+        shore = NetworkOptions(
+            fleet=fleet,
+            mode="client",
+            connect=(f"tcp/127.0.0.1:{shore_port}",),
+            lease_ms=LEASE_MS,
+            debounce_ms=DEBOUNCE_MS,
+        )
         with ShoreStation(shore) as station:
             wait_for(station, lambda s: s["chain"] == ROBOTS, 30.0)
             ns.set_loss(loss)

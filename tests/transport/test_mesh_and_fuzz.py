@@ -45,6 +45,7 @@ def test_mesh_neighbours_only_and_shore_on_the_head_sees_all(procs: Processes, f
 
             def links() -> dict[str, float]:
                 return {r: v.state.health["links"] for r, v in station.monitor.robots.items() if v.state is not None}
+
             wait_for(station, lambda s: links() == expected, 5.0)  # links are sampled once a second
         break
     else:
@@ -91,7 +92,9 @@ def test_ten_thousand_fuzzed_payloads_leave_the_chain_unchanged(procs: Processes
         payloads = _fuzz_payloads(10_000, rng)
         with open_session(NetworkOptions(fleet=fleet)) as s:
             # The fuzzer's session must have joined the peers before it publishes.
-            wait_until(lambda: len(list(s.info.peers_zid())) >= len(ROBOTS) + 1, 10.0, "the fuzzer linked to every peer")
+            wait_until(
+                lambda: len(list(s.info.peers_zid())) >= len(ROBOTS) + 1, 10.0, "the fuzzer linked to every peer"
+            )
             targets = [keys.robot_topic(fleet, r, t) for r in ROBOTS for t in ("state", "camera")]
             pubs = {k: s.declare_publisher(k) for k in targets}
             sent: dict[str, int] = {}
@@ -106,8 +109,14 @@ def test_ten_thousand_fuzzed_payloads_leave_the_chain_unchanged(procs: Processes
 
         def counted(snap: dict) -> bool:
             rx = {r["id"]: r["invalid_rx"] for r in snap["robots"]}
-            return all(rx.get(f"aqua-{k}", 0) >= 0.9 * sent[keys.robot_topic(fleet, f"aqua-{k - 1}", "state")]
-                       for k in range(1, 5)) and rx.get("aqua-0", 0) > 0
+            return (
+                all(
+                    rx.get(f"aqua-{k}", 0) >= 0.9 * sent[keys.robot_topic(fleet, f"aqua-{k - 1}", "state")]
+                    for k in range(1, 5)
+                )
+                and rx.get("aqua-0", 0) > 0
+            )
+
         _, snap = wait_for(station, counted, 10.0)
         assert snap["chain"] == ROBOTS, snap
         invalid = {r["id"]: r["invalid_rx"] for r in snap["robots"]}
@@ -169,18 +178,32 @@ def test_rank_clash_in_a_topology_exits_2(tmp_path) -> None:
 def test_set_override_reaches_the_config(tmp_path) -> None:
     from tests.conftest import run_convoy
 
-    out = run_convoy("agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--set", "servo.rate_hz=-1",
-                     "--fleet", "x", "--perception", "off", timeout=30)
+    out = run_convoy(
+        "agent",
+        "--config",
+        str(ROOT / "robots" / "aqua-1.toml"),
+        "--set",
+        "servo.rate_hz=-1",
+        "--fleet",
+        "x",
+        "--perception",
+        "off",
+        timeout=30,
+    )
     assert out.returncode == 2 and "servo.rate_hz must be > 0, got -1" in out.stderr
 
 
 @pytest.mark.parametrize(
     "command, message",
     [
-        (["sim", "--topology", "topology/line-5.toml", "--set", "simulation.water=muddy"],
-         "simulation.water must be one of"),
-        (["world", "--topology", "topology/demo.toml", "--set", "simulation.currents.tau_s=-1"],
-         "simulation.currents.tau_s must be > 0, got -1"),
+        (
+            ["sim", "--topology", "topology/line-5.toml", "--set", "simulation.water=muddy"],
+            "simulation.water must be one of",
+        ),
+        (
+            ["world", "--topology", "topology/demo.toml", "--set", "simulation.currents.tau_s=-1"],
+            "simulation.currents.tau_s must be > 0, got -1",
+        ),
         (["launch", "topology/demo.toml", "--set", "simulation.depth_m=40"], "floor_depth_m"),
         (["world", "--topology", "topology/local-5.toml"], "has no [simulation] section"),
     ],

@@ -13,10 +13,16 @@ AGENT = ["agent", "--config", str(ROOT / "robots" / "aqua-1.toml"), "--perceptio
 @pytest.mark.parametrize(
     "flags, expected",
     [
-        (["--cfg", "transport/link/tx/lease:-5"], "--cfg transport/link/tx/lease: must be an integer in [100, 60000], got '-5'"),
+        (
+            ["--cfg", "transport/link/tx/lease:-5"],
+            "--cfg transport/link/tx/lease: must be an integer in [100, 60000], got '-5'",
+        ),
         (["--cfg", "transport/link/tx/lease:0"], "must be an integer in [100, 60000], got '0'"),
-        (["--cfg", "transport/link/tx/lease:\"soon\""], "got '\"soon\"'"),
-        (["--cfg", "transport/link/tx/keep_alive:0"], "--cfg transport/link/tx/keep_alive: must be an integer in [1, 100]"),
+        (["--cfg", 'transport/link/tx/lease:"soon"'], "got '\"soon\"'"),
+        (
+            ["--cfg", "transport/link/tx/keep_alive:0"],
+            "--cfg transport/link/tx/keep_alive: must be an integer in [1, 100]",
+        ),
         (["--debounce-ms", "-1"], "--debounce-ms must be in [0, 60000], got -1"),
     ],
 )

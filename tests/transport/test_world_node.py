@@ -35,8 +35,11 @@ def test_world_streams_frames_applies_commands_and_publishes_truth(procs: Proces
         seq = 0
         while time.monotonic() - t0 < 3.0:
             seq += 1
-            cmd.put(encode(CommandMsg(sender="aqua-0", seq=seq, t=time.time(), command=Command(forward=0.8),
-                                      mode="leading")))
+            cmd.put(
+                encode(
+                    CommandMsg(sender="aqua-0", seq=seq, t=time.time(), command=Command(forward=0.8), mode="leading")
+                )
+            )
             junk.put(b"\x00not a command")
             time.sleep(0.1)
         frames = []

@@ -26,15 +26,36 @@ from convoy.wire import (
 
 BOX = Box(0.5, 0.5, 0.2, 0.1)
 VALID = [
-    State(sender="aqua-1", seq=1, t=12.5, rank=1, mode="following", predecessor="aqua-0",
-          command=Command(yaw_rate=0.1, forward=0.4)),
-    Telemetry(sender="aqua-2", seq=9, t=3.0, mode="searching", detection=Detection(BOX, 0.9),
-              track=Track(BOX, (0.0, 0.01, 0.0, 0.0), 0.3, 0.01, 7, 0.9, 4.5), errors=ServoErrors(0.0, 0.0, 0.1),
-              timings_ms={"detect": 2.5}, counters={"corrupt_frames": 1}),
+    State(
+        sender="aqua-1",
+        seq=1,
+        t=12.5,
+        rank=1,
+        mode="following",
+        predecessor="aqua-0",
+        command=Command(yaw_rate=0.1, forward=0.4),
+    ),
+    Telemetry(
+        sender="aqua-2",
+        seq=9,
+        t=3.0,
+        mode="searching",
+        detection=Detection(BOX, 0.9),
+        track=Track(BOX, (0.0, 0.01, 0.0, 0.0), 0.3, 0.01, 7, 0.9, 4.5),
+        errors=ServoErrors(0.0, 0.0, 0.1),
+        timings_ms={"detect": 2.5},
+        counters={"corrupt_frames": 1},
+    ),
     CameraFrame(sender="aqua-3", seq=4, t=1.0, encoding="jpeg", width=320, height=240, data=b"\xff\xd8" + b"x" * 100),
     CommandMsg(sender="aqua-1", seq=2, t=0.5, command=Command(0.2, 0.0, 0.0, 0.5, -0.1), mode="following"),
-    WorldTruth(sender="world", seq=1, t=0.0, poses={"aqua-0": BodyPose(0, 0, -5, 0, 0, 0)}, observers=("aqua-1",),
-               boxes=(TruthBox("aqua-1", "aqua-0", Box(0.5, 0.5, 0.3, 0.2), 1.0, 1.8),)),
+    WorldTruth(
+        sender="world",
+        seq=1,
+        t=0.0,
+        poses={"aqua-0": BodyPose(0, 0, -5, 0, 0, 0)},
+        observers=("aqua-1",),
+        boxes=(TruthBox("aqua-1", "aqua-0", Box(0.5, 0.5, 0.3, 0.2), 1.0, 1.8),),
+    ),
 ]
 
 
@@ -117,7 +138,12 @@ def test_random_bytes_never_crash_the_decoder(data: bytes) -> None:
 
 
 _json_like = st.recursive(
-    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=20) | st.binary(max_size=20),
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.floats()
+    | st.text(max_size=20)
+    | st.binary(max_size=20),
     lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=8), children, max_size=5),
     max_leaves=20,
 )
@@ -224,7 +250,13 @@ def test_summaries_of_hostile_values_are_bounded() -> None:
 
 @pytest.mark.parametrize(
     "shape, ext",
-    [((240, 320, 3), ".jpg"), ((240, 320, 3), ".png"), ((10000, 10000), ".png"), ((8000, 8000), ".jpg"), ((7, 5), ".jpg")],
+    [
+        ((240, 320, 3), ".jpg"),
+        ((240, 320, 3), ".png"),
+        ((10000, 10000), ".png"),
+        ((8000, 8000), ".jpg"),
+        ((7, 5), ".jpg"),
+    ],
 )
 def test_image_size_is_read_from_the_header(shape, ext: str) -> None:
     import cv2

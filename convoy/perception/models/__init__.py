@@ -38,7 +38,9 @@ class ModelSpec:
 _VGG = ("vgg16a", "vgg16b", "vgg16c", "vgg15", "vgg8")
 
 MODELS: dict[str, ModelSpec] = {
-    "reduced_yolo": ModelSpec("reduced_yolo", "convoy.perception.models.reduced_yolo:ReducedYOLO", (416, 416), "region", 6),
+    "reduced_yolo": ModelSpec(
+        "reduced_yolo", "convoy.perception.models.reduced_yolo:ReducedYOLO", (416, 416), "region", 6
+    ),
     "tiny_yolov2": ModelSpec("tiny_yolov2", "convoy.perception.models.tiny_yolo:TinyYOLOv2", (416, 416), "region", 13),
     **{n: ModelSpec(n, "convoy.perception.models.vgg:build", (224, 224), "vgg", 0, (n,)) for n in _VGG},
 }

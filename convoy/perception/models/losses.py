@@ -33,8 +33,18 @@ class RegionLossSettings:
 
 def _iou_cxcywh(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """IoU of boxes broadcast against each other (``..., 4`` as cx, cy, w, h)."""
-    ax0, ay0, ax1, ay1 = a[..., 0] - a[..., 2] / 2, a[..., 1] - a[..., 3] / 2, a[..., 0] + a[..., 2] / 2, a[..., 1] + a[..., 3] / 2
-    bx0, by0, bx1, by1 = b[..., 0] - b[..., 2] / 2, b[..., 1] - b[..., 3] / 2, b[..., 0] + b[..., 2] / 2, b[..., 1] + b[..., 3] / 2
+    ax0, ay0, ax1, ay1 = (
+        a[..., 0] - a[..., 2] / 2,
+        a[..., 1] - a[..., 3] / 2,
+        a[..., 0] + a[..., 2] / 2,
+        a[..., 1] + a[..., 3] / 2,
+    )
+    bx0, by0, bx1, by1 = (
+        b[..., 0] - b[..., 2] / 2,
+        b[..., 1] - b[..., 3] / 2,
+        b[..., 0] + b[..., 2] / 2,
+        b[..., 1] + b[..., 3] / 2,
+    )
     iw = (torch.minimum(ax1, bx1) - torch.maximum(ax0, bx0)).clamp(min=0)
     ih = (torch.minimum(ay1, by1) - torch.maximum(ay0, by0)).clamp(min=0)
     inter = iw * ih
@@ -69,7 +79,8 @@ class RegionLoss(torch.nn.Module):
         aw = self.anchors[:, 0].view(1, -1, 1, 1)
         ah = self.anchors[:, 1].view(1, -1, 1, 1)
         pred = torch.stack(
-            [(cols + sx) / s, (rows + sy) / s, aw * torch.exp(tw.clamp(max=10)), ah * torch.exp(th.clamp(max=10))], dim=-1
+            [(cols + sx) / s, (rows + sy) / s, aw * torch.exp(tw.clamp(max=10)), ah * torch.exp(th.clamp(max=10))],
+            dim=-1,
         )  # (N, A, S, S, 4)
 
         k = boxes.shape[1]
@@ -94,15 +105,22 @@ class RegionLoss(torch.nn.Module):
                     continue
                 i = min(max(int(gx * s), 0), s - 1)
                 j = min(max(int(gy * s), 0), s - 1)
-                inter = np.minimum(self.anchors[:, 0].cpu().numpy(), gw) * np.minimum(self.anchors[:, 1].cpu().numpy(), gh)
-                shape_iou = inter / (self.anchors[:, 0].cpu().numpy() * self.anchors[:, 1].cpu().numpy() + gw * gh - inter)
+                inter = np.minimum(self.anchors[:, 0].cpu().numpy(), gw) * np.minimum(
+                    self.anchors[:, 1].cpu().numpy(), gh
+                )
+                shape_iou = inter / (
+                    self.anchors[:, 0].cpu().numpy() * self.anchors[:, 1].cpu().numpy() + gw * gh - inter
+                )
                 a = int(np.argmax(shape_iou))
                 scale = self.s.coord_scale * (2.0 - gw * gh)
                 tx_t, ty_t = gx * s - i, gy * s - j
                 tw_t = float(np.log(gw / float(self.anchors[a, 0])))
                 th_t = float(np.log(gh / float(self.anchors[a, 1])))
                 coord = coord + scale * (
-                    (sx[b, a, j, i] - tx_t) ** 2 + (sy[b, a, j, i] - ty_t) ** 2 + (tw[b, a, j, i] - tw_t) ** 2 + (th[b, a, j, i] - th_t) ** 2
+                    (sx[b, a, j, i] - tx_t) ** 2
+                    + (sy[b, a, j, i] - ty_t) ** 2
+                    + (tw[b, a, j, i] - tw_t) ** 2
+                    + (th[b, a, j, i] - th_t) ** 2
                 )
                 gt = boxes[b, g].view(1, 4)
                 iou = _iou_cxcywh(pred[b, a, j, i].detach().view(1, 4), gt)[0]
@@ -113,5 +131,8 @@ class RegionLoss(torch.nn.Module):
         if seen < self.s.prior_samples:
             prior = self.s.prior_scale * ((sx - 0.5) ** 2 + (sy - 0.5) ** 2 + tw**2 + th**2).mul(1.0 - resp_mask).sum()
         total = (coord + objective + noobj + prior) / n
-        parts = {k: float(v.detach()) / n for k, v in (("coord", coord), ("obj", objective), ("noobj", noobj), ("prior", prior))}
+        parts = {
+            k: float(v.detach()) / n
+            for k, v in (("coord", coord), ("obj", objective), ("noobj", noobj), ("prior", prior))
+        }
         return total, parts

@@ -77,10 +77,17 @@ class RROLO(nn.Module):
         self.lstm = nn.LSTM(INPUT, hidden, num_layers=layers, batch_first=True)
         drop = 1.0 - keep_prob
         self.head = nn.Sequential(
-            nn.Dropout(drop), nn.Linear(hidden, INPUT), nn.Sigmoid(),
-            nn.Dropout(drop), nn.Linear(INPUT, 256), nn.Sigmoid(),
-            nn.Dropout(drop), nn.Linear(256, 32), nn.Sigmoid(),
-            nn.Linear(32, 5), nn.Sigmoid(),
+            nn.Dropout(drop),
+            nn.Linear(hidden, INPUT),
+            nn.Sigmoid(),
+            nn.Dropout(drop),
+            nn.Linear(INPUT, 256),
+            nn.Sigmoid(),
+            nn.Dropout(drop),
+            nn.Linear(256, 32),
+            nn.Sigmoid(),
+            nn.Linear(32, 5),
+            nn.Sigmoid(),
         )
         with torch.no_grad():
             for name, p in self.lstm.named_parameters():
@@ -115,9 +122,19 @@ def save_rrolo(path: Path, model: RROLO, steps: int, features_sha256: str, meta:
     """Write ``model`` (trained on windows of ``steps`` frames of the ReducedYOLO with that digest) to ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write(path, {"format": FORMAT, "version": VERSION, "model": "rrolo", "steps": steps, "layers": model.layers,
-                  "features_sha256": features_sha256,
-                  "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()}, "meta": meta})
+    _write(
+        path,
+        {
+            "format": FORMAT,
+            "version": VERSION,
+            "model": "rrolo",
+            "steps": steps,
+            "layers": model.layers,
+            "features_sha256": features_sha256,
+            "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
+            "meta": meta,
+        },
+    )
 
 
 def load_rrolo(path: Path) -> tuple[RROLO, dict[str, Any]]:
