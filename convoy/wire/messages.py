@@ -13,7 +13,8 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
+from functools import cache
 from typing import Any, ClassVar
 
 import msgpack
@@ -165,6 +166,22 @@ _RATE = num(-100.0, 100.0)
 COMMAND = record(Command, dict.fromkeys(("yaw_rate", "pitch_rate", "roll_rate", "forward", "vertical"), _RATE))
 
 
+@cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls))
+
+
+def _plain(v: Any) -> Any:
+    """A value in msgpack's portable types: dataclasses as maps, tuples as arrays (``asdict`` is 3× slower)."""
+    if v is None or isinstance(v, (bool, int, float, str, bytes)):
+        return v
+    if isinstance(v, (tuple, list)):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return {k: _plain(getattr(v, k)) for k in _field_names(type(v))}
+
+
 @dataclass(frozen=True)
 class Message:
     """Header fields every message carries."""
@@ -177,7 +194,7 @@ class Message:
     t: float
 
     def body(self) -> dict[str, Any]:
-        return {k: v for k, v in asdict(self).items() if k not in ("sender", "seq", "t")}
+        return {k: _plain(getattr(self, k)) for k in _field_names(type(self)) if k not in ("sender", "seq", "t")}
 
 
 @dataclass(frozen=True)
