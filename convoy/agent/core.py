@@ -35,15 +35,7 @@ from convoy.wire.images import image_size
 
 __all__ = ["AgentCore", "AheadState", "StepResult", "COUNTERS"]
 
-COUNTERS = (
-    "frames",
-    "ticks",
-    "corrupt_frame",
-    "wrong_size",
-    "out_of_order",
-    "detector_error",
-    "detector_invalid",
-)
+COUNTERS = ("frames", "ticks", "corrupt_frame", "wrong_size", "out_of_order", "detector_error", "detector_invalid")
 """The names in :attr:`AgentCore.counters`."""
 
 

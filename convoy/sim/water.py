@@ -66,11 +66,7 @@ _IOP = {
 
 # camera channel sensitivities over the five bands (rows B, G, R), broad as real Bayer filters are
 _SENSITIVITY = np.array(
-    [
-        [0.60, 0.35, 0.05, 0.00, 0.00],
-        [0.05, 0.30, 0.50, 0.15, 0.00],
-        [0.00, 0.00, 0.10, 0.55, 0.35],
-    ]
+    [[0.60, 0.35, 0.05, 0.00, 0.00], [0.05, 0.30, 0.50, 0.15, 0.00], [0.00, 0.00, 0.10, 0.55, 0.35]]
 )
 _SENSITIVITY /= _SENSITIVITY.sum(axis=1, keepdims=True)
 
@@ -101,13 +97,7 @@ class Water:
         kd = np.maximum(kd + 0.05 * (turbidity - 1.0) * b0, 0.5 * kd)  # more particles, faster fall-off of daylight
         c = a + b
         s = _SENSITIVITY
-        return cls(
-            name=name,
-            beta_d=s @ (a + 0.3 * b),
-            beta_b=s @ c,
-            albedo=s @ (b / c),
-            kd=s @ kd,
-        )
+        return cls(name=name, beta_d=s @ (a + 0.3 * b), beta_b=s @ c, albedo=s @ (b / c), kd=s @ kd)
 
     @classmethod
     def random(cls, rng: np.random.Generator, types: tuple[str, ...] | None = None) -> Water:

@@ -191,10 +191,7 @@ servo_st = st.builds(
 
 
 @settings(max_examples=150, deadline=None)
-@given(
-    s=servo_st,
-    steps=st.lists(st.tuples(st.floats(0, 1.0), track_st, ahead_st), min_size=1, max_size=40),
-)
+@given(s=servo_st, steps=st.lists(st.tuples(st.floats(0, 1.0), track_st, ahead_st), min_size=1, max_size=40))
 def test_commands_are_always_finite_and_within_limits(s: ServoSettings, steps) -> None:
     servo = VisualServo(s)
     now = 0.0

@@ -184,10 +184,7 @@ def test_the_kalman_tracker_never_returns_a_non_finite_box(motion: str, steps) -
                 assert b.w > 0 and b.h > 0
 
 
-@pytest.mark.parametrize(
-    ("box", "message"),
-    [((math.nan, 0.5, 0.2, 0.1), "finite"), ((0.5, 0.5, -0.2, 0.1), "≥ 0")],
-)
+@pytest.mark.parametrize(("box", "message"), [((math.nan, 0.5, 0.2, 0.1), "finite"), ((0.5, 0.5, -0.2, 0.1), "≥ 0")])
 def test_bad_boxes_are_a_value_error(box: tuple, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         Detection(Box(*box), 0.9)

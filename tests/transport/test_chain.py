@@ -19,18 +19,10 @@ ROBOTS = [f"aqua-{i}" for i in range(5)]
 FULL = ROBOTS
 
 
-def start_agent(procs: Processes, fleet: str, robot: str, *net: str) -> None:
-    procs.start(
-        robot,
-        "agent",
-        "--config",
-        str(ROOT / "robots" / f"{robot}.toml"),
-        "--fleet",
-        fleet,
-        "--perception",
-        "off",
-        *net,
-    )
+def start_agent(procs: Processes, fleet: str, robot: str, *net: str, prefix: tuple[str, ...] = ()) -> None:
+    """A shipped robot's agent with membership and state only (``--perception off``)."""
+    config = str(ROOT / "robots" / f"{robot}.toml")
+    procs.start(robot, "agent", "--config", config, "--fleet", fleet, "--perception", "off", *net, prefix=prefix)
 
 
 def wait_for(station: ShoreStation, pred: Callable[[dict], bool], timeout: float) -> tuple[float, dict]:

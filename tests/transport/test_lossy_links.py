@@ -11,9 +11,9 @@ import pytest
 
 from convoy.shore.station import ShoreStation
 from convoy.transport import NetworkOptions
-from tests.conftest import ROOT, Processes, free_port, wait_until
+from tests.conftest import Processes, free_port, wait_until
 from tests.transport import netns
-from tests.transport.test_chain import ROBOTS, wait_for
+from tests.transport.test_chain import ROBOTS, start_agent, wait_for
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
 
@@ -83,22 +83,7 @@ def test_random_loss_on_the_hub_links_barely_moves_the_chain(
         wait_until(lambda: _accepts("127.0.0.1", shore_port), 20.0, "the router listening")
         cfg = [f"--cfg=transport/link/tx/lease:{LEASE_MS}", "--debounce-ms", str(DEBOUNCE_MS)]
         for robot in ROBOTS:
-            procs.start(
-                robot,
-                "agent",
-                "--config",
-                str(ROOT / "robots" / f"{robot}.toml"),
-                "--fleet",
-                fleet,
-                "--perception",
-                "off",
-                "--mode",
-                "client",
-                "--connect",
-                hub,
-                *cfg,
-                prefix=ns.prefix,
-            )
+            start_agent(procs, fleet, robot, "--mode", "client", "--connect", hub, *cfg, prefix=ns.prefix)
         shore = NetworkOptions(
             fleet=fleet,
             mode="client",

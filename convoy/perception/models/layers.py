@@ -14,9 +14,7 @@ def conv_bn_leaky(c_in: int, c_out: int, k: int, stride: int = 1) -> nn.Sequenti
     Padding is ``k // 2`` as darknet's ``pad=1`` gives, so a stride-1 conv keeps the size.
     """
     return nn.Sequential(
-        nn.Conv2d(c_in, c_out, k, stride, k // 2, bias=False),
-        nn.BatchNorm2d(c_out),
-        nn.LeakyReLU(0.1, inplace=True),
+        nn.Conv2d(c_in, c_out, k, stride, k // 2, bias=False), nn.BatchNorm2d(c_out), nn.LeakyReLU(0.1, inplace=True)
     )
 
 
