@@ -93,6 +93,8 @@ class Supervisor:
     def _stop(self, names: list[str], sig: int, grace: float) -> None:
         left = [n for n in names if self.procs[n].poll() is None]
         self._signal(left, signal.SIGCONT)  # a frozen child cannot handle the stop signal
+        if left:
+            time.sleep(0.05)  # let a child that was frozen run again first: a signal sent at once was sometimes lost
         for step, timeout in ((sig, grace), (signal.SIGTERM, self.kill_after), (signal.SIGKILL, 60.0)):
             self.forced.update(left if step != sig else ())
             self._signal(left, step)
