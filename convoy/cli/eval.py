@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from convoy.data.reader import read_dataset
+from convoy.data.reader import add_data_argument, read_dataset
 from convoy.data.sample import DatasetError
 from convoy.eval.detection import breakdown, in_time_order, run_detector, score_run
 from convoy.eval.metrics import save_pr_curve
@@ -39,13 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--backend", choices=("onnx", "torch"), default="onnx")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument(
-        "--data",
-        required=True,
-        type=Path,
-        action="append",
-        help="labelled dataset (any format convoy.data reads); repeat to score several as one",
-    )
+    add_data_argument(p, "labelled dataset, several scored as one")
     p.add_argument(
         "--threshold", type=float, default=None, help="score at this confidence instead of the PR-curve choice"
     )
@@ -53,12 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)"
     )
     p.add_argument("--limit", type=int, default=0, help="score only the first N images")
-    p.add_argument(
-        "--every",
-        type=int,
-        default=1,
-        help="score every K-th image only (a budget for slow detectors; breaks sequences)",
-    )
+    p.add_argument("--every", type=int, default=1, help="score every K-th image only (breaks sequences)")
     p.add_argument(
         "--pr-curve", type=Path, default=None, help="write the precision-recall curve(s) here (PNG; one per detector)"
     )

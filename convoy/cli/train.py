@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from convoy.data.reader import read_dataset
+from convoy.data.reader import add_data_argument, read_dataset
 from convoy.perception.models import MODELS, spec
 from convoy.settings import usage_errors
 from convoy.train.augment import AugmentSettings
@@ -19,13 +19,7 @@ from convoy.train.trainer import TrainSettings, train
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, choices=[*sorted(MODELS), "rrolo"], help="network to train")
-    p.add_argument(
-        "--data",
-        required=True,
-        type=Path,
-        action="append",
-        help="dataset (YOLO dir, COCO .json, <seq>/img+groundtruth_rect.txt, MOTChallenge); repeatable",
-    )
+    add_data_argument(p, "training dataset")
     p.add_argument(
         "--val", type=Path, default=None, help="validation dataset (default: hold out --val-fraction of --data)"
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from convoy.data import coco, masks, mot, otb, yolo
@@ -51,3 +52,9 @@ def read_dataset(path: Path, fmt: str = "auto") -> list[Sample]:
         return mot.read_sequence(path)
     seqs = sorted(d for d in path.iterdir() if d.is_dir() and (d / "seqinfo.ini").is_file())
     return [s for d in seqs for s in mot.read_sequence(d)]
+
+
+def add_data_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--data PATH`` (required, repeatable): a dataset in any format :func:`read_dataset` reads."""
+    formats = "YOLO dir, COCO .json, <seq>/img+groundtruth_rect.txt, MOTChallenge"
+    parser.add_argument("--data", required=True, type=Path, action="append", help=f"{what} ({formats}); repeatable")

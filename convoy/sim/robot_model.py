@@ -44,13 +44,8 @@ _COLOURS = {
         "bottom": (0.20, 0.20, 0.20),
         "flipper": (0.05, 0.05, 0.06),
     },
-    "aqua-sensor-pack": {
-        "top": (0.04, 0.50, 0.72),
-        "side": (0.04, 0.42, 0.62),
-        "bottom": (0.22, 0.22, 0.22),
-        "flipper": (0.05, 0.05, 0.06),
-    },
 }
+_COLOURS["aqua-sensor-pack"] = _COLOURS["aqua-yellow"]  # the yellow shell; the pack on top is geometry
 _POD = (0.04, 0.04, 0.045)
 _PLATE = (0.03, 0.03, 0.035)
 _PACK = (0.12, 0.12, 0.13)
