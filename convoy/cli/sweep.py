@@ -1,0 +1,210 @@
+"""``convoy sweep``: the lockstep convoy over a grid of conditions, on Ray (local cores or a cluster).
+
+Every cell of the grid (``--grid KEY=V1,V2`` per factor, any key ``--set`` takes, times ``--seeds``
+seeds) runs the same agent code as ``convoy sim``. Results are appended to ``OUT/cells.jsonl`` as
+cells finish, so the same command after an interruption runs only the cells that are missing. At
+the end: a table (markdown or JSON) on stdout, ``OUT/table.md``, ``OUT/summary.json`` and one
+heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from convoy.eval.sweep import (
+    Plan,
+    Results,
+    aggregate,
+    axes_pairs,
+    load_plan,
+    markdown,
+    parse_grid,
+    run_cell,
+    summary,
+    table,
+    write_heatmap,
+)
+from convoy.settings import UsageError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plan", type=Path, default=None, help="a sweep plan TOML (e.g. sweeps/robustness.toml)")
+    p.add_argument("--topology", type=Path, default=None, help="topology to sweep (with --grid)")
+    p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="a grid axis; repeatable")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="applied to every cell")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per grid point (default: the plan's, else 1)")
+    p.add_argument("--seed-base", type=int, default=None, help="first seed (default: the plan's, else 1000)")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per cell (default 300)")
+    p.add_argument("--address", default=None, help="join this Ray cluster (e.g. 127.0.0.1:6379) instead of a local one")
+    p.add_argument("--workers", type=int, default=0, help="local Ray instance: CPUs to use (default: every core)")
+    p.add_argument("--serial", action="store_true", help="run the cells one after another in this process, no Ray")
+    p.add_argument("--out", type=Path, required=True, help="results folder (resumed if it holds results)")
+    p.add_argument("--format", choices=("markdown", "json"), default="markdown")
+
+
+def build_plan(args: argparse.Namespace) -> Plan:
+    if args.plan is not None:
+        if args.topology is not None or args.grid:
+            raise UsageError("give either --plan or --topology with --grid, not both")
+        plan = load_plan(args.plan)
+    else:
+        if args.topology is None or not args.grid:
+            raise UsageError("give --plan FILE, or --topology T with at least one --grid KEY=V1,V2")
+        plan = Plan(topology=args.topology.resolve(), blocks=(tuple(parse_grid(g) for g in args.grid),))
+    names = [f.name for b in plan.blocks for f in b]
+    if len(set(names)) != len(names) and args.plan is None:
+        raise UsageError("each --grid key may be given once")
+    changes = {"sets": plan.sets + tuple(args.set)}
+    for attr, value in (("seeds", args.seeds), ("seed_base", args.seed_base), ("duration_s", args.duration)):
+        if value is not None:
+            changes[attr] = value
+    plan = Plan(**{**plan.__dict__, **changes})
+    if plan.seeds < 1:
+        raise UsageError(f"--seeds must be ≥ 1, got {plan.seeds}")
+    if not plan.duration_s > 0:
+        raise UsageError(f"--duration must be > 0, got {plan.duration_s}")
+    if not plan.topology.is_file():
+        raise UsageError(f"topology {plan.topology} does not exist")
+    plan.check()
+    return plan
+
+
+class _Progress:
+    """Cells done of the total and the time left, on stderr (a bar on a terminal, lines otherwise)."""
+
+    def __init__(self, total: int, done: int) -> None:
+        self.total, self.done, self.t0, self.started = total, done, time.monotonic(), done
+        self.bar = None
+        if sys.stderr.isatty():
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+            self.bar = Progress("sweep", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+            self.task = self.bar.add_task("cells", total=total, completed=done)
+            self.bar.start()
+
+    def advance(self, record: dict) -> None:
+        self.done += 1
+        if self.bar is not None:
+            self.bar.advance(self.task)
+            return
+        rate = (time.monotonic() - self.t0) / max(self.done - self.started, 1)
+        left = rate * (self.total - self.done)
+        state = record["status"] if record["status"] != "ok" else ("held" if record["held"] else "broke")
+        print(
+            f"convoy sweep: {self.done}/{self.total} {record['factors']} seed {record['seed']}: {state}"
+            f" ({record['wall_s']:.0f} s; about {left:.0f} s left)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _run_serial(plan: Plan, cells, results: Results, progress: _Progress) -> None:
+    for cell in cells:
+        record = run_cell(plan.topology, cell)
+        results.add(record)
+        progress.advance(record)
+
+
+def _run_ray(plan: Plan, cells, results: Results, progress: _Progress, address: str | None, workers: int) -> dict:
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    import ray
+
+    if address:
+        ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+    else:
+        ray.init(
+            num_cpus=workers or os.cpu_count(),
+            include_dashboard=False,
+            logging_level=logging.WARNING,
+            log_to_driver=False,
+        )
+    try:
+        info = {"ray": ray.__version__, "address": address or "local", "cpus": ray.cluster_resources().get("CPU", 0)}
+        task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
+        pending = {task.remote(plan.topology, c): c for c in cells}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                cell = pending.pop(ref)
+                try:
+                    record = ray.get(ref)
+                except Exception as exc:  # the worker process died (killed, out of memory, segfault)
+                    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                    record = {
+                        **cell.describe(),
+                        "duration_s": cell.duration_s,
+                        "status": "failed",
+                        "error": f"{type(exc).__name__}: {first}"[:500],
+                        "wall_s": 0.0,
+                    }
+                results.add(record)
+                progress.advance(record)
+        return info
+    finally:
+        ray.shutdown()
+
+
+def run(args: argparse.Namespace) -> int:
+    plan = build_plan(args)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        results = Results(args.out / "cells.jsonl")
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
+    cells = plan.cells()
+    todo = results.missing(cells)
+    print(
+        f"convoy sweep: {len(cells)} cells, {len(cells) - len(todo)} already done, {len(todo)} to run",
+        file=sys.stderr,
+        flush=True,
+    )
+    t0 = time.monotonic()
+    progress = _Progress(len(cells), len(cells) - len(todo))
+    runner = {"runner": "serial"}
+    try:
+        if todo and args.serial:
+            _run_serial(plan, todo, results, progress)
+        elif todo:
+            runner = _run_ray(plan, todo, results, progress, args.address, args.workers)
+    finally:
+        progress.close()
+    wall = time.monotonic() - t0
+    records = [results.records[c.id] for c in cells]
+    names = list(dict.fromkeys(f.name for b in plan.blocks for f in b))
+    rows = table(records, names)
+    total = {
+        **summary(records),
+        "ran": len(todo),
+        "wall_s": round(wall, 1),
+        **runner,
+        "duration_s": plan.duration_s,
+        "topology": str(plan.topology),
+    }
+    (args.out / "table.md").write_text(markdown(rows, names) + "\n")
+    (args.out / "summary.json").write_text(json.dumps(total, indent=1) + "\n")
+    for a, b in axes_pairs(plan):
+        write_heatmap(
+            aggregate(records, a, b),
+            args.out / f"heatmap-{a}-{b}.png".replace("/", "_"),
+            plan.duration_s,
+            f"{plan.topology.stem}, {plan.duration_s:.0f} s, worst over the other factors and seeds",
+        )
+    if args.format == "json":
+        print(json.dumps({"summary": total, "cells": rows}))
+    else:
+        print(markdown(rows, names))
+        print(
+            f"\n{total['held']} of {total['cells']} cells held, {total['broke']} broke, {total['failed']} failed;"
+            f" {total['ran']} run in {wall:.0f} s ({args.out})"
+        )
+    return 1 if total["failed"] else 0

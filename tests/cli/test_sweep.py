@@ -1,0 +1,120 @@
+"""``convoy sweep`` end to end: real processes, a real local Ray instance and a real Ray cluster on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT, convoy_argv, free_port, run_convoy, wait_until
+
+RAY = shutil.which("ray", path=str(Path(sys.executable).parent)) or shutil.which("ray")
+
+
+def _records(out: Path) -> list[dict]:
+    path = out / "cells.jsonl"
+    return [json.loads(x) for x in path.read_text().splitlines()] if path.is_file() else []
+
+
+@pytest.mark.parametrize(
+    ("grid", "message"),
+    [
+        ("simulation.watr=IB", "grid simulation.watr=IB: "),
+        ("simulation.water=IB,QQ", "simulation.water must be one of"),
+        ("simulation.water", "--grid 'simulation.water': expected KEY=V1,V2"),
+    ],
+)
+def test_a_bad_grid_key_or_value_is_one_line_and_exit_2(tmp_path: Path, grid: str, message: str) -> None:
+    out = run_convoy("sweep", "--topology", "topology/demo.toml", "--grid", grid, "--out", str(tmp_path / "s"))
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("convoy sweep: ") and message in lines[0], out.stderr
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_cell_that_raises_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
+    grid = "robots.detector.weights=weights/reduced_yolo.pt,/nonexistent/x.pt"
+    args = ("sweep", "--serial", "--topology", "topology/demo.toml", "--grid", grid, "--duration", "2")
+    out = run_convoy(*args, "--out", str(tmp_path), "--format", "json", timeout=180)
+    assert out.returncode == 1, out.stderr
+    result = json.loads(out.stdout)
+    assert result["summary"]["failed"] == 1 and result["summary"]["held"] == 1
+    failed = next(r for r in _records(tmp_path) if r["status"] == "failed")
+    assert "/nonexistent/x.pt" in failed["error"] and "WeightsError" in failed["error"]
+
+
+def test_the_quick_map_on_local_ray_resumes_after_a_kill(tmp_path: Path) -> None:
+    """The quick variant of the robustness map: killed after its first cell, the same command runs
+    only the cells that are missing, then the table, summary and heatmap are written."""
+    argv = convoy_argv("sweep", "--plan", "sweeps/quick.toml", "--out", str(tmp_path), "--format", "json")
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        wait_until(lambda: len(_records(tmp_path)) >= 1, 300, "the first cell")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+    first = _records(tmp_path)
+    assert 1 <= len(first) < 4
+    time.sleep(1.0)  # the killed Ray instance's workers are gone with their session
+    out = run_convoy(*argv[3:], timeout=400)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["summary"]["ran"] == 4 - len(first) and result["summary"]["cells"] == 4
+    assert result["summary"]["address"] == "local" and result["summary"]["cpus"] >= 1
+    records = _records(tmp_path)
+    assert len(records) == 4 and records[: len(first)] == first  # done cells kept as they were
+    assert all(r["status"] == "ok" for r in records)
+    assert (tmp_path / "table.md").is_file() and (tmp_path / "summary.json").is_file()
+    assert (tmp_path / "heatmap-simulation.water-robots.body.appearance.png").stat().st_size > 10_000
+
+
+@pytest.mark.skipif(RAY is None, reason="the ray CLI is not installed")
+def test_a_two_cell_sweep_on_a_ray_cluster_started_with_ray_start(tmp_path: Path) -> None:
+    port = free_port()
+    temp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")  # Ray's socket paths must stay under 107 bytes
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    head = [
+        RAY,
+        "start",
+        "--head",
+        "--node-ip-address=127.0.0.1",
+        f"--port={port}",
+        "--num-cpus=2",
+        "--include-dashboard=false",
+        f"--temp-dir={temp}",
+        "--disable-usage-stats",
+    ]
+    started = subprocess.run(head, capture_output=True, text=True, timeout=120, env=env)
+    assert started.returncode == 0, started.stderr[-2000:]
+    try:
+        out = run_convoy(
+            "sweep",
+            "--topology",
+            "topology/demo.toml",
+            "--grid",
+            "simulation.water=IB,5C",
+            "--duration",
+            "3",
+            "--address",
+            f"127.0.0.1:{port}",
+            "--out",
+            str(tmp_path / "s"),
+            "--format",
+            "json",
+            timeout=300,
+        )
+        assert out.returncode == 0, out.stderr
+        result = json.loads(out.stdout)
+        assert result["summary"]["address"] == f"127.0.0.1:{port}" and result["summary"]["ran"] == 2
+        assert {r["status"] for r in result["cells"]} == {"held"}
+    finally:
+        subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120, env=env)
+        shutil.rmtree(temp, ignore_errors=True)

@@ -1,0 +1,119 @@
+"""The sweep's own logic: grids, plans, cell ids, the results file, the targets, aggregation."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from convoy.eval.sweep import Cell, Plan, Results, aggregate, held, load_plan, parse_grid, split_values, table
+from convoy.settings import ConfigError
+from tests.conftest import ROOT
+
+DEMO = ROOT / "topology" / "demo.toml"
+
+
+def test_values_split_on_commas_outside_brackets_and_quotes() -> None:
+    assert split_values("IB,5C") == ["IB", "5C"]
+    assert split_values("[0.3, 0, 0],[0,0,0]") == ["[0.3, 0, 0]", "[0,0,0]"]
+    assert split_values('"a,b",c') == ['"a,b"', "c"]
+
+
+@pytest.mark.parametrize(
+    "text", ["simulation.water", "=IB,5C", "simulation.water=", "simulation.water=IB,,5C", "k=a,a"]
+)
+def test_a_malformed_grid_is_a_config_error_naming_it(text: str) -> None:
+    with pytest.raises(ConfigError, match="--grid"):
+        parse_grid(text)
+
+
+def test_cells_are_the_product_of_each_block_times_the_seeds_with_stable_ids() -> None:
+    plan = Plan(DEMO, ((parse_grid("simulation.water=IB,5C"), parse_grid("robots.camera.rate_hz=7,15")),), seeds=2)
+    cells = plan.cells()
+    assert len(cells) == 8 and len({c.id for c in cells}) == 8
+    assert {c.seed for c in cells} == {1000, 1001}
+    again = Plan(DEMO, ((parse_grid("robots.camera.rate_hz=7,15"), parse_grid("simulation.water=IB,5C")),), seeds=2)
+    assert {c.id for c in again.cells()} == {c.id for c in cells}  # the id is the overrides, not their order
+    longer = Plan(DEMO, plan.blocks, seeds=2, duration_s=60.0)
+    assert not {c.id for c in longer.cells()} & {c.id for c in cells}
+
+
+def test_the_plan_is_checked_value_by_value_before_anything_runs() -> None:
+    Plan(DEMO, ((parse_grid("simulation.water=IB,5C"),),)).check()
+    with pytest.raises(ConfigError, match="grid simulation.water=XX: .*simulation.water must be one of"):
+        Plan(DEMO, ((parse_grid("simulation.water=IB,XX"),),)).check()
+    with pytest.raises(ConfigError, match="grid simulation.nonsense=1"):
+        Plan(DEMO, ((parse_grid("simulation.nonsense=1"),),)).check()
+
+
+def test_the_shipped_plans_cover_the_map(tmp_path: Path) -> None:
+    plan = load_plan(ROOT / "sweeps" / "robustness.toml")
+    plan.check()
+    cells = plan.cells()
+    assert len(cells) >= 48 and plan.seeds >= 2 and plan.duration_s == 300
+    seen = {}
+    for c in cells:
+        for k, v in c.factors:
+            seen.setdefault(k, set()).add(v)
+    assert seen["simulation.water"] == {"I", "IA", "IB", "II", "III", "1C", "3C", "5C", "7C", "9C"}
+    assert seen["robots.body.appearance"] == {"aqua-red", "aqua-yellow", "aqua-grey", "aqua-sensor-pack", "mixed"}
+    assert seen["current"] == {"none", "line-5", "strong"} and seen["robots.camera.rate_hz"] == {"7", "15"}
+    assert seen["simulation.background"] == {"seafloor", "reef", "open", "surface"}
+    quick = load_plan(ROOT / "sweeps" / "quick.toml")
+    quick.check()
+    assert len(quick.cells()) <= 4 and quick.duration_s <= 60
+
+
+def test_a_plan_file_with_a_bad_value_table_is_named(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'topology = "{DEMO}"\n[[block]]\nfleet = [{{ name = "x" }}]\n')
+    with pytest.raises(ConfigError, match="bad.toml: factor 'fleet'"):
+        load_plan(bad)
+    bad.write_text(f'topology = "{DEMO}"\nblocks = 1\n')
+    with pytest.raises(ConfigError, match="unknown key 'blocks'"):
+        load_plan(bad)
+
+
+def _record(cell: Cell, in_view: float = 1.0, gap: float = 0.0, track: float = 300.0) -> dict:
+    followers = [{"id": "aqua-1", "in_view": in_view, "max_gap_s": gap, "mean_track_s": track}]
+    ok, reasons = held({"followers": followers}, cell.duration_s)
+    return {**cell.describe(), "status": "ok", "held": ok, "reasons": reasons, "followers": followers, "wall_s": 1.0}
+
+
+def test_the_results_file_resumes_and_drops_a_torn_last_line(tmp_path: Path) -> None:
+    cells = Plan(DEMO, ((parse_grid("simulation.water=IB,5C,III"),),)).cells()
+    path = tmp_path / "cells.jsonl"
+    res = Results(path)
+    res.add(_record(cells[0]))
+    res.add(_record(cells[1]))
+    with path.open("a") as fh:
+        fh.write(json.dumps(_record(cells[2]))[:40])  # killed while writing the third
+    again = Results(path)
+    assert [c.id for c in again.missing(cells)] == [cells[2].id]
+    assert path.read_text().count("\n") == 2 and path.read_text().endswith("\n")
+
+
+def test_held_applies_every_target_per_follower() -> None:
+    cell = Cell((("w", "IB"),), (), 1000, 300.0)
+    assert held({"followers": [{"id": "a", "in_view": 0.96, "max_gap_s": 3.0, "mean_track_s": 120}]}, 300.0)[0]
+    ok, why = held({"followers": [{"id": "a", "in_view": 0.94, "max_gap_s": 3.5, "mean_track_s": 100}]}, 300.0)
+    assert not ok and why == ["a in view 94.0%", "a gap 3.5 s", "a mean track 100 s"]
+    assert held({"followers": [{"id": "a", "in_view": 1, "max_gap_s": 0, "mean_track_s": 50}]}, 60.0)[0]  # 80% of 60 s
+    assert not _record(cell, track=119.0)["held"]
+
+
+def test_aggregate_takes_the_worst_over_other_factors_and_seeds() -> None:
+    grid = Plan(DEMO, ((parse_grid("a=1,2"), parse_grid("b=x,y")),), seeds=2)
+    records = []
+    for c in grid.cells():
+        f = dict(c.factors)
+        records.append(_record(c, in_view=0.5 if (f["a"], f["b"], c.seed) == ("2", "y", 1001) else 1.0))
+    failed = dict(records[0], status="failed", error="boom")
+    agg = aggregate([failed, *records[1:]], "a", "b")
+    assert agg["a_values"] == ["1", "2"] and agg["b_values"] == ["x", "y"]
+    assert agg["grids"]["in_view"] == [[1.0, 1.0], [1.0, 0.5]]
+    assert agg["grids"]["held"][1][1] == 0.5 and agg["grids"]["held"][0][0] == 0.5  # the failed cell counts as not held
+    rows = table([failed], ["a", "b"])
+    assert rows[0]["status"] == "failed" and rows[0]["why"] == "boom" and math.isnan(rows[0]["in_view"])
