@@ -28,6 +28,7 @@ def _check(summary: dict, min_track_s: float) -> None:
         assert 1.5 <= f["mean_distance_m"] <= 2.5, f
 
 
+@pytest.mark.slow  # the default suite's closed-loop check is the quick sweep (tests/cli/test_sweep.py)
 def test_line5_convoy_holds_through_the_first_150_s():
     """Turns, a depth change, the figure eight's start, current: ~85 s of wall time on 2 cores."""
     s = simulate(load_topology(LINE5), 150.0)

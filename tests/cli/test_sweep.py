@@ -53,7 +53,8 @@ def test_a_cell_that_raises_is_reported_and_the_others_go_on(tmp_path: Path) -> 
 
 def test_the_quick_map_on_local_ray_resumes_after_a_kill(tmp_path: Path) -> None:
     """The quick variant of the robustness map: killed after its first cell, the same command runs
-    only the cells that are missing, then the table, summary and heatmap are written."""
+    only the cells that are missing, then the table, summary and heatmap are written. Every cell
+    holds: the default suite's closed-loop check of the shipped detector (two waters, two looks)."""
     argv = convoy_argv("sweep", "--plan", "sweeps/quick.toml", "--out", str(tmp_path), "--format", "json")
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
@@ -71,7 +72,7 @@ def test_the_quick_map_on_local_ray_resumes_after_a_kill(tmp_path: Path) -> None
     assert result["summary"]["address"] == "local" and result["summary"]["cpus"] >= 1
     records = _records(tmp_path)
     assert len(records) == 4 and records[: len(first)] == first  # done cells kept as they were
-    assert all(r["status"] == "ok" for r in records)
+    assert all(r["status"] == "ok" and r["held"] for r in records), [r.get("reasons") for r in records]
     assert (tmp_path / "table.md").is_file() and (tmp_path / "summary.json").is_file()
     assert (tmp_path / "heatmap-simulation.water-robots.body.appearance.png").stat().st_size > 10_000
 
