@@ -26,6 +26,7 @@ from convoy.eval.sweep import (
     markdown,
     parse_grid,
     run_cell,
+    status_of,
     summary,
     table,
     write_heatmap,
@@ -95,7 +96,7 @@ class _Progress:
             return
         rate = (time.monotonic() - self.t0) / max(self.done - self.started, 1)
         left = rate * (self.total - self.done)
-        state = record["status"] if record["status"] != "ok" else ("held" if record["held"] else "broke")
+        state = status_of(record)
         print(
             f"convoy sweep: {self.done}/{self.total} {record['factors']} seed {record['seed']}: {state}"
             f" ({record['wall_s']:.0f} s; about {left:.0f} s left)",
@@ -204,7 +205,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(markdown(rows, names))
         print(
-            f"\n{total['held']} of {total['cells']} cells held, {total['broke']} broke, {total['failed']} failed;"
+            f"\n{total['held']} of {total['cells']} cells held, {total['broke']} broke, {total['beyond_physics']} beyond"
+            f" physics, {total['failed']} failed;"
             f" {total['ran']} run in {wall:.0f} s ({args.out})"
         )
     return 1 if total["failed"] else 0

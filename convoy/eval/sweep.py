@@ -30,6 +30,8 @@ import numpy as np
 from convoy.config import load_topology, read_toml
 from convoy.eval.simulate import simulate
 from convoy.settings import ConfigError
+from convoy.sim.contrast import contrast_at_range
+from convoy.sim.water import Water
 
 TARGETS = {"in_view": 0.95, "max_gap_s": 3.0, "mean_track_s": 120.0}
 """The convoy's targets per follower: in view ≥ 95%, no gap over 3 s, mean track ≥ 120 s."""
@@ -202,12 +204,34 @@ def held(result: dict, duration_s: float) -> tuple[bool, list[str]]:
     return not reasons, reasons
 
 
+def following_contrast(topology) -> dict[str, float]:
+    """Per follower: the contrast of the robot ahead of it at the convoy's spacing, in its water
+    (:func:`convoy.sim.contrast.contrast_at_range`)."""
+    sim = topology.simulation
+    water = Water.of_type(sim.water, sim.turbidity)
+    out = {}
+    for ahead, robot in itertools.pairwise(topology.robots):
+        c = contrast_at_range(
+            water,
+            ahead.body.appearance,
+            sim.spacing_m,
+            depth_m=sim.depth_m,
+            background=sim.background,
+            floor_depth_m=sim.floor_depth_m,
+            camera=robot.camera,
+        )
+        out[robot.id] = round(c, 4)
+    return out
+
+
 def run_cell(topology: Path, cell: Cell) -> dict:
     """Run one cell; its record for the results file (``status`` ok or failed, never an exception)."""
     t0 = time.perf_counter()
     record = {**cell.describe(), "duration_s": cell.duration_s, "pid": os.getpid()}
     try:
-        result = simulate(load_topology(topology, cell.sets), cell.duration_s, seed=cell.seed)
+        topo = load_topology(topology, cell.sets)
+        result = simulate(topo, cell.duration_s, seed=cell.seed)
+        contrast = following_contrast(topo)
     except Exception as exc:  # a cell that raises is reported with its error; the sweep goes on
         last = traceback.extract_tb(exc.__traceback__)[-1:] or [None]
         where = f" at {Path(last[0].filename).name}:{last[0].lineno}" if last[0] is not None else ""
@@ -218,11 +242,15 @@ def run_cell(topology: Path, cell: Cell) -> dict:
             "wall_s": round(time.perf_counter() - t0, 2),
         }
     ok, reasons = held(result, cell.duration_s)
+    floor = topo.simulation.visibility_contrast
     return {
         **record,
         "status": "ok",
         "held": ok,
         "reasons": reasons,
+        "contrast": contrast,
+        "contrast_floor": floor,
+        "beyond_physics": not ok and min(contrast.values()) < floor,
         "followers": result["followers"],
         "detector": result["detector"],
         "wall_s": round(time.perf_counter() - t0, 2),
@@ -266,6 +294,16 @@ class Results:
         return [c for c in cells if c.id not in self.records]
 
 
+def status_of(record: dict) -> str:
+    """``held``, ``broke``, ``beyond physics`` (broke, and the robot ahead's contrast at the
+    spacing is below the world's visibility floor) or ``failed``."""
+    if record.get("status") != "ok":
+        return "failed"
+    if record.get("held"):
+        return "held"
+    return "beyond physics" if record.get("beyond_physics") else "broke"
+
+
 def worst(record: dict) -> dict:
     """The cell's worst follower figures: lowest in view, longest gap, shortest mean track."""
     fs = record.get("followers") or []
@@ -285,12 +323,13 @@ def table(records: Sequence[dict], factor_names: Sequence[str]) -> list[dict]:
     rows = []
     for r in records:
         w = worst(r)
-        status = "failed" if r.get("status") != "ok" else ("held" if r.get("held") else "broke")
+        status = status_of(r)
         rows.append(
             {
                 **{n: r["factors"].get(n, "") for n in factor_names},
                 "seed": r["seed"],
                 **w,
+                "contrast": min(r["contrast"].values()) if r.get("contrast") else math.nan,
                 "status": status,
                 "why": r.get("error") or "; ".join(r.get("reasons", [])[:3]),
             }
@@ -299,7 +338,17 @@ def table(records: Sequence[dict], factor_names: Sequence[str]) -> list[dict]:
 
 
 def markdown(rows: Sequence[dict], factor_names: Sequence[str]) -> str:
-    head = [*factor_names, "seed", "worst in view", "longest gap s", "shortest mean track s", "worst", "status", "why"]
+    head = [
+        *factor_names,
+        "seed",
+        "worst in view",
+        "longest gap s",
+        "shortest mean track s",
+        "worst",
+        "contrast",
+        "status",
+        "why",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [str(r[n]) for n in factor_names] + [str(r["seed"])]
@@ -307,7 +356,12 @@ def markdown(rows: Sequence[dict], factor_names: Sequence[str]) -> str:
             "-" if math.isnan(r[k]) else f"{r[k]:{fmt}}"
             for k, fmt in (("in_view", ".1%"), ("max_gap_s", ".1f"), ("mean_track_s", ".0f"))
         ]
-        cells += [r["worst"], r["status"], r["why"].replace("|", "/")]
+        cells += [
+            r["worst"],
+            "-" if math.isnan(r["contrast"]) else f"{r['contrast']:.3f}",
+            r["status"],
+            r["why"].replace("|", "/"),
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -317,8 +371,13 @@ def summary(records: Sequence[dict]) -> dict:
     return {
         "cells": len(records),
         "held": sum(1 for r in ok if r.get("held")),
-        "broke": sum(1 for r in ok if not r.get("held")),
+        "broke": sum(1 for r in ok if not r.get("held") and not r.get("beyond_physics")),
+        "beyond_physics": sum(1 for r in ok if r.get("beyond_physics")),
         "failed": len(records) - len(ok),
+        "held_of_allowed": round(
+            sum(1 for r in ok if r.get("held")) / max(1, len(records) - sum(1 for r in ok if r.get("beyond_physics"))),
+            4,
+        ),
         "cpu_s": round(sum(r.get("wall_s", 0.0) for r in records), 1),
     }
 

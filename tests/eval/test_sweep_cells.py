@@ -117,3 +117,29 @@ def test_aggregate_takes_the_worst_over_other_factors_and_seeds() -> None:
     assert agg["grids"]["held"][1][1] == 0.5 and agg["grids"]["held"][0][0] == 0.5  # the failed cell counts as not held
     rows = table([failed], ["a", "b"])
     assert rows[0]["status"] == "failed" and rows[0]["why"] == "boom" and math.isnan(rows[0]["in_view"])
+
+
+def test_contrast_at_range_falls_with_turbidity_and_range() -> None:
+    from convoy.sim.contrast import contrast_at_range
+    from convoy.sim.water import Water
+
+    clear = contrast_at_range(Water.of_type("IB"), "aqua-yellow", 1.75)
+    murky = contrast_at_range(Water.of_type("9C"), "aqua-yellow", 1.75)
+    assert clear > 0.5 and 0.0 < murky < 0.2 and murky < clear
+    assert contrast_at_range(Water.of_type("III"), "aqua-yellow", 3.0) < contrast_at_range(
+        Water.of_type("III"), "aqua-yellow", 1.0
+    )
+    assert contrast_at_range(Water.of_type("9C"), "aqua-yellow", 3.0) == 0.0  # beyond the water's visibility
+    with pytest.raises(ValueError, match="range_m must be > 0"):
+        contrast_at_range(Water.of_type("IB"), "aqua-yellow", 0.0)
+
+
+def test_a_broken_cell_is_beyond_physics_only_below_the_contrast_floor() -> None:
+    from convoy.eval.sweep import status_of, summary
+
+    base = {"status": "ok", "held": False, "factors": {}, "seed": 1}
+    assert status_of({**base, "beyond_physics": True}) == "beyond physics"
+    assert status_of({**base, "beyond_physics": False}) == "broke"
+    assert status_of({**base, "held": True}) == "held" and status_of({"status": "failed"}) == "failed"
+    s = summary([{**base, "beyond_physics": True}, {**base, "held": True}, {**base, "held": True}])
+    assert s["beyond_physics"] == 1 and s["held"] == 2 and s["held_of_allowed"] == 1.0
