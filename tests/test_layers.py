@@ -15,7 +15,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "convoy"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("types", "settings", "vocab", "summary", "files", "process"),
+    ("types", "settings", "vocab", "summary", "files", "process", "progress"),
     ("wire",),
     ("transport", "membership"),
     ("perception", "control", "sim"),

@@ -31,6 +31,7 @@ from convoy.eval.sweep import (
     table,
     write_heatmap,
 )
+from convoy.progress import ProgressBar
 from convoy.settings import UsageError
 
 
@@ -77,26 +78,19 @@ def build_plan(args: argparse.Namespace) -> Plan:
 
 
 class _Progress:
-    """Cells done of the total and the time left, on stderr (a bar on a terminal, lines otherwise)."""
+    """Cells done of the total and the time left on stderr: a bar on a terminal, a line per cell otherwise."""
 
     def __init__(self, total: int, done: int) -> None:
-        self.total, self.done, self.t0, self.started = total, done, time.monotonic(), done
-        self.bar = None
-        if sys.stderr.isatty():
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-
-            self.bar = Progress("sweep", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-            self.task = self.bar.add_task("cells", total=total, completed=done)
-            self.bar.start()
+        self.total, self.done, self.started, self.t0 = total, done, done, time.monotonic()
+        self.bar = ProgressBar(total, "sweep", completed=done, transient=False)
 
     def advance(self, record: dict) -> None:
         self.done += 1
-        if self.bar is not None:
-            self.bar.advance(self.task)
-            return
-        rate = (time.monotonic() - self.t0) / max(self.done - self.started, 1)
-        left = rate * (self.total - self.done)
         state = status_of(record)
+        if self.bar.shown:
+            self.bar.advance(f"{record['factors']} seed {record['seed']}: {state}")
+            return
+        left = (time.monotonic() - self.t0) / (self.done - self.started) * (self.total - self.done)
         print(
             f"convoy sweep: {self.done}/{self.total} {record['factors']} seed {record['seed']}: {state}"
             f" ({record['wall_s']:.0f} s; about {left:.0f} s left)",
@@ -105,8 +99,7 @@ class _Progress:
         )
 
     def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
+        self.bar.close()
 
 
 def _run_serial(plan: Plan, cells, results: Results, progress: _Progress) -> None:

@@ -34,6 +34,7 @@ from convoy.perception.models.vgg import load_imagenet, vgg_loss
 from convoy.perception.models.weights import load_model, save_weights
 from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
+from convoy.progress import ProgressBar
 from convoy.train.augment import AugmentSettings, augment
 
 
@@ -91,34 +92,6 @@ def _batch(
         images.append(img)
         boxes.append(bxs)
     return to_blob(images, size), boxes
-
-
-class _Progress:
-    """A rich progress bar on a terminal, nothing otherwise (epoch lines are logged either way)."""
-
-    def __init__(self, total: int, desc: str) -> None:
-        self.bar = None
-        if sys.stderr.isatty():
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-            self.bar = Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeRemainingColumn(),
-                TextColumn("{task.fields[info]}"),
-                transient=True,
-            )
-            self.bar.start()
-            self.task = self.bar.add_task(desc, total=total, info="")
-
-    def advance(self, info: str) -> None:
-        if self.bar is not None:
-            self.bar.update(self.task, advance=1, info=info)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
 
 
 def evaluate_model(model: Any, model_name: str, samples: Sequence[Sample], batch: int = 16) -> tuple[dict, list]:
@@ -218,7 +191,7 @@ def train(
         model.train()
         rng = np.random.default_rng([ts.seed, epoch])
         order = rng.permutation(len(train_s))
-        bar = _Progress(steps_per_epoch, f"epoch {epoch}/{ts.epochs}")
+        bar = ProgressBar(steps_per_epoch, f"epoch {epoch}/{ts.epochs}")
         losses = []
         for k in range(steps_per_epoch):
             chunk = [train_s[i] for i in order[k * ts.batch : (k + 1) * ts.batch]]
