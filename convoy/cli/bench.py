@@ -7,7 +7,7 @@ import importlib
 import json
 import sys
 
-TARGETS = ("transport", "render", "detect", "agent", "tracker")
+TARGETS = ("transport", "render", "detect", "agent", "tracker", "accuracy")
 """Modules of :mod:`convoy.bench`, one per target."""
 
 

@@ -1,0 +1,76 @@
+"""Detector accuracy by the protocol: mean, worst seed and 95% interval over unseen first-person sets.
+
+``convoy bench accuracy --detector reduced_yolo`` renders (once, then cached under ``--cache``) the
+validation set the threshold is chosen on and the K test sets, and scores the detector, or the
+detector and a box tracker (``--tracker kalman``), at that fixed threshold (:mod:`convoy.eval.protocol`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+from pathlib import Path
+
+from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, score_protocol
+from convoy.perception.detector import create
+from convoy.perception.registry import DETECTORS, TRACKERS
+from convoy.perception.settings import DetectorSettings, TrackerSettings
+from convoy.perception.tracker import create_tracker, focal_from_fov
+from convoy.settings import UsageError, usage_errors
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        if "-" in text:
+            a, b = (int(x) for x in text.split("-", 1))
+            seeds = list(range(a, b + 1))
+        else:
+            seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A-B or a comma-separated list of seeds, got {text!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
+    return seeds
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--detector", default="reduced_yolo", choices=list(DETECTORS))
+    p.add_argument("--weights", type=Path, default=None, help="weights file (default: the shipped ones)")
+    p.add_argument("--backend", choices=("onnx", "torch"), default="onnx")
+    p.add_argument("--tracker", choices=("none", *TRACKERS), default="none", help="score through this box tracker")
+    p.add_argument(
+        "--seeds", type=_seeds, default=list(TEST_SEEDS), help="test seeds, A-B or a,b,c (default: 3000-3007)"
+    )
+    p.add_argument("--threshold-seed", type=int, default=VALIDATION_SEED, help="validation seed for the threshold")
+    p.add_argument("--threshold", type=float, default=None, help="a fixed threshold instead of choosing one")
+    p.add_argument("--count", type=int, default=1500, help="frames per set (sequences of 150)")
+    p.add_argument("--cache", type=Path, default=Path("runs/protocol"), help="where the rendered sets are kept")
+
+
+def run(args: argparse.Namespace) -> dict:
+    if args.count < 150:
+        raise UsageError(f"--count must be ≥ 150 (one sequence), got {args.count}")
+    if args.threshold_seed in args.seeds:
+        raise UsageError(f"--threshold-seed {args.threshold_seed} is one of the test --seeds")
+    settings = DetectorSettings(
+        name=args.detector, weights=str(args.weights or ""), backend=args.backend, threads=1, confidence=0.0
+    )
+    with usage_errors(ValueError):
+        detector = create(settings, Path.cwd())
+    tracker = None
+    if args.tracker != "none":
+        tracker = functools.partial(
+            create_tracker, TrackerSettings(name=args.tracker), focal=focal_from_fov(74.0, 4 / 3)
+        )
+    result = score_protocol(
+        detector,
+        args.cache,
+        seeds=args.seeds,
+        threshold_seed=args.threshold_seed,
+        count=args.count,
+        tracker=tracker,
+        threshold=args.threshold,
+        log=lambda m: print(f"convoy bench accuracy: {m}", file=sys.stderr, flush=True),
+    )
+    return {"detector": args.detector, "tracker": args.tracker, "backend": args.backend, **result}
