@@ -34,6 +34,7 @@ LAZY = {
     "zenoh": "only a networked node needs it; configs, the codec and the simulation do not",
     "rich": "only the dashboards and progress bars need it",
     "matplotlib": "only plots need it",
+    "cryptography": "only making a fleet's keys and a secured node's start check certificates",
     "foxglove": "a native extension (~25 ms to import); only the viewable channels (recording, live view) need it",
 }
 """The only libraries that may be imported inside a function, each for its reason."""

@@ -27,6 +27,7 @@ from convoy.agent.perception_worker import PerceptionWorker
 from convoy.config import RobotConfig
 from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
+from convoy.summary import summarize
 from convoy.transport import NetworkOptions, open_session
 from convoy.transport.inbox import Inbox, PayloadInbox
 from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, WireError, decode, encode, keys
@@ -296,12 +297,17 @@ class AgentNode:
     def _drain_ahead(self, sub: Any) -> None:
         while (item := sub.try_recv()) is not None:
             try:
-                self._on_ahead(item[1])
+                self._on_ahead(item[0], item[1])
             except Exception as exc:  # WireError, or anything else one sample could raise
                 self.counters.bad("state", exc)
 
-    def _on_ahead(self, data: bytes) -> None:
+    def _on_ahead(self, key: str, data: bytes) -> None:
         msg = decode(data, expect=State)
+        # A state speaks for the robot of its key (the one key a secured fleet lets it put on), and
+        # only the robot ahead's counts: anything else is dropped and counted.
+        parsed = keys.parse_robot_topic(self.fleet, key)
+        if parsed is None or parsed[1] != "state" or msg.sender != parsed[0]:
+            raise WireError(f"state on {summarize(key)} claims sender {msg.sender!r}")
         if self.predecessor is None or msg.sender != self.predecessor.robot:
             raise WireError(f"sender {msg.sender!r} is not the robot ahead")
         self.counters.ok("state")

@@ -11,7 +11,7 @@ from convoy.agent.node import AgentNode
 from convoy.cli.logs import setup_logging
 from convoy.config import load_robot, load_topology
 from convoy.transport import install_signal_handlers
-from convoy.transport.session import add_network_arguments, options_from_args
+from convoy.transport.session import add_network_arguments, add_secure_argument, options_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--log-level", default="WARNING")
     add_network_arguments(p)
+    add_secure_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,7 +40,9 @@ def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     robot = load_robot(args.config, args.set)
     topology = load_topology(args.topology) if args.topology else None
-    opts = options_from_args(args, fleet=topology.fleet if topology else None)
+    opts = options_from_args(args, fleet=topology.fleet if topology else None, node=robot.id)
+    if opts.identity is not None:
+        opts.identity.check_robot(robot.id, robot.rank, str(args.config))
     factory = None
     if args.perception == "auto":
         factory = core_builder(robot, args.config.parent, topology.simulation if topology else None)

@@ -16,6 +16,7 @@ import sys
 import tempfile
 import time
 import uuid
+from dataclasses import replace
 from pathlib import Path
 
 from convoy.cli.launch import plan
@@ -28,6 +29,8 @@ from convoy.shore.recording import McapSink
 from convoy.shore.report import DEFAULT_WARMUP_S
 from convoy.shore.station import ShoreStation
 from convoy.transport import shore_network
+from convoy.transport.identity import load_identity
+from convoy.transport.security import fleet_of
 
 DEFAULT_TOPOLOGY = shipped("topology") / "demo.toml"
 
@@ -43,13 +46,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--warmup", type=float, default=DEFAULT_WARMUP_S, help="seconds at the start left out of the summary"
     )
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the demo (see convoy record)")
+    p.add_argument(
+        "--secure",
+        type=Path,
+        metavar="DIR",
+        help="a fleet folder made for the topology (convoy fleet init): run it with TLS and access control",
+    )
     add_foxglove_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
 
     topo = load_topology(args.topology, args.set)
-    fleet = f"demo-{uuid.uuid4().hex[:8]}"
+    # A fresh fleet per run; a secured fleet's name is its folder's (its rules hold that name).
+    fleet = fleet_of(args.secure) if args.secure is not None else f"demo-{uuid.uuid4().hex[:8]}"
     launch_args = argparse.Namespace(
         topology=args.topology,
         set=args.set,
@@ -58,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         no_world=False,
         shore=False,
         log_level="INFO",
+        secure=args.secure,
     )
     children = plan(launch_args)
     logdir = Path(tempfile.mkdtemp(prefix="convoy-demo-"))
@@ -71,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
         lease_ms=net.lease_ms,
         debounce_ms=net.debounce_ms or None,
     )
+    if args.secure is not None:
+        identity = load_identity(args.secure, "shore")
+        opts = replace(opts, connect=(), listen=(), mode=None, identity=identity)
     recorder = ConvoyRecorder([r.id for r in topo.robots])
     sinks = [McapSink(args.record, fleet)] if args.record is not None else []
     sinks += foxglove_sinks(args, fleet)

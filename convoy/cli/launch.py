@@ -12,12 +12,13 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from convoy.config import load_topology, robot_overrides_for
 from convoy.process import Supervisor
-from convoy.transport import as_flags, robot_network, shore_network
+from convoy.transport import NetworkOptions, as_flags, robot_network, shore_network
+from convoy.transport.security import check_fleet_folder, fleet_of
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--shore", action="store_true", help="also start a shore dashboard")
     p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGINT and SIGTERM at shutdown")
     p.add_argument("--log-level", default="INFO", help="passed to every agent")
+    p.add_argument(
+        "--secure",
+        type=Path,
+        metavar="DIR",
+        help="a fleet folder from `convoy fleet init` for this topology: every process with its own key",
+    )
 
 
 @dataclass
@@ -46,6 +53,16 @@ def plan(args: argparse.Namespace) -> list[Child]:
     topo = load_topology(args.topology, args.set)
     fleet = args.fleet or topo.fleet
     net = topo.network
+    secure = getattr(args, "secure", None)
+    if secure is not None:
+        fleet = args.fleet or fleet_of(secure)
+        check_fleet_folder(
+            secure,
+            fleet,
+            [(r.id, r.rank) for r in topo.robots],
+            net,
+            world=topo.simulation is not None and not args.no_world,
+        )
     common = dict(
         host=net.host,
         base_port=net.base_port,
@@ -56,12 +73,22 @@ def plan(args: argparse.Namespace) -> list[Child]:
     exe = [sys.executable, "-m", "convoy.cli.main"]
     sets = [a for s in args.set for a in ("--set", s)]
     children = []
+
+    def flags(opts: NetworkOptions) -> list[str]:
+        """A child's network flags: with --secure, its fleet folder (its config has the shape's endpoints)."""
+        if secure is None:
+            return as_flags(opts)
+        return as_flags(replace(opts, connect=(), listen=(), mode=None)) + ["--secure", str(secure)]
+
     if net.shape == "hub":
         endpoint = net.hub_endpoint
-        children.append(Child("router", exe + ["router", "--listen", endpoint]))
+        router = ["--secure", str(secure)] if secure is not None else ["--listen", endpoint]
+        children.append(Child("router", exe + ["router", *router]))
     if topo.simulation is not None and not args.no_world:
         world_flags = ["--fleet", fleet]
-        if net.shape == "mesh":
+        if secure is not None:
+            world_flags += ["--secure", str(secure)]
+        elif net.shape == "mesh":
             # The simulated ocean stands in for each robot's own hardware driver: it reaches every robot.
             world_flags += ["--mode", "peer"]
             for i in range(len(topo.robots)):
@@ -83,10 +110,10 @@ def plan(args: argparse.Namespace) -> list[Child]:
             "--log-level",
             args.log_level,
         ]
-        children.append(Child(robot.id, argv + robot_sets + as_flags(opts)))
+        children.append(Child(robot.id, argv + robot_sets + flags(opts)))
     if args.shore or topo.shore:
         opts = shore_network(net.shape, fleet, **common)
-        children.append(Child("shore", exe + ["shore"] + as_flags(opts)))
+        children.append(Child("shore", exe + ["shore"] + flags(opts)))
     return children
 
 

@@ -26,6 +26,7 @@ COMMANDS = {
     "report": "the paper's plots and the demo's per-follower summary from a recording",
     "launch": "start every process of a topology (agents, world, router), prefixing their output",
     "router": "run a Zenoh router (the hub of a hub-shaped convoy)",
+    "fleet": "make a secured fleet (fleet init): a CA, a key per node, Zenoh configs with mTLS and access control",
     "world": "simulate every robot of a topology: camera frames out, commands in, ground truth on sim/truth",
     "render": "render a robot's camera frames in the simulated world (PNG frames + contact sheet)",
     "sim": "run a simulated convoy in lockstep (same agent code, no network) and print per-follower figures",

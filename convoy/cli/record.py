@@ -19,13 +19,14 @@ from convoy.settings import ConfigError
 from convoy.shore.recording import McapSink
 from convoy.shore.station import ShoreStation
 from convoy.transport import install_signal_handlers
-from convoy.transport.session import add_network_arguments, options_from_args
+from convoy.transport.session import add_network_arguments, add_secure_argument, options_from_args
 
 POLL_S = 0.02
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_network_arguments(p, fleet_required=True)
+    add_network_arguments(p)
+    add_secure_argument(p)
     p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap", help="the recording (overwritten)")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to record (0: until Ctrl-C)")
     p.add_argument("--no-views", action="store_true", help="raw channels only (no Foxglove viewable channels)")
@@ -35,7 +36,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.duration < 0:
         raise ConfigError(f"--duration must be ≥ 0, got {args.duration}")
-    opts = options_from_args(args)
+    opts = options_from_args(args, node="shore")
     sink = McapSink(args.out, opts.fleet, views=not args.no_views)
     stop = threading.Event()
     install_signal_handlers(stop)

@@ -10,11 +10,12 @@ import time
 from convoy.settings import UsageError
 from convoy.shore.live import DEFAULT_PORT, HOST, FoxgloveSink
 from convoy.shore.station import ShoreStation
-from convoy.transport.session import add_network_arguments, options_from_args
+from convoy.transport.session import add_network_arguments, add_secure_argument, options_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_network_arguments(p, fleet_required=True)
+    add_network_arguments(p)
+    add_secure_argument(p)
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
     p.add_argument("--format", choices=("table", "json"), default="table")
     p.add_argument("--wait", type=float, default=1.5, help="with --once: seconds to listen before the snapshot")
@@ -62,7 +63,7 @@ def _table(snapshot: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
 
-    opts = options_from_args(args)
+    opts = options_from_args(args, node="shore")
     with ShoreStation(opts, sinks=foxglove_sinks(args, opts.fleet)) as station:
         if args.once:
             t0 = time.monotonic()

@@ -11,7 +11,7 @@ from convoy.settings import ConfigError
 from convoy.sim.node import WorldNode
 from convoy.sim.world import RobotSpec
 from convoy.transport import install_signal_handlers
-from convoy.transport.session import add_network_arguments, options_from_args
+from convoy.transport.session import add_network_arguments, add_secure_argument, options_from_args
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,6 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--log-level", default="INFO")
     add_network_arguments(p)
+    add_secure_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     node = WorldNode(
         topology.simulation,
         [RobotSpec.of(r) for r in topology.robots],
-        options_from_args(args, fleet=topology.fleet),
+        options_from_args(args, fleet=topology.fleet, node="world"),
         rate=args.rate,
         seed=args.seed,
     )

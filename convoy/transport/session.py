@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from convoy.settings import ConfigError
+from convoy.transport.identity import NodeIdentity, load_identity
 from convoy.wire.keys import check_name
 from convoy.wire.messages import MAX_PAYLOAD
 
@@ -49,6 +50,8 @@ class NetworkOptions:
     cfg: tuple[str, ...] = field(default=())
     lease_ms: int = DEFAULT_LEASE_MS
     debounce_ms: int | None = None
+    identity: NodeIdentity | None = None
+    """``--secure DIR``: this node's identity in a secured fleet; its Zenoh config is the base."""
 
     @property
     def debounce_s(self) -> float:
@@ -58,7 +61,7 @@ class NetworkOptions:
 
     @property
     def is_default(self) -> bool:
-        return not (self.connect or self.listen or self.mode or self.zenoh_config)
+        return not (self.connect or self.listen or self.mode or self.zenoh_config or self.identity)
 
 
 def multicast_port(fleet: str) -> int:
@@ -85,7 +88,34 @@ def add_network_arguments(parser: argparse.ArgumentParser, fleet_required: bool 
     )
 
 
-def options_from_args(args: argparse.Namespace, fleet: str | None = None) -> NetworkOptions:
+def add_secure_argument(parser: argparse.ArgumentParser) -> None:
+    """``--secure DIR``: join a secured fleet with this node's files from a ``convoy fleet init`` folder."""
+    parser.add_argument(
+        "--secure",
+        type=Path,
+        metavar="DIR",
+        help="a fleet folder from `convoy fleet init`: mutual TLS and access control with this node's key",
+    )
+
+
+def options_from_args(args: argparse.Namespace, fleet: str | None = None, node: str | None = None) -> NetworkOptions:
+    """The network options the flags give; ``node``: this process's name in a secured fleet (a robot's
+    id, ``shore``, ``world``), whose identity ``--secure DIR`` loads and checks (fleet name, lease and
+    debounce default to the fleet folder's)."""
+    identity = None
+    if getattr(args, "secure", None) is not None:
+        if node is None:
+            raise ConfigError("--secure: this command has no identity in a secured fleet")
+        identity = load_identity(args.secure, node)
+        if args.fleet and args.fleet != identity.fleet:
+            raise ConfigError(f"--fleet {args.fleet}: {args.secure} is the fleet {identity.fleet!r}")
+        if args.zenoh_config is not None:
+            raise ConfigError(f"--zenoh-config: not with --secure (the node's config is {identity.config})")
+        for flag, endpoints in (("--connect", args.connect), ("--listen", args.listen)):
+            for e in endpoints:
+                if not str(e).startswith("tls/"):
+                    raise ConfigError(f"{flag} {e}: a secured fleet links only over TLS (tls/HOST:PORT)")
+        fleet = identity.fleet
     name = args.fleet or fleet
     if not name:
         raise ConfigError("--fleet: a fleet name is required")
@@ -98,9 +128,12 @@ def options_from_args(args: argparse.Namespace, fleet: str | None = None) -> Net
     for item in args.cfg:
         if ":" not in item:
             raise ConfigError(f"--cfg {item!r}: expected KEY:JSON5 value, e.g. transport/link/tx/lease:2000")
-    lease_ms = _cfg_int(args.cfg, "transport/link/tx/lease", LEASE_RANGE_MS, DEFAULT_LEASE_MS)
+    default_lease = identity.lease_ms if identity else DEFAULT_LEASE_MS
+    lease_ms = _cfg_int(args.cfg, "transport/link/tx/lease", LEASE_RANGE_MS, default_lease)
     _cfg_int(args.cfg, "transport/link/tx/keep_alive", KEEP_ALIVE_RANGE, 4)
     debounce_ms = getattr(args, "debounce_ms", None)
+    if debounce_ms is None and identity is not None:
+        debounce_ms = identity.debounce_ms
     if debounce_ms is not None and not 0 <= debounce_ms <= LEASE_RANGE_MS[1]:
         raise ConfigError(f"--debounce-ms must be in [0, {LEASE_RANGE_MS[1]}], got {debounce_ms}")
     return NetworkOptions(
@@ -112,6 +145,7 @@ def options_from_args(args: argparse.Namespace, fleet: str | None = None) -> Net
         cfg=tuple(args.cfg),
         lease_ms=lease_ms,
         debounce_ms=debounce_ms,
+        identity=identity,
     )
 
 
@@ -147,6 +181,8 @@ def _zenoh_config_error(path: Path | None, exc: Exception) -> ConfigError:
 def as_flags(opts: NetworkOptions) -> list[str]:
     """The command-line flags that reproduce ``opts`` (the launcher passes them to child processes)."""
     out = ["--fleet", opts.fleet]
+    if opts.identity is not None:
+        out += ["--secure", str(opts.identity.dir)]
     if opts.lease_ms != DEFAULT_LEASE_MS and not any(c.startswith("transport/link/tx/lease:") for c in opts.cfg):
         out += ["--cfg", f"transport/link/tx/lease:{opts.lease_ms}"]
     if opts.debounce_ms is not None:
@@ -168,10 +204,11 @@ def zenoh_config(opts: NetworkOptions) -> zenoh.Config:
     """Build the Zenoh config of a session from the options (validated; errors are ConfigError)."""
     import zenoh
 
+    source = opts.identity.config if opts.identity else opts.zenoh_config
     try:
-        conf = zenoh.Config.from_file(str(opts.zenoh_config)) if opts.zenoh_config else zenoh.Config()
+        conf = zenoh.Config.from_file(str(source)) if source else zenoh.Config()
     except Exception as exc:
-        raise _zenoh_config_error(opts.zenoh_config, exc) from None
+        raise _zenoh_config_error(source, exc) from None
 
     def put(key: str, value: object) -> None:
         try:
@@ -180,6 +217,18 @@ def zenoh_config(opts: NetworkOptions) -> zenoh.Config:
             raise ConfigError(f"zenoh config {key} = {value!r}: {exc}") from None
 
     mode = opts.mode or "peer"
+    if opts.identity is not None:
+        mode = opts.mode or json.loads(conf.get_json("mode"))
+        # The files where they are now: a fleet folder copied onto a robot still works.
+        ident = opts.identity
+        for key, path in (
+            ("root_ca_certificate", ident.ca),
+            ("listen_private_key", ident.key),
+            ("listen_certificate", ident.cert),
+            ("connect_private_key", ident.key),
+            ("connect_certificate", ident.cert),
+        ):
+            put(f"transport/link/tls/{key}", str(path.resolve()))
     put("mode", mode)
     if opts.is_default:
         # Same host, no set-up: loopback listener on a free port, per-fleet multicast scouting, gossip.
@@ -193,7 +242,7 @@ def zenoh_config(opts: NetworkOptions) -> zenoh.Config:
             put("listen/endpoints", list(opts.listen))
         if opts.connect:
             put("connect/endpoints", list(opts.connect))
-        if not opts.zenoh_config:
+        if not (opts.zenoh_config or opts.identity):
             put("scouting/multicast/enabled", False)
             # Routers in a mesh must reach only the links they were given; peers form a clique by gossip.
             put("scouting/gossip/enabled", mode == "peer")
