@@ -259,8 +259,8 @@ def node_config(fleet: str, member: Member, members: Sequence[Member], net: Netw
             "gossip": {"enabled": True},
         }
     else:
-        if listen:
-            conf["listen"] = {"endpoints": [_tls(e) for e in listen]}
+        # Always explicit: a peer's default would be a plain TCP listener on every interface.
+        conf["listen"] = {"endpoints": [_tls(e) for e in listen]}
         conf["scouting"] = {"multicast": {"enabled": False}, "gossip": {"enabled": mode == "peer"}}
     conf["connect"] = {"retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}}
     if connect:

@@ -43,6 +43,7 @@ def test_every_command_answers_help(command: str) -> None:
         ("agent", ("zenoh",)),  # the detector (and torch or onnxruntime) loads only in `run`
         ("launch", ()),
         ("router", ()),
+        ("fleet", ()),
     ],
 )
 def test_light_commands_do_not_import_heavy_libraries(command: str, allowed: tuple[str, ...]) -> None:
