@@ -26,6 +26,14 @@ def test_systemd_unit_runs_the_agent_and_stops_it_with_sigint() -> None:
     assert "KillSignal=SIGINT" in unit and "Restart=on-failure" in unit
 
 
+def test_the_secured_unit_names_the_robots_key_files_and_joins_with_them() -> None:
+    unit = (ROOT / "deploy" / "systemd" / "convoy-agent-secure@.service").read_text()
+    assert "--secure /etc/convoy/fleet" in unit
+    for name in ("fleet.json", "ca.crt", "%i.crt", "%i.key", "%i.json5"):
+        assert name in unit, name
+    assert "never ca.key" in unit and "RestartPreventExitStatus=2" in unit and "KillSignal=SIGINT" in unit
+
+
 def test_hub_topology_launch_plan_starts_the_router_first() -> None:
     import argparse
 
