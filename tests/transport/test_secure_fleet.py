@@ -12,6 +12,7 @@ import random
 import signal
 import threading
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -24,7 +25,7 @@ from convoy.transport.identity import load_identity
 from convoy.transport.security import init_fleet
 from convoy.types import Command
 from convoy.wire import CommandMsg, State, Telemetry, encode, keys
-from tests.conftest import ROOT, Processes, free_port, shore_once
+from tests.conftest import ROOT, Processes, free_port, shore_once, wait_until
 from tests.transport.test_chain import pred_of, wait_for
 
 pytestmark = pytest.mark.zenoh
@@ -304,3 +305,57 @@ def test_a_secured_chain_forms_and_relinks_within_the_targets(
     )
     for robot in robots:
         assert procs.stop(robot) == 0, procs.log(robot)[-2000:]
+
+
+@pytest.mark.parametrize("shape", ["local", "hub"])
+def test_advanced_pub_sub_history_reaches_a_late_subscriber_through_the_rules(
+    fleet: str, tmp_path: Path, shape: str
+) -> None:
+    """Advanced pub/sub's own keys (``…/@adv/…``: the publisher's cache, its token, heartbeats) pass a
+    secured fleet's rules: a shore and a robot that join late get the publisher's history."""
+    from zenoh import ext
+
+    port = free_port()
+    net = NetworkSettings(shape=shape, hub_endpoint=f"tcp/127.0.0.1:{port}")
+    init_fleet(tmp_path / "f", fleet, [("aqua-0", 0), ("aqua-1", 1)], net, simulated=False, now=datetime.now(UTC))
+    got: dict[str, list[bytes]] = {"shore": [], "aqua-1": []}
+    with ExitStack() as stack:
+
+        def session(node: str):
+            return stack.enter_context(
+                open_session(NetworkOptions(fleet, identity=load_identity(tmp_path / "f", node)))
+            )
+
+        if shape == "hub":
+            session("router")
+        head = session("aqua-0")
+        pub = ext.declare_advanced_publisher(
+            head,
+            keys.robot_topic(fleet, "aqua-0", "state"),
+            cache=ext.CacheConfig(max_samples=100),
+            sample_miss_detection=ext.MissDetectionConfig(heartbeat=0.2),
+            publisher_detection=True,
+        )
+        stack.callback(pub.undeclare)
+        for i in range(30):
+            pub.put(b"m%d" % i)
+        time.sleep(0.3)
+        for node, key in (
+            ("shore", keys.all_robots(fleet, "state")),
+            ("aqua-1", keys.robot_topic(fleet, "aqua-0", "state")),
+        ):
+            sub = ext.declare_advanced_subscriber(
+                session(node),
+                key,
+                lambda s, node=node: got[node].append(s.payload.to_bytes()),
+                history=ext.HistoryConfig(detect_late_publishers=True, max_samples=100),
+                recovery=ext.RecoveryConfig(heartbeat=True),
+                subscriber_detection=True,
+            )
+            stack.callback(sub.undeclare)
+        wait_until(lambda: all(len(v) >= 30 for v in got.values()), 10.0, "the history at both late subscribers")
+        for i in range(30, 35):
+            pub.put(b"m%d" % i)
+        wait_until(lambda: all(len(v) >= 35 for v in got.values()), 5.0, "the live samples after the history")
+    for node, samples in got.items():
+        assert samples == [b"m%d" % i for i in range(35)], (node, samples)
