@@ -25,7 +25,7 @@ from convoy.transport.identity import load_identity
 from convoy.transport.security import init_fleet
 from convoy.types import Command
 from convoy.wire import CommandMsg, State, Telemetry, encode, keys
-from tests.conftest import ROOT, Processes, free_port, shore_once, wait_until
+from tests.conftest import ROOT, Processes, free_port, free_port_block, shore_once, wait_until
 from tests.transport.test_chain import pred_of, wait_for
 
 pytestmark = pytest.mark.zenoh
@@ -359,3 +359,24 @@ def test_advanced_pub_sub_history_reaches_a_late_subscriber_through_the_rules(
         wait_until(lambda: all(len(v) >= 35 for v in got.values()), 5.0, "the live samples after the history")
     for node, samples in got.items():
         assert samples == [b"m%d" % i for i in range(35)], (node, samples)
+
+
+def test_a_secured_mesh_forms_its_chain_hop_by_hop(procs: Processes, fleet: str, tmp_path: Path) -> None:
+    """Robots as routers linked only to their neighbours over mutual TLS; the shore, on the head, sees all."""
+    robots = ("aqua-0", "aqua-1", "aqua-2")
+    net = NetworkSettings(shape="mesh", base_port=free_port_block(len(robots)))
+    init_fleet(
+        tmp_path / "f", fleet, [(r, i) for i, r in enumerate(robots)], net, simulated=False, now=datetime.now(UTC)
+    )
+    for robot in robots:
+        config = str(ROOT / "robots" / f"{robot}.toml")
+        procs.start(robot, "agent", "--config", config, "--perception", "off", "--secure", str(tmp_path / "f"))
+    with ShoreStation(NetworkOptions(fleet, identity=load_identity(tmp_path / "f", "shore"))) as station:
+        wait_for(station, lambda s: s["chain"] == list(robots), 15.0)
+
+        def links() -> dict[str, float]:
+            return {r: v.state.health["links"] for r, v in station.monitor.robots.items() if v.state is not None}
+
+        wait_for(station, lambda s: links() == {"aqua-0": 1, "aqua-1": 2, "aqua-2": 1}, 5.0)
+    for robot in robots:
+        assert procs.stop(robot) == 0, procs.log(robot)[-2000:]
