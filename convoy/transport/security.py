@@ -96,8 +96,9 @@ def rights(fleet: str, member: Member) -> Rights:
             ),
         )
     if member.role == "world":
-        send = _with_adv(f"{p}/robot/*/camera", f"{p}/sim/truth")
-        return Rights(send=send, tokens=send[1::2], read=(*_with_adv(f"{p}/robot/*/cmd"), *send[1::2]))
+        own = (f"{p}/robot/*/camera", f"{p}/sim/truth")
+        adv = tuple(f"{k}/@adv/**" for k in own)  # its advanced publishers' tokens, and what they are asked
+        return Rights(send=own + adv, tokens=adv, read=(*_with_adv(f"{p}/robot/*/cmd"), *adv))
     if member.role == "shore":
         # Only the tokens an advanced subscriber declares to be detected: no data, no robot's token.
         return Rights(tokens=(f"{p}/**/@adv/sub/**",), read=_with_adv(f"{p}/**"))
@@ -464,6 +465,8 @@ def init_fleet(
     out = Path(out)
     if out.exists() or out.is_symlink():
         raise ConfigError(f"--out {out}: already exists; fleet init never overwrites a fleet's keys")
+    if net.shape == "hub" and not (net.hub_endpoint.startswith(("tcp/", "tls/")) and endpoint_host(net.hub_endpoint)):
+        raise ConfigError(f"network.hub_endpoint must be tcp/HOST:PORT or tls/HOST:PORT, got {net.hub_endpoint!r}")
     members = members_of(robots, net.shape, simulated)
     tmp = out.with_name(f".{out.name}.{uuid.uuid4().hex[:8]}.tmp")
     try:

@@ -56,6 +56,10 @@ def test_init_writes_a_ca_and_three_files_per_node(folder: Path) -> None:
         (("--topology", TOPOLOGY, "--set", "network.shape=ring"), "network.shape must be one of"),
         (("--topology", TOPOLOGY, "--fleet", "a/b"), "--fleet: fleet name must be"),
         (("--topology", TOPOLOGY, "--days", "0"), "--days must be in [1, 3650], got 0"),
+        (
+            ("--topology", "topology/hub-5.toml", "--set", "network.hub_endpoint=udp/1.2.3.4:7447"),
+            "network.hub_endpoint must be tcp/HOST:PORT or tls/HOST:PORT, got 'udp/1.2.3.4:7447'",
+        ),
     ],
 )
 def test_a_bad_topology_is_one_line_and_exit_2(tmp_path: Path, args: tuple[str, ...], message: str) -> None:
