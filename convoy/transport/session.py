@@ -7,6 +7,11 @@ by multicast scouting on a port derived from the fleet name, so processes on one
 other set-up and two fleets never meet. Always: link lease 1 s (a frozen robot is noticed within
 about a second), fast connect retry (100 → 500 ms), shared memory off (a killed process leaks its
 segments), and sessions closed on every path (``with open_session(...)``).
+
+``--secure DIR`` (commands that have an identity in a fleet) makes the node's own config from a
+``convoy fleet init`` folder the base instead (:mod:`convoy.transport.identity`,
+:mod:`convoy.transport.security`): TLS links only, with mutual authentication and access control;
+the folder gives the fleet name, lease and debounce, and flags still apply on top (``tls/`` only).
 """
 
 from __future__ import annotations

@@ -266,12 +266,14 @@ def test_a_robots_key_lets_it_speak_only_as_itself(
 
 
 @pytest.mark.parametrize("shape", ["local", "hub"])
-def test_a_secured_chain_forms_and_relinks_within_the_targets(
-    procs: Processes, fleet: str, tmp_path: Path, shape: str
+@pytest.mark.parametrize("secure", [SECURED, pytest.param(False, id="unsecured", marks=pytest.mark.slow)])
+def test_the_chain_forms_and_relinks_within_the_targets(
+    procs: Processes, fleet: str, tmp_path: Path, shape: str, secure: bool
 ) -> None:
-    """The targets of tests/transport/test_chain.py, with TLS and access control on every link."""
+    """The targets of tests/transport/test_chain.py, with TLS and access control on every link (and,
+    run with ``-m slow -s``, the same body unsecured, to compare figures of one sitting)."""
     robots = tuple(f"aqua-{i}" for i in range(5))
-    f = Fleet(procs, fleet, shape, True, robots, tmp_path)
+    f = Fleet(procs, fleet, shape, secure, robots, tmp_path)
     order = list(robots)
     rng = random.Random(20261216)
     rng.shuffle(order)
@@ -279,7 +281,8 @@ def test_a_secured_chain_forms_and_relinks_within_the_targets(
         f.start(robot)
         time.sleep(rng.uniform(0.05, 0.3))
     last_start = time.monotonic()
-    snap = shore_once(fleet, "--secure", str(f.dir), "--expect", "5", "--timeout", "3")
+    shore = ["--secure", str(f.dir)] if secure else f.flags[2:]
+    snap = shore_once(fleet, *shore, "--expect", "5", "--timeout", "3")
     took = time.monotonic() - last_start
     assert snap["chain"] == list(robots), (order, snap)
     assert took <= 3.0 + 1.0, f"chain took {took:.2f} s after the last start (includes shore start-up)"
