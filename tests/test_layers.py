@@ -35,6 +35,7 @@ LAZY = {
     "rich": "only the dashboards and progress bars need it",
     "matplotlib": "only plots need it",
     "ray": "seconds to import and a cluster to start; only convoy sweep needs it",
+    "cryptography": "only making a fleet's keys and a secured node's start check certificates",
     "foxglove": "a native extension (~25 ms to import); only the viewable channels (recording, live view) need it",
 }
 """The only libraries that may be imported inside a function, each for its reason."""
