@@ -10,10 +10,12 @@ import re
 
 from convoy.summary import summarize
 
-MODES = ("leading", "following", "searching", "stopped", "orphaned")
-"""Agent modes (DESIGN §5): leading runs the mission; following steers by the box; searching is the
-bounded recovery after a loss; stopped has had no box for ``servo.stop_after_s`` (every command zero);
-orphaned is a follower with no robot ahead any more."""
+MODES = ("leading", "following", "following-by-sight", "searching", "stopped", "orphaned")
+"""Agent modes (DESIGN §5): leading runs the mission (a leader at the head of the roster); following
+steers by the box with the robot ahead named by membership; following-by-sight steers by the box with
+no robot ahead in the roster (link down, or alone on a video); searching is the bounded recovery
+after a loss; stopped has had no box for ``servo.stop_after_s`` (every command zero); orphaned is the
+same with no robot ahead in the roster either."""
 
 WIRE_MODES = (*MODES, "starting")
 """Modes a robot may report on the wire: ``starting`` before its pipeline has run."""

@@ -30,7 +30,8 @@ def parse_source(text: str) -> tuple[str, str | int]:
 
 
 class LocalCamera:
-    """Reads frames in a thread; :meth:`latest` returns the newest (image, stamp) once, then None."""
+    """Reads frames in a thread once :meth:`start`-ed; :meth:`latest` returns the newest (image, stamp)
+    once, then None. Opening checks the source (a ConfigError if OpenCV cannot open it)."""
 
     def __init__(
         self, kind: str, arg: str | int, clock: Callable[[], float] = time.monotonic, loop: bool = False
@@ -51,7 +52,15 @@ class LocalCamera:
         self.ended = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
-        self._thread.start()
+
+    @property
+    def started(self) -> bool:
+        return self._thread.ident is not None
+
+    def start(self) -> None:
+        """Begin reading (a video from its first frame, paced at its own rate); once."""
+        if not self.started:
+            self._thread.start()
 
     def _run(self) -> None:
         import cv2
@@ -82,5 +91,6 @@ class LocalCamera:
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=2.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
         self._cap.release()

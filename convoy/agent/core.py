@@ -7,10 +7,19 @@ over a recorded video. Per call it returns a :class:`StepResult`: the command, t
 detection, the track, the servo errors and the time each stage took, as typed values
 (:func:`convoy.agent.node.telemetry_message` is the one conversion to the wire).
 
-Modes (DESIGN §5): ``leading`` (leader role and no robot ahead: the mission's command),
-``following`` (a box drives the servo), ``searching`` (the servo's bounded search after a loss),
-``stopped`` (no box for ``servo.stop_after_s``: every command zero, as in the paper) and
-``orphaned`` (a follower with no robot ahead any more: zero command).
+Membership tells roles; the camera tells whom to follow. A robot with role ``leader`` that
+membership puts at the head (no robot ahead in the roster) runs the mission; every other robot
+follows what its camera sees, whether or not membership names a robot ahead, as the paper's robots
+did with no network at all. Losing the robot ahead from the roster (or the whole link) changes only
+the mode reported: the tracker and the servo go on, and the robot stops only when vision has lost
+the robot for ``servo.stop_after_s``.
+
+Modes (DESIGN §5, :data:`convoy.vocab.MODES`): ``leading`` (leader role at the head of the roster:
+the mission's command); ``following`` (a box drives the servo, and membership names the robot
+ahead); ``following-by-sight`` (a box drives the servo, and membership names no robot ahead: the
+link is down, or the robot runs alone on a video); ``searching`` (the servo's bounded search after
+a loss); ``stopped`` (no box for ``servo.stop_after_s``: every command zero, as in the paper) and
+``orphaned`` (the same with no robot ahead in the roster either: nothing to follow).
 
 Bad input never stops the core or produces a bad command: a JPEG that does not decode, a frame of
 the wrong size, a frame older than the last one, a detector that raises or returns non-finite
@@ -37,6 +46,9 @@ __all__ = ["AgentCore", "AheadState", "StepResult", "COUNTERS"]
 
 COUNTERS = ("frames", "ticks", "corrupt_frame", "wrong_size", "out_of_order", "detector_error", "detector_invalid")
 """The names in :attr:`AgentCore.counters`."""
+
+UNLINKED_MODES = {"following": "following-by-sight", "stopped": "orphaned"}
+"""The servo's mode → the mode reported when membership names no robot ahead (searching stays searching)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,18 +114,15 @@ class AgentCore:
         self._last_stamp: float | None = None
         self._mission_t0: float | None = None
         self.last_command = Command.zero()
-        self.mode = "leading" if self.role == "leader" else "stopped"
+        self.mode = "leading" if self.role == "leader" else "stopped"  # until the first step
 
     # -- context ---------------------------------------------------------------------------------
     def set_context(self, has_predecessor: bool, ahead_state: AheadState | None = None) -> None:
-        """Whether a robot is ahead (membership) and its latest reported state (for feed-forward).
+        """Whether membership names a robot ahead, and its latest reported state (for feed-forward).
 
-        Gaining a robot ahead after having none resets the tracker and the servo: it is a new target.
+        It decides only who leads (a leader with none runs the mission) and the mode reported; a
+        follower's tracker and servo are never reset by it: the camera says whom to follow.
         """
-        if has_predecessor and not self._has_predecessor:
-            self.tracker.reset()
-            self.servo.reset()
-            self._last_stamp = None
         self._has_predecessor = bool(has_predecessor)
         self._ahead = ahead_state
 
@@ -164,19 +173,15 @@ class AgentCore:
             raise ValueError(f"agent time must be finite, got {now!r}")
 
     def _special_mode(self, now: float) -> StepResult | None:
-        """Leading or orphaned: the command does not come from vision."""
-        if self._has_predecessor:
+        """Leading (a leader at the head of the roster): the command comes from the mission, not vision."""
+        if self._has_predecessor or self.role != "leader":
             return None
-        if self.role == "leader":
-            if self._mission_t0 is None:
-                self._mission_t0 = now
-            cmd = self.mission.command(now - self._mission_t0) if self.mission is not None else Command.zero()
-            if not isinstance(cmd, Command):
-                cmd = Command.zero()
-            return self._result(StepResult(cmd, "leading"))
-        self.tracker.reset()
-        self.servo.reset()
-        return self._result(StepResult(Command.zero(), "orphaned"))
+        if self._mission_t0 is None:
+            self._mission_t0 = now
+        cmd = self.mission.command(now - self._mission_t0) if self.mission is not None else Command.zero()
+        if not isinstance(cmd, Command):
+            cmd = Command.zero()
+        return self._result(StepResult(cmd, "leading"))
 
     def _step_image(self, image: np.ndarray, stamp: float, now: float, timings: dict[str, float]) -> StepResult:
         self._check_now(now)
@@ -243,8 +248,9 @@ class AgentCore:
         stamp: float | None,
     ) -> StepResult:
         timings_ms = {k: round(float(v), 4) for k, v in timings.items()}
+        mode = out.mode if self._has_predecessor else UNLINKED_MODES.get(out.mode, out.mode)
         return self._result(
-            StepResult(out.command, out.mode, best, n, track, out.errors, out.saturated, stamp, timings_ms, issue)
+            StepResult(out.command, mode, best, n, track, out.errors, out.saturated, stamp, timings_ms, issue)
         )
 
     def _result(self, result: StepResult) -> StepResult:

@@ -14,6 +14,7 @@ frame costs; every queue is bounded (drop-oldest, counted).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -28,6 +29,7 @@ from convoy.config import RobotConfig
 from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
 from convoy.transport import NetworkOptions, open_session
+from convoy.transport.history import DEFAULT_HISTORY_S, cache_samples, cached_publisher
 from convoy.transport.inbox import Inbox, PayloadInbox
 from convoy.wire import CameraFrame, CommandMsg, State, Telemetry, WireError, decode, encode, keys
 
@@ -67,6 +69,15 @@ class AgentNode:
     ``pipeline_factory`` builds the perception-and-control pipeline (it may take seconds: model
     loading); it runs in a background thread after the node has joined the fleet. ``None`` runs the
     node with membership and state only (every command zero).
+
+    Two links, as on a real robot: the *fleet* session (``network``) carries liveliness, state and
+    telemetry; the *body* (``body``, see :func:`convoy.transport.body_network`) carries the camera
+    frames in and the commands out, to the robot's own hardware driver or the simulated world. Cutting
+    the fleet link leaves the robot its eyes and thrusters. Without ``body`` both ride on the fleet
+    session. ``camera`` (a :class:`convoy.agent.camera.LocalCamera`) replaces the camera key; it is
+    started once the pipeline is ready, so a recorded video is seen from its first frame.
+    State and telemetry are published with a cache of ``history_s`` seconds
+    (:mod:`convoy.transport.history`): a shore recovers what an outage that long made it miss.
     """
 
     def __init__(
@@ -78,9 +89,13 @@ class AgentNode:
         wall_clock: Callable[[], float] = time.time,
         mono_clock: Callable[[], float] = time.monotonic,
         camera: Any = None,
+        body: NetworkOptions | None = None,
+        history_s: float = DEFAULT_HISTORY_S,
     ) -> None:
         self.robot = robot
         self.network = network
+        self.body = body  # the body link's session (camera in, command out); None: both ride on the fleet session
+        self.history_s = history_s
         self.fleet = network.fleet
         self._factory = pipeline_factory
         self._camera = camera  # a LocalCamera (video file or device) instead of the camera key
@@ -111,11 +126,13 @@ class AgentNode:
     # ----------------------------------------------------------------- decisions (pure)
     @property
     def mode(self) -> str:
+        """The pipeline's mode (:data:`convoy.vocab.MODES`); without a pipeline (perception off or still
+        loading) the one that membership alone gives: leading, stopped or orphaned."""
+        if self._pipeline is not None:
+            return self._pipeline.mode
         if self.predecessor is None:
             return "leading" if self.robot.role == "leader" else "orphaned"
-        if self._pipeline is None:
-            return "stopped"
-        return self._pipeline.mode
+        return "stopped"
 
     def _next_seq(self, topic: str) -> int:
         """Sequence numbers count per topic, so a receiver can tell lost messages from interleaving."""
@@ -152,23 +169,37 @@ class AgentNode:
             self._pipeline_error = f"{type(exc).__name__}: {exc}"
             log.error("%s: perception failed to start: %s", self.robot.id, self._pipeline_error)
 
+    def _open_body(self, fleet_session: Any) -> Any:
+        """The body link's session (a context manager): its own session, or the fleet's own."""
+        return contextlib.nullcontext(fleet_session) if self.body is None else open_session(self.body)
+
     def run(self) -> int:
         import zenoh
 
         fleet, me = self.fleet, self.robot.id
-        with open_session(self.network) as session:
+        with open_session(self.network) as session, self._open_body(session) as body:
             token = session.liveliness().declare_token(keys.alive(fleet, self.robot.rank, me))
             wake = self.wake
             alive_in = Inbox(wake, maxlen=ALIVE_QUEUE)
             alive_sub = session.liveliness().declare_subscriber(keys.alive_all(fleet), alive_in, history=True)
             enc = zenoh.Encoding("application/msgpack")
-            state_pub = session.declare_publisher(keys.robot_topic(fleet, me, "state"), encoding=enc)
-            cmd_pub = session.declare_publisher(
+            state_pub = cached_publisher(
+                session,
+                keys.robot_topic(fleet, me, "state"),
+                cache_samples(self.history_s, 1.0 / STATE_PERIOD_S),
+                encoding=enc,
+            )
+            tele_pub = cached_publisher(
+                session,
+                keys.robot_topic(fleet, me, "telemetry"),
+                cache_samples(self.history_s, self.robot.camera.rate_hz),
+                encoding=enc,
+            )
+            cmd_pub = body.declare_publisher(
                 keys.robot_topic(fleet, me, "cmd"), encoding=enc, priority=zenoh.Priority.INTERACTIVE_HIGH
             )
-            tele_pub = session.declare_publisher(keys.robot_topic(fleet, me, "telemetry"), encoding=enc)
             camera_in = Inbox(wake, maxlen=2)  # the newest frames only: act on what is seen now
-            camera_sub = session.declare_subscriber(keys.robot_topic(fleet, me, "camera"), camera_in)
+            camera_sub = body.declare_subscriber(keys.robot_topic(fleet, me, "camera"), camera_in)
             pred_sub = pred_in = None
             if self._camera is not None:
                 self._camera.notify = wake.set
@@ -189,6 +220,7 @@ class AgentNode:
                         self._drain_ahead(pred_in)
                     pipe = self._pipeline
                     if self._camera is not None:
+                        self._start_camera()
                         local = self._camera.latest()
                         if local is not None and pipe is not None:
                             worker.submit((lambda p, t, local=local: self._local_step(p, local, t), tele_pub))
@@ -226,6 +258,13 @@ class AgentNode:
                     if entity is not None:
                         entity.undeclare()
         return 0
+
+    def _start_camera(self) -> None:
+        """Start the local camera once there is a pipeline to see its frames (or none will come)."""
+        if not self._camera.started and (
+            self._pipeline is not None or self._factory is None or self._pipeline_error is not None
+        ):
+            self._camera.start()
 
     def _tick(self, pipe: AgentCore, now: float) -> None:
         """The 10 Hz command; if a perception step holds the pipeline longer than ``TICK_WAIT_S``, the

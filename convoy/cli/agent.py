@@ -10,7 +10,9 @@ from convoy.agent.camera import LocalCamera, parse_source
 from convoy.agent.node import AgentNode
 from convoy.cli.logs import setup_logging
 from convoy.config import load_robot, load_topology
-from convoy.transport import install_signal_handlers
+from convoy.settings import ConfigError
+from convoy.transport import body_network, install_signal_handlers
+from convoy.transport.history import DEFAULT_HISTORY_S
 from convoy.transport.session import add_network_arguments, options_from_args
 
 
@@ -32,11 +34,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--log-level", default="WARNING")
     add_network_arguments(p)
+    add_body_arguments(p)
+
+
+def add_body_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("body link and history")
+    g.add_argument(
+        "--body",
+        default="",
+        metavar="ENDPOINT",
+        help="connect the body link (camera in, command out) here, apart from the fleet link (the "
+        "simulated world's body endpoint); default: both on the fleet session",
+    )
+    g.add_argument(
+        "--history-s",
+        type=float,
+        default=DEFAULT_HISTORY_S,
+        metavar="S",
+        help=f"seconds of state and telemetry cached for a shore to recover after an outage (default {DEFAULT_HISTORY_S:g})",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
 
     setup_logging(args.log_level)
+    if not 0 < args.history_s <= 3600:
+        raise ConfigError(f"--history-s must be in (0, 3600], got {args.history_s:g}")
     robot = load_robot(args.config, args.set)
     topology = load_topology(args.topology) if args.topology else None
     opts = options_from_args(args, fleet=topology.fleet if topology else None)
@@ -48,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     kind, arg = parse_source(args.camera)
     if kind != "zenoh":
         camera = LocalCamera(kind, arg)
-    node = AgentNode(robot, opts, factory, camera=camera)
+    body = body_network(opts.fleet, args.body, "robot", lease_ms=opts.lease_ms) if args.body else None
+    node = AgentNode(robot, opts, factory, camera=camera, body=body, history_s=args.history_s)
     install_signal_handlers(node.stop, node.wake)
     try:
         return node.run()

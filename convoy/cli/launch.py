@@ -18,6 +18,7 @@ from pathlib import Path
 from convoy.config import load_topology, robot_overrides_for
 from convoy.process import Supervisor
 from convoy.transport import as_flags, robot_network, shore_network
+from convoy.transport.history import DEFAULT_HISTORY_S
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,16 +60,25 @@ def plan(args: argparse.Namespace) -> list[Child]:
     if net.shape == "hub":
         endpoint = net.hub_endpoint
         children.append(Child("router", exe + ["router", "--listen", endpoint]))
+    body = net.body_endpoint
     if topo.simulation is not None and not args.no_world:
         world_flags = ["--fleet", fleet]
-        if net.shape == "mesh":
+        if net.shape == "mesh" and body:
+            # Bodies on their own links: the world's fleet session only brings the truth to the shore.
+            world_flags += ["--mode", "client", "--connect", f"tcp/{net.host}:{net.base_port}"]
+        elif net.shape == "mesh":
             # The simulated ocean stands in for each robot's own hardware driver: it reaches every robot.
             world_flags += ["--mode", "peer"]
             for i in range(len(topo.robots)):
                 world_flags += ["--connect", f"tcp/{net.host}:{net.base_port + i}"]
         elif net.shape == "hub":
             world_flags += ["--mode", "client", "--connect", net.hub_endpoint]
+        if body:
+            world_flags += ["--body", body]
         children.append(Child("world", exe + ["world", "--topology", str(args.topology)] + sets + world_flags))
+    agent_flags = ["--body", body] if body else []
+    if net.history_s != DEFAULT_HISTORY_S:
+        agent_flags += ["--history-s", f"{net.history_s:g}"]
     for i, (robot, path) in enumerate(zip(topo.robots, topo.robot_files)):
         opts = robot_network(net.shape, fleet, i, **common)
         robot_sets = [a for s in robot_overrides_for(robot.id, args.set) for a in ("--set", s)]
@@ -83,7 +93,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
             "--log-level",
             args.log_level,
         ]
-        children.append(Child(robot.id, argv + robot_sets + as_flags(opts)))
+        children.append(Child(robot.id, argv + robot_sets + as_flags(opts) + agent_flags))
     if args.shore or topo.shore:
         opts = shore_network(net.shape, fleet, **common)
         children.append(Child("shore", exe + ["shore"] + as_flags(opts)))

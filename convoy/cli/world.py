@@ -10,7 +10,7 @@ from convoy.config import load_topology
 from convoy.settings import ConfigError
 from convoy.sim.node import WorldNode
 from convoy.sim.world import RobotSpec
-from convoy.transport import install_signal_handlers
+from convoy.transport import body_network, install_signal_handlers
 from convoy.transport.session import add_network_arguments, options_from_args
 
 
@@ -21,6 +21,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--log-level", default="INFO")
     add_network_arguments(p)
+    p.add_argument(
+        "--body",
+        default="",
+        metavar="ENDPOINT",
+        help="listen here for the robots' body links (camera out, commands in), apart from the fleet "
+        "network; default: both on the fleet session",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -31,12 +38,14 @@ def run(args: argparse.Namespace) -> int:
     topology = load_topology(args.topology, args.set)
     if topology.simulation is None:
         raise ConfigError(f"{topology.source}: has no [simulation] section, so there is no world to run")
+    opts = options_from_args(args, fleet=topology.fleet)
     node = WorldNode(
         topology.simulation,
         [RobotSpec.of(r) for r in topology.robots],
-        options_from_args(args, fleet=topology.fleet),
+        opts,
         rate=args.rate,
         seed=args.seed,
+        body=body_network(opts.fleet, args.body, "world", lease_ms=opts.lease_ms) if args.body else None,
     )
     install_signal_handlers(node.stop)
     return node.run()

@@ -2,8 +2,10 @@
 
 It listens to liveliness (who is alive, at which rank), state (mode, predecessor, 10 Hz) and
 telemetry. ``snapshot(now)`` gives the table the dashboard shows and ``--once --format json``
-prints: per robot its rank, predecessor, mode, age of the last state, message rate and invalid
-messages, and the chain from head to tail as the robots' own predecessor links describe it.
+prints: per robot its rank, predecessor, mode, age of the last state, message rate, invalid
+messages and the state and telemetry messages lost for good (``missed``: what an outage longer
+than the robots' caches took, :mod:`convoy.transport.history`), and the chain from head to tail as
+the robots' own predecessor links describe it.
 
 Bounded whatever it hears: it keeps a view only of a robot whose liveliness token is alive (or that
 it was told to know), counts samples for any other name in :attr:`FleetMonitor.unknown_rx` instead,
@@ -43,12 +45,19 @@ class RobotView:
     lost: int = 0
     received: int = 0
     gone_since: float | None = None  # when its token went (None while alive)
+    missed: dict[str, int] = field(default_factory=lambda: {"state": 0, "telemetry": 0})
 
     def rate(self, now: float) -> float:
-        recent = [t for t in self.arrivals if now - t <= RATE_WINDOW_S]
+        """States per second over the last ``RATE_WINDOW_S`` of the robot's own clock (the ``t`` of
+        its states), so a burst recovered after an outage counts at the rate it was sent; 0 once
+        nothing has been heard for the window."""
+        if self.last_state is None or now - self.last_state > RATE_WINDOW_S or len(self.arrivals) < 2:
+            return 0.0
+        latest = max(self.arrivals)
+        recent = [t for t in self.arrivals if latest - t <= RATE_WINDOW_S]
         if len(recent) < 2:
             return 0.0
-        return (len(recent) - 1) / max(recent[-1] - recent[0], RATE_MIN_SPAN_S)
+        return (len(recent) - 1) / max(latest - min(recent), RATE_MIN_SPAN_S)
 
 
 class FleetMonitor:
@@ -66,6 +75,7 @@ class FleetMonitor:
         self.robots: dict[str, RobotView] = {}
         self.invalid_unattributed = 0
         self.unknown_rx = 0  # samples on the keys of robots without a live token (not kept)
+        self.missed_unattributed = 0  # lost messages the transport reported for no robot we know
         self.errors: dict[str, int] = {}  # exceptions from single samples, by kind (survived)
         self.roster = Roster(debounce_s)
         self.known = frozenset(known)
@@ -132,12 +142,20 @@ class FleetMonitor:
             view.invalid_reported = msg.invalid_rx
             view.last_state = now
             view.state = msg
-            view.arrivals.append(now)
+            view.arrivals.append(msg.t)
         elif topic == "telemetry":
             try:
                 view.telemetry = decode(payload, expect=Telemetry)  # type: ignore[assignment]
             except WireError:
                 view.invalid += 1
+
+    def on_missed(self, robot: str, topic: str, count: int) -> None:
+        """The transport reports ``count`` messages of a robot's topic lost for good (beyond its cache)."""
+        view = self.robots.get(robot)
+        if view is None or topic not in view.missed:
+            self.missed_unattributed += count
+            return
+        view.missed[topic] += count
 
     def alive_robots(self) -> list[RobotView]:
         return sorted((v for v in self.robots.values() if v.alive), key=lambda v: (v.rank or 0, v.id))
@@ -178,6 +196,7 @@ class FleetMonitor:
                     "rate_hz": round(v.rate(now), 1),
                     "invalid": v.invalid,
                     "invalid_rx": v.invalid_reported,
+                    "missed": dict(v.missed),
                 }
             )
         return {"fleet": self.fleet, "robots": robots, "chain": self.chain()}

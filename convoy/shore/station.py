@@ -19,6 +19,7 @@ from typing import Any, Protocol
 from convoy.shore.monitor import FleetMonitor
 from convoy.shore.recorder import ConvoyRecorder
 from convoy.transport import NetworkOptions, open_session
+from convoy.transport.history import MissCounter, recovering_subscriber, source_of
 from convoy.transport.inbox import PayloadInbox
 from convoy.wire import WireError, WorldTruth, decode, keys
 
@@ -36,11 +37,19 @@ class Sink(Protocol):
     def close(self) -> None: ...
 
 
-class StampedInbox(PayloadInbox):
-    """A :class:`PayloadInbox` of ``(key, payload, receive time ns)``: stamped on arrival, in the Zenoh callback."""
+class SourcedInbox(PayloadInbox):
+    """A :class:`PayloadInbox` of ``(key, payload, source)``: the publisher it came from, for misses."""
 
-    def _item(self, sample: Any) -> tuple[str, bytes, int]:
-        return (*super()._item(sample), time.time_ns())
+    def _item(self, sample: Any) -> tuple[str, bytes, str | None]:
+        return (*super()._item(sample), source_of(sample))
+
+
+class StampedInbox(PayloadInbox):
+    """A :class:`PayloadInbox` of ``(key, payload, receive time ns, source)``: stamped on arrival, in the
+    Zenoh callback."""
+
+    def _item(self, sample: Any) -> tuple[str, bytes, int, str | None]:
+        return (*super()._item(sample), time.time_ns(), source_of(sample))
 
 
 class ShoreStation:
@@ -57,6 +66,7 @@ class ShoreStation:
         self.monitor = FleetMonitor(opts.fleet, debounce_s=opts.debounce_s)
         self.recorder = recorder
         self._truth: Any = None
+        self._misses = MissCounter()
         self._session: Any = None
         self._entities: list[Any] = []
 
@@ -77,15 +87,24 @@ class ShoreStation:
         self._alive = s.liveliness().declare_subscriber(
             keys.alive_all(fleet), zenoh.handlers.FifoChannel(4096), history=True
         )
+        # States and telemetry through recovering subscribers: after an outage the robots' caches
+        # fill the gap, and what they no longer hold is reported as missed (convoy.transport.history).
         if self.sinks:
             self._all_box = StampedInbox(ALL_QUEUE)
-            self._entities = [self._alive, s.declare_subscriber(keys.everything(fleet), self._all_box)]
+            everything = recovering_subscriber(s, keys.everything(fleet), self._all_box)
+            self._entities = [self._alive, everything, everything.sample_miss_listener(self._misses.on_miss)]
             return self
-        self._state_box = PayloadInbox(STATE_QUEUE)
-        self._tele_box = PayloadInbox(65536 if self.recorder else 256)
-        self._states = s.declare_subscriber(keys.all_robots(fleet, "state"), self._state_box)
-        self._tele = s.declare_subscriber(keys.all_robots(fleet, "telemetry"), self._tele_box)
-        self._entities = [self._alive, self._states, self._tele]
+        self._state_box = SourcedInbox(STATE_QUEUE)
+        self._tele_box = SourcedInbox(65536 if self.recorder else 256)
+        self._states = recovering_subscriber(s, keys.all_robots(fleet, "state"), self._state_box)
+        self._tele = recovering_subscriber(s, keys.all_robots(fleet, "telemetry"), self._tele_box)
+        self._entities = [
+            self._alive,
+            self._states.sample_miss_listener(self._misses.on_miss),
+            self._tele.sample_miss_listener(self._misses.on_miss),
+            self._states,
+            self._tele,
+        ]
         if self.recorder is not None:
             self._truth = s.declare_subscriber(keys.truth(fleet), zenoh.handlers.FifoChannel(65536))
             self._entities.append(self._truth)
@@ -118,9 +137,10 @@ class ShoreStation:
         for box in (self._state_box, self._tele_box):
             while (item := box.try_recv()) is not None:
                 try:
-                    self._on_robot_sample(*item, now)
+                    self._on_robot_sample(item[0], item[1], now, item[2])
                 except Exception:
                     self.monitor.on_error("robot")
+        self._drain_misses()
         if self._truth is not None:
             while (sample := self._truth.try_recv()) is not None:
                 try:
@@ -133,7 +153,17 @@ class ShoreStation:
     def _poll_all(self, now: float) -> None:
         while (item := self._all_box.try_recv()) is not None:
             self.hear(item[0], item[1], now, item[2])
+            if item[3] is not None and (parsed := keys.parse_robot_topic(self.opts.fleet, item[0])) is not None:
+                self._misses.seen(item[3], parsed)
+        self._drain_misses()
         self.hear_chain(time.time_ns())
+
+    def _drain_misses(self) -> None:
+        for label, count in self._misses.drain():
+            if label is None:
+                self.monitor.missed_unattributed += count
+            else:
+                self.monitor.on_missed(label[0], label[1], count)
 
     def hear_alive(self, key: str, alive: bool, now: float, log_time: int) -> None:
         """A liveliness token of the fleet appeared or went (``now``: the monitor's clock; ``log_time``: ns)."""
@@ -179,11 +209,12 @@ class ShoreStation:
             for sink in self.sinks:
                 sink.on_chain(chain, log_time)
 
-    def _on_robot_sample(self, key: str, payload: bytes, now: float) -> None:
+    def _on_robot_sample(self, key: str, payload: bytes, now: float, source: str | None = None) -> None:
         parsed = keys.parse_robot_topic(self.opts.fleet, key)
         if parsed is None:
             self.monitor.invalid_unattributed += 1
             return
+        self._misses.seen(source, parsed)
         self.monitor.on_sample(parsed[0], parsed[1], payload, now)
         view = self.monitor.robots.get(parsed[0])
         if self.recorder is not None and parsed[1] == "telemetry" and view is not None:

@@ -6,10 +6,16 @@ times faster), renders each robot's camera at its frame rate and publishes the J
 poses and ground-truth boxes on ``sim/truth`` (which agents never read). Invalid commands are
 counted and dropped; a robot whose agent is silent coasts to a stop (the body's command timeout).
 The clock is injected, so the same loop runs in tests with a fake clock.
+
+With ``body`` (:func:`convoy.transport.body_network`, side ``world``) the camera frames and the
+commands go over a second session that listens for the robots' body links, apart from the fleet
+network where the truth goes: the world plays every robot's on-board hardware, so a robot whose
+fleet link is cut still sees and steers.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -39,11 +45,13 @@ class WorldNode:
         seed: int | None = None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
+        body: NetworkOptions | None = None,
     ) -> None:
         if not rate > 0:
             raise ValueError(f"--rate must be > 0, got {rate}")
         self.sim = sim
         self.network = network
+        self.body = body
         self.rate = rate
         self._clock = clock
         self._wall = wall_clock
@@ -83,15 +91,18 @@ class WorldNode:
         fleet = self.network.fleet
         robots = self.world.robots
         physics_dt = 1.0 / self.sim.physics_hz
-        with open_session(self.network) as session:
+        with (
+            open_session(self.network) as session,
+            contextlib.nullcontext(session) if self.body is None else open_session(self.body) as bodies,
+        ):
             enc_cam = zenoh.Encoding("application/msgpack")
             cams = {
-                r.id: session.declare_publisher(keys.robot_topic(fleet, r.id, "camera"), encoding=enc_cam)
+                r.id: bodies.declare_publisher(keys.robot_topic(fleet, r.id, "camera"), encoding=enc_cam)
                 for r in robots
             }
             truth_pub = session.declare_publisher(keys.truth(fleet), encoding=enc_cam)
             # A ring (drop-oldest): a flood on the cmd keys can neither block Zenoh nor grow memory.
-            cmd_sub = session.declare_subscriber(keys.all_robots(fleet, "cmd"), zenoh.handlers.RingChannel(4096))
+            cmd_sub = bodies.declare_subscriber(keys.all_robots(fleet, "cmd"), zenoh.handlers.RingChannel(4096))
             next_frame = {r.id: 0.0 for r in robots}
             start = self._clock()
             try:

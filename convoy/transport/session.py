@@ -265,3 +265,23 @@ def shore_network(
     if shape == "hub":
         return replace(opts, mode="client", connect=(hub,))
     raise ConfigError(f"network.shape must be local, mesh or hub, got {shape!r}")
+
+
+BODY_SIDES = ("robot", "world")
+
+
+def body_network(fleet: str, endpoint: str, side: str, *, lease_ms: int = DEFAULT_LEASE_MS) -> NetworkOptions:
+    """The session of a robot's *body link*: camera frames in, commands out, apart from the fleet link.
+
+    On a real robot the camera and thrusters are on board; in the simulation the world plays every
+    body, so each robot reaches it over its own direct link: ``side="robot"`` connects to
+    ``endpoint``, ``side="world"`` listens there. Both are peers with gossip and scouting off, so a
+    body link is one point-to-point link that never reaches, nor is reached through, the fleet's
+    network: cutting a robot's fleet link leaves it its eyes and thrusters.
+    """
+    if side not in BODY_SIDES:
+        raise ValueError(f"side must be one of {BODY_SIDES}, got {side!r}")
+    opts = NetworkOptions(fleet=fleet, mode="peer", lease_ms=lease_ms, cfg=("scouting/gossip/enabled:false",))
+    if side == "robot":
+        return replace(opts, connect=(endpoint,), cfg=(*opts.cfg, "listen/endpoints:[]"))
+    return replace(opts, listen=(endpoint,))

@@ -17,6 +17,11 @@ class NetworkSettings:
       connects only to the robot ahead (index - 1), like acoustic or tethered links that reach only the
       next robot; data and liveliness hop along the chain. The shore connects to the head.
     - ``hub``: a router at ``hub_endpoint`` (``convoy router`` or zenohd) with robots as clients.
+
+    Apart from this *fleet* network, each robot's camera frames and commands travel on its *body
+    link*: on a real robot the on-board driver; in the simulation, with ``body_endpoint`` set, a
+    direct link from every agent to the world listening there (so cutting a robot's fleet link
+    leaves it its eyes and thrusters). Empty: they ride on the fleet network (the local shape).
     """
 
     shape: str = setting("local", choices=("local", "mesh", "hub"))
@@ -30,4 +35,15 @@ class NetworkSettings:
         le=60000,
         doc="a robot leaves the roster once its token has been gone this "
         "long (0: half the lease); rides out a token that flaps on a lossy link",
+    )
+    body_endpoint: str = setting(
+        "",
+        doc="where the simulated world listens for the robots' body links (camera in, command out), "
+        "e.g. tcp/127.0.0.1:7449; empty: camera and commands ride on the fleet network",
+    )
+    history_s: float = setting(
+        60.0,
+        gt=0,
+        le=3600,
+        doc="seconds of state and telemetry each robot caches, so a shore recovers what an outage that long made it miss",
     )

@@ -92,14 +92,42 @@ def test_leader_without_predecessor_runs_the_mission_from_its_first_call() -> No
     assert mission.times == [0.0, 0.5]
 
 
-def test_follower_without_predecessor_is_orphaned_and_still() -> None:
+def test_a_follower_that_loses_its_predecessor_keeps_following_by_sight() -> None:
+    # Membership loses the robot ahead (or the whole link): vision still drives the servo, the track
+    # goes on unbroken, and regaining the robot ahead changes the mode back without a reset.
     core = follower(ScriptedDetector())
-    core.step(frame(0.0), 0.0)
+    for k in range(5):
+        linked = core.step(frame(k / 15), k / 15)
     core.set_context(False, None)
-    res = core.step(frame(0.1), 0.1)
-    assert res.mode == "orphaned" and res.command.is_zero()
+    alone = [core.step(frame(k / 15), k / 15) for k in range(5, 10)]
+    assert linked.mode == "following" and {r.mode for r in alone} == {"following-by-sight"}
+    assert all(not r.command.is_zero() for r in alone)
+    assert {r.track.track_id for r in alone} == {linked.track.track_id}
     core.set_context(True, None)
-    assert core.step(frame(0.2), 0.2).mode == "following"
+    back = core.step(frame(10 / 15), 10 / 15)
+    assert back.mode == "following" and back.track.track_id == linked.track.track_id
+
+
+def test_a_follower_alone_follows_what_it_sees_and_stops_when_vision_loses_it() -> None:
+    boxes = [Detection(Box(0.7, 0.5, 0.2, 0.1), 0.9)]
+    core = follower(ScriptedDetector(lambda t: boxes if t < 1.0 else []))
+    core.set_context(False, None)  # started alone (a recorded video): nobody in the roster
+    seen = [core.step(frame(k / 15), k / 15) for k in range(15)]
+    assert {r.mode for r in seen[3:]} == {"following-by-sight"} and not seen[-1].command.is_zero()
+    coasting = core.step(frame(2.0), 2.0)
+    assert coasting.mode == "following-by-sight" and coasting.track is not None and coasting.detection is None
+    lost = core.step(frame(3.2), 3.2)  # no box for more than stop_after_s (2 s)
+    assert lost.mode == "orphaned" and lost.command.is_zero()
+
+
+def test_a_follower_never_runs_the_mission() -> None:
+    core = follower(ScriptedDetector(lambda t: []))
+    core.mission = Script(Command(yaw_rate=0.1, forward=0.6))
+    core.set_context(False, None)
+    for k in range(50):
+        res = core.step(frame(k / 15), k / 15)
+        assert res.mode != "leading" and res.command.is_zero()
+    assert core.mission.times == []
 
 
 def test_without_frames_the_command_holds_then_stops_after_two_seconds() -> None:
