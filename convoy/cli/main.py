@@ -26,6 +26,7 @@ COMMANDS = {
     "report": "the paper's plots and the demo's per-follower summary from a recording",
     "launch": "start every process of a topology (agents, world, router), prefixing their output",
     "router": "run a Zenoh router (the hub of a hub-shaped convoy)",
+    "faultproxy": "a TCP relay in front of an endpoint that cuts, delays, throttles or drops the link on demand",
     "world": "simulate every robot of a topology: camera frames out, commands in, ground truth on sim/truth",
     "render": "render a robot's camera frames in the simulated world (PNG frames + contact sheet)",
     "sim": "run a simulated convoy in lockstep (same agent code, no network) and print per-follower figures",

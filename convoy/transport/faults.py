@@ -125,6 +125,7 @@ class FaultProxy:
         self._thread = threading.Thread(target=self._loop.run_forever, name="fault-proxy", daemon=True)
         self._servers: list[asyncio.base_events.Server] = []
         self._lines: dict[str, _Line] = {}
+        self._drops: asyncio.Task | None = None
         self.port = 0
         self.control_port = 0
         self.set(delay_s=delay_s, rate_bps=rate_bps, drop_per_s=drop_per_s)
@@ -160,7 +161,11 @@ class FaultProxy:
     def start(self) -> FaultProxy:
         """Listen (the port is known when this returns)."""
         self._thread.start()
-        asyncio.run_coroutine_threadsafe(self._start_servers(), self._loop).result(timeout=10)
+        try:
+            asyncio.run_coroutine_threadsafe(self._start_servers(), self._loop).result(timeout=10)
+        except BaseException:
+            self.close()
+            raise
         return self
 
     def close(self) -> None:
@@ -186,6 +191,8 @@ class FaultProxy:
 
     # ----------------------------------------------------------------- inside the loop
     async def _start_servers(self) -> None:
+        self._lines = {"up": _Line(), "down": _Line()}
+        self._drops = self._loop.create_task(self._random_drops())
         server = await asyncio.start_server(self._client, *self._listen)
         self.port = server.sockets[0].getsockname()[1]
         self._servers.append(server)
@@ -193,8 +200,6 @@ class FaultProxy:
             ctl = await asyncio.start_server(self._control, *self._control_at)
             self.control_port = ctl.sockets[0].getsockname()[1]
             self._servers.append(ctl)
-        self._lines = {"up": _Line(), "down": _Line()}
-        self._drops = self._loop.create_task(self._random_drops())
 
     def _cut(self, silent: bool) -> None:
         self._stats.cut = True
@@ -223,7 +228,8 @@ class FaultProxy:
             conn.abort()
         for w in list(self._control_writers):
             w.transport.abort()
-        self._drops.cancel()
+        if self._drops is not None:
+            self._drops.cancel()
         others = [t for t in asyncio.all_tasks(self._loop) if t is not asyncio.current_task()]
         if others:
             await asyncio.wait(others, timeout=2.0)
