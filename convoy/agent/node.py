@@ -78,6 +78,8 @@ class AgentNode:
     started once the pipeline is ready, so a recorded video is seen from its first frame.
     State and telemetry are published with a cache of ``history_s`` seconds
     (:mod:`convoy.transport.history`): a shore recovers what an outage that long made it miss.
+    ``telemetry_hz`` (0: every step) caps the telemetry rate for a link too slow to carry one
+    message per camera frame (an acoustic modem): the state still goes at 10 Hz.
     """
 
     def __init__(
@@ -91,11 +93,14 @@ class AgentNode:
         camera: Any = None,
         body: NetworkOptions | None = None,
         history_s: float = DEFAULT_HISTORY_S,
+        telemetry_hz: float = 0.0,
     ) -> None:
         self.robot = robot
         self.network = network
         self.body = body  # the body link's session (camera in, command out); None: both ride on the fleet session
         self.history_s = history_s
+        self.telemetry_hz = telemetry_hz  # 0: telemetry for every step; else at most this often (a slow link)
+        self._last_telemetry: float | None = None
         self.fleet = network.fleet
         self._factory = pipeline_factory
         self._camera = camera  # a LocalCamera (video file or device) instead of the camera key
@@ -192,7 +197,7 @@ class AgentNode:
             tele_pub = cached_publisher(
                 session,
                 keys.robot_topic(fleet, me, "telemetry"),
-                cache_samples(self.history_s, self.robot.camera.rate_hz),
+                cache_samples(self.history_s, self.telemetry_hz or self.robot.camera.rate_hz),
                 encoding=enc,
             )
             cmd_pub = body.declare_publisher(
@@ -386,9 +391,15 @@ class AgentNode:
         return pipe.step_encoded(msg.data, stamp, now), msg.t
 
     def _publish_step(self, pipe: AgentCore, result: StepResult, frame_stamp: float, tele_pub: Any) -> None:
-        """Take a pipeline step's command and publish its telemetry (``frame_stamp``: wall clock)."""
+        """Take a pipeline step's command and publish its telemetry (``frame_stamp``: wall clock), at most
+        ``telemetry_hz`` times a second when that is set."""
         self.command = result.command
         self.target_visible = result.track is not None
+        if self.telemetry_hz > 0:
+            now = self._mono()
+            if self._last_telemetry is not None and now - self._last_telemetry < 1.0 / self.telemetry_hz:
+                return
+            self._last_telemetry = now
         msg = telemetry_message(
             self.robot.id, self._next_seq("telemetry"), self._wall(), frame_stamp, result, pipe.counters
         )

@@ -53,6 +53,13 @@ def add_body_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"seconds of state and telemetry cached for a shore to recover after an outage (default {DEFAULT_HISTORY_S:g})",
     )
+    g.add_argument(
+        "--telemetry-hz",
+        type=float,
+        default=0.0,
+        metavar="HZ",
+        help="publish telemetry at most this often (a slow link, e.g. an acoustic modem); 0: every frame",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     setup_logging(args.log_level)
     if not 0 < args.history_s <= 3600:
         raise ConfigError(f"--history-s must be in (0, 3600], got {args.history_s:g}")
+    if not 0 <= args.telemetry_hz <= 1000:
+        raise ConfigError(f"--telemetry-hz must be in [0, 1000], got {args.telemetry_hz:g}")
     robot = load_robot(args.config, args.set)
     topology = load_topology(args.topology) if args.topology else None
     opts = options_from_args(args, fleet=topology.fleet if topology else None)
@@ -72,7 +81,9 @@ def run(args: argparse.Namespace) -> int:
     if kind != "zenoh":
         camera = LocalCamera(kind, arg)
     body = body_network(opts.fleet, args.body, "robot", lease_ms=opts.lease_ms) if args.body else None
-    node = AgentNode(robot, opts, factory, camera=camera, body=body, history_s=args.history_s)
+    node = AgentNode(
+        robot, opts, factory, camera=camera, body=body, history_s=args.history_s, telemetry_hz=args.telemetry_hz
+    )
     install_signal_handlers(node.stop, node.wake)
     try:
         return node.run()

@@ -79,6 +79,8 @@ def plan(args: argparse.Namespace) -> list[Child]:
     agent_flags = ["--body", body] if body else []
     if net.history_s != DEFAULT_HISTORY_S:
         agent_flags += ["--history-s", f"{net.history_s:g}"]
+    if net.telemetry_hz:
+        agent_flags += ["--telemetry-hz", f"{net.telemetry_hz:g}"]
     for i, (robot, path) in enumerate(zip(topo.robots, topo.robot_files)):
         opts = robot_network(net.shape, fleet, i, **common)
         robot_sets = [a for s in robot_overrides_for(robot.id, args.set) for a in ("--set", s)]

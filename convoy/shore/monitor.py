@@ -7,9 +7,10 @@ messages and the state and telemetry messages lost for good (``missed``: what an
 than the robots' caches took, :mod:`convoy.transport.history`), and the chain from head to tail as
 the robots' own predecessor links describe it.
 
-Bounded whatever it hears: it keeps a view only of a robot whose liveliness token is alive (or that
+Bounded whatever it hears: it makes a view only for a robot whose liveliness token appeared (or that
 it was told to know), counts samples for any other name in :attr:`FleetMonitor.unknown_rx` instead,
-and forgets a robot ``forget_after_s`` after its token went. Membership is a
+and forgets a robot ``forget_after_s`` after its token went (until then its samples still count:
+what a robot's cache gives back after an outage may come before its token does). Membership is a
 :class:`convoy.membership.Roster` keyed by token key, with the same debounce as the agents'.
 """
 
@@ -121,9 +122,11 @@ class FleetMonitor:
 
     def on_sample(self, robot: str, topic: str, payload: bytes, now: float) -> None:
         view = self.robots.get(robot)
-        if view is None or not (view.alive or robot in self.known):
-            self.unknown_rx += 1  # a name with no live token: counted, never kept (a key spray stays bounded)
+        if view is None:
+            self.unknown_rx += 1  # a name with no view (no token yet): counted, never kept (a key spray stays bounded)
             return
+        # A robot whose token went keeps its view for forget_after_s: its states recovered after an
+        # outage may arrive before its token does, and still count (seq, received).
         if topic == "state":
             try:
                 msg = decode(payload, expect=State)

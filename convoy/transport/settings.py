@@ -47,3 +47,10 @@ class NetworkSettings:
         le=3600,
         doc="seconds of state and telemetry each robot caches, so a shore recovers what an outage that long made it miss",
     )
+    telemetry_hz: float = setting(
+        0.0,
+        ge=0,
+        le=1000,
+        doc="each robot publishes telemetry at most this often (0: for every camera frame); "
+        "for links too slow for one message per frame, e.g. an acoustic modem",
+    )
