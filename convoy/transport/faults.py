@@ -14,8 +14,10 @@ through the faults set at that moment:
 - **delay** (``delay_s``): each chunk is held that long, each way (propagation delay).
 - **throttle** (``rate_bps``, bits per second, 0 = none): each direction is one serial line shared
   by every connection of the proxy; a chunk leaves after the ones before it, at that rate. At most
-  ``queue_bytes`` wait per direction; beyond it the relay stops reading, so TCP's own back-pressure
-  reaches the sender (a modem's bounded buffer, not an endless queue).
+  ``queue_bytes`` (8 KiB) wait per direction; beyond it the relay stops reading, and what it reads
+  ahead (asyncio's buffer, the sockets' kernel receive buffers) is kept to a few KiB, so TCP's own
+  back-pressure reaches the sender: a modem's bounded buffer (about 16 KiB in all, 2 s at 64 kbit/s),
+  not seconds of hidden queue.
 - **random drops** (``drop_per_s``): every open connection is closed at random at this rate.
 
 ``FaultProxy`` runs its asyncio loop on its own thread; its methods may be called from any thread
@@ -41,6 +43,8 @@ __all__ = ["FaultProxy", "ProxyStats", "parse_hostport", "tell"]
 
 READ_CHUNK = 65536
 THROTTLED_CHUNK = 1024  # a throttled line moves small chunks, so one big write cannot leap the queue
+MODEM_SOCKET_BUFFER = 4096  # SO_RCVBUF of a throttled line's sockets (the kernel's own queue, kept small)
+READER_LIMIT = 4096  # asyncio reads ahead up to twice this into its own buffer: kept small for the same reason
 DROP_TICK_S = 0.05
 CONNECT_TIMEOUT_S = 5.0
 
@@ -85,10 +89,12 @@ class _Conn:
         self.writers = (client_w, target_w)
         self.silenced = False  # cut while open: its bytes go nowhere; closed at restore()
         self.closed = False
+        self.gone = asyncio.Event()  # set when closed: wakes the senders holding delayed bytes
 
     def abort(self) -> None:
         if not self.closed:
             self.closed = True
+            self.gone.set()
             for w in self.writers:
                 w.transport.abort()
 
@@ -107,7 +113,7 @@ class FaultProxy:
         delay_s: float = 0.0,
         rate_bps: float = 0.0,
         drop_per_s: float = 0.0,
-        queue_bytes: int = 16384,
+        queue_bytes: int = 8192,
         control: tuple[str, int] | None = None,
         seed: int | None = None,
     ) -> None:
@@ -193,7 +199,7 @@ class FaultProxy:
     async def _start_servers(self) -> None:
         self._lines = {"up": _Line(), "down": _Line()}
         self._drops = self._loop.create_task(self._random_drops())
-        server = await asyncio.start_server(self._client, *self._listen)
+        server = await asyncio.start_server(self._client, *self._listen, limit=READER_LIMIT)
         self.port = server.sockets[0].getsockname()[1]
         self._servers.append(server)
         if self._control_at is not None:
@@ -252,7 +258,9 @@ class FaultProxy:
             writer.transport.abort()
             return
         try:
-            up_r, up_w = await asyncio.wait_for(asyncio.open_connection(*self.target), CONNECT_TIMEOUT_S)
+            up_r, up_w = await asyncio.wait_for(
+                asyncio.open_connection(*self.target, limit=READER_LIMIT), CONNECT_TIMEOUT_S
+            )
         except (TimeoutError, OSError):
             writer.transport.abort()
             return
@@ -263,14 +271,21 @@ class FaultProxy:
         self._conns.add(conn)
         self._stats.accepted += 1
         try:
-            await asyncio.gather(self._pump(conn, reader, up_w, "up"), self._pump(conn, up_r, writer, "down"))
+            await asyncio.gather(
+                self._pump(conn, reader, up_w, "up", writer.get_extra_info("socket")),
+                self._pump(conn, up_r, writer, "down", up_w.get_extra_info("socket")),
+            )
         finally:
             conn.abort()
             self._conns.discard(conn)
 
-    async def _pump(self, conn: _Conn, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, way: str) -> None:
-        """Relay one direction of one connection through the faults."""
+    async def _pump(
+        self, conn: _Conn, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, way: str, source: Any
+    ) -> None:
+        """Relay one direction of one connection through the faults (``source``: the socket read from)."""
         line = self._lines[way]
+        default_rcvbuf = source.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) if source is not None else 0
+        shrunk = False
         queue: deque[tuple[float, bytes]] = deque()
         ready = asyncio.Event()
         done = False
@@ -284,8 +299,9 @@ class FaultProxy:
                     await ready.wait()
                 due, data = queue[0]
                 delay = due - self._loop.time()
-                if delay > 0:
-                    await asyncio.sleep(delay)
+                if delay > 0 and not conn.closed:
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(conn.gone.wait(), delay)
                 queue.popleft()
                 line.queued -= len(data)
                 line.space.set()
@@ -308,6 +324,13 @@ class FaultProxy:
         try:
             while True:
                 throttled = self._stats.rate_bps > 0
+                if source is not None and throttled != shrunk:
+                    # A throttled line is a modem with a bounded buffer: the kernel's receive buffer
+                    # (128 KiB and more) would otherwise queue seconds of data before back-pressure.
+                    with contextlib.suppress(OSError):
+                        size = MODEM_SOCKET_BUFFER if throttled else default_rcvbuf // 2  # Linux doubles it
+                        source.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+                    shrunk = throttled
                 while throttled and line.queued >= self.queue_bytes and not conn.closed:
                     line.space.clear()
                     with contextlib.suppress(TimeoutError):

@@ -43,6 +43,7 @@ def test_every_command_answers_help(command: str) -> None:
         ("agent", ("zenoh",)),  # the detector (and torch or onnxruntime) loads only in `run`
         ("launch", ()),
         ("router", ()),
+        ("faultproxy", ()),
     ],
 )
 def test_light_commands_do_not_import_heavy_libraries(command: str, allowed: tuple[str, ...]) -> None:
@@ -61,6 +62,8 @@ def test_light_commands_do_not_import_heavy_libraries(command: str, allowed: tup
             ("agent", "--config", "robots/aqua-1.toml", "--set", "servo.desired_area=3"),
             "servo.desired_area must be ≤ 1",
         ),
+        (("agent", "--config", "robots/aqua-1.toml", "--history-s", "0"), "--history-s must be in (0, 3600], got 0"),
+        (("agent", "--config", "robots/aqua-1.toml", "--telemetry-hz", "-1"), "--telemetry-hz must be in [0, 1000]"),
         (("eval", "--detector", "reduced_yolo", "--data", "nowhere"), "nowhere"),
         (("bench", "render", "--frames", "0"), "--frames must be ≥ 1"),
     ],
