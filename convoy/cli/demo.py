@@ -78,10 +78,15 @@ def run(args: argparse.Namespace) -> int:
     died: dict[str, int] = {}
     t0 = time.monotonic()
     try:
+        # A hub's router first: the shore, a client of it, waits for it to open its session.
+        for c in children:
+            if c.name == "router":
+                sup.start(c.name, c.argv, log=logdir / f"{c.name}.log")
         with ShoreStation(opts, recorder, sinks) as station:
             # The shore listens before the fleet starts, so a recording holds every message from seq 1.
             for c in children:
-                sup.start(c.name, c.argv, log=logdir / f"{c.name}.log")
+                if c.name != "router":
+                    sup.start(c.name, c.argv, log=logdir / f"{c.name}.log")
             live = None
             if not args.no_dashboard:
                 from rich.console import Group
