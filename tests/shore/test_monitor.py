@@ -32,3 +32,41 @@ def test_snapshot_counts_invalid_and_lost_messages() -> None:
     assert row["invalid"] == 2 and row["mode"] == "leading" and row["age_s"] == 0.4
     assert m.robots["a0"].lost == 2
     assert snap == {"fleet": "f", "robots": [row], "chain": ["a0"]}
+
+
+def _timed_state(robot: str, seq: int, t: float) -> bytes:
+    return encode(State(sender=robot, seq=seq, t=t, rank=0, mode="leading"))
+
+
+def test_rate_counts_states_on_the_robots_clock_so_a_recovered_burst_is_not_a_spike() -> None:
+    m = FleetMonitor("f")
+    m.on_alive(0, "a0", True)
+    for k in range(20):  # 2 s of states at 10 Hz, as sent
+        m.on_sample("a0", "state", _timed_state("a0", k + 1, 100.0 + k / 10), now=1.0 + k / 10)
+    assert m.snapshot(now=3.0)["robots"][0]["rate_hz"] == 10.0
+    for k in range(20, 220):  # 20 s of states recovered after an outage, all arriving within 0.2 s
+        m.on_sample("a0", "state", _timed_state("a0", k + 1, 100.0 + k / 10), now=23.0 + k / 1000)
+    assert m.snapshot(now=23.3)["robots"][0]["rate_hz"] == 10.0
+    assert m.snapshot(now=30.0)["robots"][0]["rate_hz"] == 0.0  # nothing heard for the window
+
+
+def test_missed_messages_are_reported_per_robot_and_topic() -> None:
+    m = FleetMonitor("f")
+    m.on_alive(0, "a0", True)
+    m.on_missed("a0", "state", 40)
+    m.on_missed("a0", "telemetry", 3)
+    m.on_missed("ghost", "state", 5)
+    assert m.snapshot(now=1.0)["robots"][0]["missed"] == {"state": 40, "telemetry": 3}
+    assert m.missed_unattributed == 5
+
+
+def test_a_departed_robots_recovered_states_still_count() -> None:
+    # After an outage a robot's cache may give back its states before its token returns.
+    m = FleetMonitor("f")
+    m.on_alive(0, "a0", True, now=0.0)
+    m.on_sample("a0", "state", _timed_state("a0", 1, 0.0), now=0.0)
+    m.on_alive(0, "a0", False, now=1.0)
+    m.on_sample("a0", "state", _timed_state("a0", 2, 0.1), now=2.0)
+    assert m.robots["a0"].received == 2 and m.robots["a0"].lost == 0 and m.unknown_rx == 0
+    m.on_sample("nobody", "state", _timed_state("nobody", 1, 0.0), now=2.0)
+    assert m.unknown_rx == 1 and "nobody" not in m.robots
