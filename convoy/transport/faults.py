@@ -241,12 +241,15 @@ class FaultProxy:
             await asyncio.wait(others, timeout=2.0)
 
     async def _random_drops(self) -> None:
+        last = self._loop.time()
         while True:
             await asyncio.sleep(DROP_TICK_S)
+            now = self._loop.time()
+            elapsed, last = now - last, now  # a loaded loop ticks late: the odds follow the real time
             rate = self._stats.drop_per_s
             if rate <= 0:
                 continue
-            p = 1.0 - math.exp(-rate * DROP_TICK_S)
+            p = 1.0 - math.exp(-rate * elapsed)
             for conn in list(self._conns):
                 if not conn.closed and self._rng.random() < p:
                     self._stats.dropped += 1

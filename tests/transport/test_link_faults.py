@@ -113,7 +113,7 @@ def hub_fleet(
     procs.start("router", "router", "--listen", hub)
     wait_until(lambda: _accepts(hub_port), 20.0, "the router listening", interval=0.05)
     with contextlib.ExitStack() as stack:
-        proxies = {name: stack.enter_context(FaultProxy(("127.0.0.1", hub_port))) for name in through}
+        proxies = {name: stack.enter_context(FaultProxy(("127.0.0.1", hub_port), seed=15)) for name in through}
         if perception:
             world = ["world", "--topology", str(TOPOLOGY), "--fleet", fleet, "--mode", "client", "--connect", hub]
             procs.start("world", *world, "--body", body)
@@ -349,3 +349,24 @@ def test_an_acoustic_budget_200_ms_and_64_kbit_on_every_robots_link_for_60_s(
             assert following >= 0.95
     for name in procs.procs:
         assert procs.stop(name) == 0, procs.log(name)[-2000:]
+
+
+def test_connections_dropped_at_random_barely_move_the_chain_and_lose_no_state(procs: Processes, fleet: str) -> None:
+    # aqua-2's link closed at random about once every 2 s for 20 s: each time Zenoh reconnects within
+    # its retry period, the roster's debounce rides the token's absence out, and the shore gets every
+    # state back from aqua-2's cache.
+    with hard_timeout(120), hub_fleet(procs, fleet, through=("aqua-2",), perception=False) as run:
+        run.proxies["aqua-2"].set(drop_per_s=0.5)
+        during = run.watch(20.0)
+        run.proxies["aqua-2"].set(drop_per_s=0.0)
+        run.wait_chain(10.0)
+        run.watch(2.0)
+        dropped = run.proxies["aqua-2"].stats().dropped
+    wrong = sum(snap["chain"] != ROBOTS for _, snap in during) / len(during)
+    seqs = [s.seq for s in run.states["aqua-2"]]
+    print(f"aqua-2's link dropped {dropped} times in 20 s: chain wrong {wrong:.1%} of {len(during)} samples")
+    assert dropped >= 4
+    assert seqs == list(range(seqs[0], seqs[-1] + 1))
+    assert wrong <= 0.1
+    for robot in ROBOTS:
+        assert procs.stop(robot) == 0, procs.log(robot)[-2000:]
