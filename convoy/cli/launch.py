@@ -17,7 +17,9 @@ from pathlib import Path
 
 from convoy.config import load_topology, robot_overrides_for
 from convoy.process import Supervisor
+from convoy.settings import ConfigError
 from convoy.transport import NetworkOptions, as_flags, robot_network, shore_network
+from convoy.transport.history import DEFAULT_HISTORY_S
 from convoy.transport.security import check_fleet_folder, fleet_of
 
 
@@ -54,6 +56,12 @@ def plan(args: argparse.Namespace) -> list[Child]:
     fleet = args.fleet or topo.fleet
     net = topo.network
     secure = getattr(args, "secure", None)
+    body = net.body_endpoint
+    if secure is not None and body:
+        raise ConfigError(
+            f"{args.topology}: --secure does not cover body links yet (network.body_endpoint = {body!r} would be "
+            "an unauthenticated camera and command link); launch a topology without body links"
+        )
     if secure is not None:
         fleet = args.fleet or fleet_of(secure)
         check_fleet_folder(
@@ -88,6 +96,9 @@ def plan(args: argparse.Namespace) -> list[Child]:
         world_flags = ["--fleet", fleet]
         if secure is not None:
             world_flags += ["--secure", str(secure)]
+        elif net.shape == "mesh" and body:
+            # Bodies on their own links: the world's fleet session only brings the truth to the shore.
+            world_flags += ["--mode", "client", "--connect", f"tcp/{net.host}:{net.base_port}"]
         elif net.shape == "mesh":
             # The simulated ocean stands in for each robot's own hardware driver: it reaches every robot.
             world_flags += ["--mode", "peer"]
@@ -95,7 +106,14 @@ def plan(args: argparse.Namespace) -> list[Child]:
                 world_flags += ["--connect", f"tcp/{net.host}:{net.base_port + i}"]
         elif net.shape == "hub":
             world_flags += ["--mode", "client", "--connect", net.hub_endpoint]
+        if body:
+            world_flags += ["--body", body]
         children.append(Child("world", exe + ["world", "--topology", str(args.topology)] + sets + world_flags))
+    agent_flags = ["--body", body] if body else []
+    if net.history_s != DEFAULT_HISTORY_S:
+        agent_flags += ["--history-s", f"{net.history_s:g}"]
+    if net.telemetry_hz:
+        agent_flags += ["--telemetry-hz", f"{net.telemetry_hz:g}"]
     for i, (robot, path) in enumerate(zip(topo.robots, topo.robot_files)):
         opts = robot_network(net.shape, fleet, i, **common)
         robot_sets = [a for s in robot_overrides_for(robot.id, args.set) for a in ("--set", s)]
@@ -110,7 +128,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
             "--log-level",
             args.log_level,
         ]
-        children.append(Child(robot.id, argv + robot_sets + flags(opts)))
+        children.append(Child(robot.id, argv + robot_sets + flags(opts) + agent_flags))
     if args.shore or topo.shore:
         opts = shore_network(net.shape, fleet, **common)
         children.append(Child("shore", exe + ["shore"] + flags(opts)))

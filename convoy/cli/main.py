@@ -27,6 +27,7 @@ COMMANDS = {
     "launch": "start every process of a topology (agents, world, router), prefixing their output",
     "router": "run a Zenoh router (the hub of a hub-shaped convoy)",
     "fleet": "make a secured fleet (fleet init): a CA, a key per node, Zenoh configs with mTLS and access control",
+    "faultproxy": "a TCP relay in front of an endpoint that cuts, delays, throttles or drops the link on demand",
     "world": "simulate every robot of a topology: camera frames out, commands in, ground truth on sim/truth",
     "render": "render a robot's camera frames in the simulated world (PNG frames + contact sheet)",
     "sim": "run a simulated convoy in lockstep (same agent code, no network) and print per-follower figures",
