@@ -32,12 +32,22 @@ pytestmark = pytest.mark.zenoh
 
 FORGED = 10**6  # sequence numbers of forged messages start here, so an observer can tell them apart
 SECURED = pytest.param(True, id="secured")
+
+
+class Breach(AssertionError):
+    """Something of the attack got through: the one failure the unsecured variant is expected to show
+    (anything else, a chain that never formed say, fails that variant as it would any test)."""
+
+
+def no_breach(ok: bool, what: str) -> None:
+    if not ok:
+        raise Breach(what)
+
+
 OPEN = pytest.param(
     False,
     id="unsecured",
-    marks=pytest.mark.xfail(
-        strict=True, raises=AssertionError, reason="issue 15: on an unsecured fleet the attack works"
-    ),
+    marks=pytest.mark.xfail(strict=True, raises=Breach, reason="issue 15: on an unsecured fleet the attack works"),
 )
 
 
@@ -173,7 +183,7 @@ def hold_chain(station: ShoreStation, seconds: float, expected: dict[str, str | 
         station.poll()
         snap = station.monitor.snapshot(time.monotonic())
         got = {robot: pred_of(snap, robot) for robot in expected}
-        assert got == expected, snap
+        no_breach(got == expected, f"the chain changed: {got}, expected {expected}")
         time.sleep(0.02)
 
 
@@ -204,13 +214,14 @@ def test_a_stranger_without_the_fleets_key_cannot_join(
                 token.undeclare()
                 for e in mine:
                     e.undeclare()
-            assert links == 0, f"{name}: linked to {links} nodes of the fleet"
+            no_breach(links == 0, f"{name}: linked to {links} nodes of the fleet")
             # It sees nothing of the fleet (its own puts and token come back to it: they cross no link).
             fleet_keys = seen.keys_of(keys.fleet_prefix(fleet), forged=False)
             others = [t for t in seen.tokens if t != keys.alive(fleet, 0, "evil")]
-            assert fleet_keys == [] and others == [], f"{name} saw {fleet_keys[:3]} {others[:3]}"
-            assert observer.keys_of(keys.fleet_prefix(fleet), forged=True) == [], f"{name}'s messages reached the fleet"
-            assert "evil" not in {m.robot for m in station.monitor.roster.members()}
+            no_breach(fleet_keys == [] and others == [], f"{name} saw {fleet_keys[:3]} {others[:3]}")
+            reached = observer.keys_of(keys.fleet_prefix(fleet), forged=True)
+            no_breach(reached == [], f"{name}'s messages reached the fleet: {reached[:3]}")
+            no_breach("evil" not in {m.robot for m in station.monitor.roster.members()}, "evil is in the roster")
         for e in entities:
             e.undeclare()
     for robot in f.robots:
@@ -248,8 +259,9 @@ def test_a_robots_key_lets_it_speak_only_as_itself(
                 time.sleep(0.05)
             hold_chain(station, 1.5, {"aqua-0": None, "aqua-1": "aqua-0", "aqua-2": "aqua-1", "aqua-4": "aqua-3"})
             roster = {(m.rank, m.robot) for m in station.monitor.roster.members()}
-            assert roster.isdisjoint({(0, "evil"), (0, "aqua-3"), (1, "aqua-3")}), roster
-            assert observer.keys_of(keys.fleet_prefix(fleet), forged=True) == []  # nothing on robot/aqua-1/**
+            no_breach(roster.isdisjoint({(0, "evil"), (0, "aqua-3"), (1, "aqua-3")}), f"tokens got through: {roster}")
+            reached = observer.keys_of(keys.fleet_prefix(fleet), forged=True)  # on robot/aqua-1/**
+            no_breach(reached == [], f"aqua-3 put on {reached[:3]}")
 
             def counted(snap: dict) -> bool:
                 rows = {r["id"]: r for r in snap["robots"]}
