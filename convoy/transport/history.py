@@ -61,7 +61,7 @@ def recovering_subscriber(session: Any, key: str, handler: Callable[[Any], None]
         handler,
         # No history query on joining: a shore started mid-dive hears what is new, and does not replay
         # every robot's cache. (A HistoryConfig with max_samples would also cap what a recovery
-        # fetches: with max_samples=1 a 5 s gap came back as one sample and a miss of 49.)
+        # fetches: with max_samples=1, a 5 s cut at 10 Hz left 52 of 89 samples missed; none without.)
         recovery=ext.RecoveryConfig(heartbeat=True),
         subscriber_detection=True,
     )
