@@ -21,7 +21,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
             if exc.name != modname:
                 raise
             continue
-        bp = sub.add_parser(name, help=mod.__doc__.strip().splitlines()[0] if mod.__doc__ else name)
+        first = mod.__doc__.strip().splitlines()[0] if mod.__doc__ else name
+        bp = sub.add_parser(name, help=first.replace("%", "%%"))  # argparse formats help with %
         bp.add_argument("--format", choices=("json", "table"), default="table")
         mod.add_arguments(bp)
         bp.set_defaults(_bench=mod.run, _prog=bp.prog)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from convoy.settings import ConfigError
@@ -55,10 +56,32 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def native_stdout_to_stderr() -> None:
+    """Send what native libraries write to file descriptor 1 to stderr, keeping ``sys.stdout`` on the real stdout.
+
+    Zenoh's logger (and ONNX Runtime's, Ray's) write to fd 1, so a Zenoh error line could land in
+    the middle of ``convoy shore --once --format json``; a command's own output must stay clean.
+    """
+    try:
+        if sys.stdout is None or sys.stdout.fileno() != 1:
+            return
+    except (OSError, ValueError):  # no real file behind sys.stdout (an embedding host's stream)
+        return
+    sys.stdout.flush()
+    real = os.dup(1)
+    os.dup2(2, 1)
+    out = open(real, "w", encoding=sys.stdout.encoding, errors=sys.stdout.errors)
+    out.reconfigure(line_buffering=os.isatty(real))
+    sys.stdout = out
+
+
 def main(argv: list[str] | None = None) -> int:
+    whole_process = argv is None  # the console script, not a caller passing its own arguments
     argv = sys.argv[1:] if argv is None else argv
     command = next((a for a in argv if not a.startswith("-")), None)
     args = build_parser(command).parse_args(argv)
+    if whole_process:
+        native_stdout_to_stderr()
     try:
         return int(args._run(args) or 0)
     except ConfigError as exc:

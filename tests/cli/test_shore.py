@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -52,3 +53,19 @@ def test_the_dashboards_first_frame_already_shows_the_chain(procs, fleet: str) -
     )
     assert json.loads(first)["chain"] == robots, first
     assert procs.stop("shore") == 0
+
+
+def test_zenohs_own_log_lines_never_reach_a_commands_json_output(fleet: str) -> None:
+    """Zenoh's native logger writes to file descriptor 1; the CLI points that at stderr."""
+    env = {**os.environ, "RUST_LOG": "info"}
+    out = subprocess.run(
+        convoy_argv("shore", "--fleet", fleet, "--once", "--format", "json", "--wait", "0.3"),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
+    assert out.returncode in (0, 1), out.stderr
+    assert json.loads(out.stdout)["fleet"] == fleet and out.stdout.count("\n") == 1
+    assert "INFO" in out.stderr  # the log lines are still there, on stderr
