@@ -10,6 +10,7 @@ heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
@@ -66,7 +67,7 @@ def build_plan(args: argparse.Namespace) -> Plan:
     for attr, value in (("seeds", args.seeds), ("seed_base", args.seed_base), ("duration_s", args.duration)):
         if value is not None:
             changes[attr] = value
-    plan = Plan(**{**plan.__dict__, **changes})
+    plan = dataclasses.replace(plan, **changes)
     if plan.seeds < 1:
         raise UsageError(f"--seeds must be ≥ 1, got {plan.seeds}")
     if not plan.duration_s > 0:

@@ -47,6 +47,19 @@ def pred_of(snap: dict, robot: str) -> str | None:
     return "absent"
 
 
+def freeze_aqua_2_and_thaw(station, proc, full: list[str]) -> tuple[float, float]:
+    """SIGSTOP aqua-2: aqua-3 re-links to aqua-1 within 2.5 s; SIGCONT: the chain ``full`` is whole within 2 s."""
+    proc.send_signal(signal.SIGSTOP)
+    try:
+        t_stop, _ = wait_for(station, lambda s: pred_of(s, "aqua-3") == "aqua-1", 6.0)
+    finally:
+        proc.send_signal(signal.SIGCONT)
+    assert t_stop <= 2.5, f"SIGSTOP: aqua-3 re-linked after {t_stop:.2f} s"
+    t_cont, _ = wait_for(station, lambda s: s["chain"] == full, 5.0)
+    assert t_cont <= 2.0, f"SIGCONT: chain whole again after {t_cont:.2f} s"
+    return t_stop, t_cont
+
+
 def test_five_agents_in_random_order_form_the_chain(procs: Processes, fleet: str) -> None:
     order = ROBOTS[:]
     rng = random.Random(20261216)  # a fixed shuffle: a failure replays with the same order and gaps
@@ -83,15 +96,7 @@ def test_relink_after_kill_freeze_and_restart(procs: Processes, fleet: str) -> N
         t_back, _ = wait_for(station, lambda s: s["chain"] == FULL, 5.0)
         assert t_back <= 2.0 + 1.0, f"restart: chain whole again after {t_back:.2f} s (incl. process start)"
 
-        proc = procs.procs["aqua-2"]
-        proc.send_signal(signal.SIGSTOP)
-        try:
-            t_stop, _ = wait_for(station, lambda s: pred_of(s, "aqua-3") == "aqua-1", 6.0)
-        finally:
-            proc.send_signal(signal.SIGCONT)
-        assert t_stop <= 2.5, f"SIGSTOP: aqua-3 re-linked after {t_stop:.2f} s"
-        t_cont, _ = wait_for(station, lambda s: s["chain"] == FULL, 5.0)
-        assert t_cont <= 2.0, f"SIGCONT: chain whole again after {t_cont:.2f} s"
+        freeze_aqua_2_and_thaw(station, procs.procs["aqua-2"], FULL)
     for robot in ROBOTS:
         assert procs.stop(robot) == 0, procs.log(robot)
 

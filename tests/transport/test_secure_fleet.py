@@ -9,7 +9,6 @@ without security, and the suite fails if it ever stops failing.
 from __future__ import annotations
 
 import random
-import signal
 import threading
 import time
 from contextlib import ExitStack
@@ -26,7 +25,7 @@ from convoy.transport.security import init_fleet
 from convoy.types import Command
 from convoy.wire import CommandMsg, State, Telemetry, encode, keys
 from tests.conftest import ROOT, Processes, free_port, free_port_block, shore_once, wait_until
-from tests.transport.test_chain import pred_of, wait_for
+from tests.transport.test_chain import freeze_aqua_2_and_thaw, pred_of, wait_for
 
 pytestmark = pytest.mark.zenoh
 
@@ -306,15 +305,7 @@ def test_the_chain_forms_and_relinks_within_the_targets(
         f.start("aqua-2")
         t_back, _ = wait_for(station, lambda s: s["chain"] == list(robots), 5.0)
         assert t_back <= 2.0 + 1.0, f"restart: chain whole again after {t_back:.2f} s (incl. process start)"
-        proc = procs.procs["aqua-2"]
-        proc.send_signal(signal.SIGSTOP)
-        try:
-            t_stop, _ = wait_for(station, lambda s: pred_of(s, "aqua-3") == "aqua-1", 6.0)
-        finally:
-            proc.send_signal(signal.SIGCONT)
-        assert t_stop <= 2.5, f"SIGSTOP: aqua-3 re-linked after {t_stop:.2f} s"
-        t_cont, _ = wait_for(station, lambda s: s["chain"] == list(robots), 5.0)
-        assert t_cont <= 2.0, f"SIGCONT: chain whole again after {t_cont:.2f} s"
+        t_stop, t_cont = freeze_aqua_2_and_thaw(station, procs.procs["aqua-2"], list(robots))
     print(
         f"secured {shape}: formed {took:.2f} s, SIGKILL {t_kill:.2f} s, SIGSTOP {t_stop:.2f} s, SIGCONT {t_cont:.2f} s"
     )
