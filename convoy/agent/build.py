@@ -9,6 +9,7 @@ runs it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,11 +20,18 @@ from convoy.perception.detector import create
 from convoy.perception.tracker import create_tracker, focal_from_fov
 from convoy.sim.mission import Mission
 from convoy.sim.settings import CameraSettings, MissionSettings, SimulationSettings
+from convoy.types import Box
 
 
 def camera_focal(camera: CameraSettings) -> tuple[float, float]:
     """The camera's normalised focal lengths ``(f_x, f_y)``, what the tracker needs for ego-motion."""
     return focal_from_fov(camera.hfov_deg, camera.width / camera.height)
+
+
+def servo_set_point(servo: Any) -> Box:
+    """The box the servo steers to (the image centre, its desired area): where the tracker's box returns."""
+    side = math.sqrt(servo.desired_area)
+    return Box(0.5, 0.5, side, side)
 
 
 def build_core(
@@ -47,7 +55,7 @@ def build_core(
     return AgentCore(
         robot,
         None if leader else detector,
-        create_tracker(robot.tracker, focal=camera_focal(robot.camera)),
+        create_tracker(robot.tracker, focal=camera_focal(robot.camera), set_point=servo_set_point(robot.servo)),
         VisualServo(robot.servo),
         mission=Mission(mission, seed=seed) if leader and mission is not None else None,
     )

@@ -18,12 +18,15 @@ import argparse
 import math
 import os
 import random
+import statistics
 import sys
 from collections import defaultdict
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from convoy.bench.tracker_fit import MOTION_KEYS, Sequences
+from convoy.bench.tracker_fit import fit as fit_motion
 from convoy.perception.settings import TrackerSettings
 from convoy.perception.tracker import KalmanBoxTracker, create_tracker, focal_from_fov
 from convoy.settings import UsageError, apply_overrides, build
@@ -93,13 +96,75 @@ def _noisy(box: Box, sc: Scenario, rng: random.Random) -> Box:
     )
 
 
+def synthesise(
+    boxes: dict[int, Box], scenario: Scenario, seed: str
+) -> tuple[dict[int, float], dict[int, list[Detection]], set[int]]:
+    """The detections the trackers see for one target's true ``boxes``: ``(gaps, detections, dropped)``.
+
+    ``gaps`` maps the frames of inserted gaps to their gap's length, ``detections`` the other
+    annotated frames not ``dropped`` at random to a one-box list (noise added, clipped to the image,
+    confidence 0.9). The same ``seed`` string gives the same detections.
+    """
+    rng = random.Random(seed)
+    frames = sorted(boxes)
+    gaps = _schedule(frames, scenario, rng)
+    dets: dict[int, list[Detection]] = {}
+    dropped: set[int] = set()
+    for f in range(frames[0], frames[-1] + 1):
+        box = boxes.get(f)
+        if box is None or f in gaps:
+            continue
+        if rng.random() < scenario.drop:
+            dropped.add(f)
+            continue
+        dets[f] = [Detection(_noisy(box, scenario, rng).clipped(), 0.9)]
+    return gaps, dets, dropped
+
+
+def detection_sequences(paths: Iterable[Path], scenario: Scenario, seeds: Sequence[int]) -> list[dict[int, Box]]:
+    """Every target's detected boxes by frame (:func:`synthesise`), as the benchmark makes them."""
+    out = []
+    for path in sorted(paths):
+        for tid, boxes in sorted(load_trajectories(path).items()):
+            if len(boxes) < scenario.fps * 2:
+                continue
+            for seed in seeds:
+                _, dets, _ = synthesise(boxes, scenario, f"{path.name}/{tid}/{seed}")
+                out.append({f: d[0].box for f, d in dets.items()})
+    return out
+
+
+def set_point(paths: Iterable[Path]) -> Box:
+    """The long-run box of the trajectories in ``paths``: median centre, median scale (√area).
+
+    What the Kalman tracker's levels revert to on these data (the train split's, in the benchmark):
+    the robot that filmed the divers kept them about there, as a follower's servo keeps its target
+    at the set point it is given in the agent.
+    """
+    cx, cy, scale = [], [], []
+    for path in sorted(paths):
+        for boxes in load_trajectories(path).values():
+            for b in boxes.values():
+                cx.append(b.cx)
+                cy.append(b.cy)
+                scale.append(0.5 * math.log(b.w * b.h))
+    if not cx:
+        raise ValueError("no boxes to take a set point from")
+    side = math.exp(statistics.median(scale))
+    return Box(statistics.median(cx), statistics.median(cy), side, side)
+
+
 def evaluate(
     paths: Iterable[Path],
     trackers: dict[str, TrackerSettings],
     scenario: Scenario = Scenario(),
     seeds: Sequence[int] = (0, 1, 2),
+    set_point: Box | None = None,
 ) -> dict:
-    """Run every tracker over every target of every file; the figures described in the module doc."""
+    """Run every tracker over every target of every file; the figures described in the module doc.
+
+    ``set_point`` is given to the trackers (:func:`~convoy.perception.tracker.create_tracker`).
+    """
 
     gap_iou: dict[str, dict[tuple[float, float], list[float]]] = {n: defaultdict(list) for n in trackers}
     all_iou: dict[str, list[float]] = {n: [] for n in trackers}
@@ -115,22 +180,11 @@ def evaluate(
                 continue
             for seed in seeds:
                 targets += 1
-                rng = random.Random(f"{path.name}/{tid}/{seed}")
-                gaps = _schedule(frames, scenario, rng)
-                dets: dict[int, list[Detection]] = {}
-                dropped: set[int] = set()
-                for f in range(frames[0], frames[-1] + 1):
-                    box = boxes.get(f)
-                    if box is None or f in gaps:
-                        continue
-                    if rng.random() < scenario.drop:
-                        dropped.add(f)
-                        continue
-                    dets[f] = [Detection(_noisy(box, scenario, rng).clipped(), 0.9)]
+                gaps, dets, dropped = synthesise(boxes, scenario, f"{path.name}/{tid}/{seed}")
                 det_iou["detection"].extend(dets[f][0].box.iou(boxes[f]) for f in sorted(dets))
                 tail = int(scenario.tail_blackout_s * scenario.fps)
                 for name, ts in trackers.items():
-                    tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3))  # no own rates here
+                    tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3), set_point=set_point)  # no own rates
                     if isinstance(tr, KalmanBoxTracker):
                         tr.nis = nis[name]
                     last_det_t = None
@@ -178,50 +232,6 @@ def evaluate(
     }
 
 
-FIT_KEYS = (
-    "pos_level_std",
-    "pos_dev_std",
-    "pos_tau_s",
-    "size_level_std",
-    "size_dev_std",
-    "size_tau_s",
-    "meas_pos_std",
-    "meas_size_std",
-)
-"""The noise settings ``--fit`` searches (the filter's; the gates and lifetimes are policy)."""
-
-
-def score(result: dict, name: str = "kalman") -> float:
-    """What ``--fit`` maximises: mean IoU in gaps + over all frames + on frames with a detection."""
-    return result["gap_iou_all"][name] + result["all_frame_iou"][name] + result["detected_frame_iou"][name]
-
-
-def fit(
-    paths: Sequence[Path],
-    base: TrackerSettings,
-    scenario: Scenario,
-    seeds: Sequence[int],
-    rounds: int = 3,
-    log: Callable[[str], None] | None = None,
-) -> tuple[TrackerSettings, float]:
-    """Coordinate search of :data:`FIT_KEYS` in log steps (×/÷ 2, then 1.41, then 1.19), scored by :func:`score`."""
-    best = base
-    best_score = score(evaluate(paths, {"kalman": best}, scenario, seeds))
-    for r in range(rounds):
-        step = 2.0 ** (1.0 / 2**r)
-        for key in FIT_KEYS:
-            for factor in (step, 1.0 / step):
-                while True:
-                    cand = replace(best, **{key: getattr(best, key) * factor})
-                    sc = score(evaluate(paths, {"kalman": cand}, scenario, seeds))
-                    if log is not None:
-                        log(f"round {r} {key}={getattr(cand, key):.4g}: {sc:.4f} (best {best_score:.4f})")
-                    if sc <= best_score:
-                        break
-                    best, best_score = cand, sc
-    return best, best_score
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--data",
@@ -239,10 +249,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--fit",
         action="store_true",
-        help="fit the filter's noise settings on the train split (coordinate search scored by the benchmark, "
-        "--seeds seeds from the --set values), then report the fitted settings on --split",
+        help="fit the filter's motion settings on the train split (maximum likelihood of the innovations over "
+        "--fit-seeds seeds, starting from the --set values), then report the fitted settings on --split",
     )
-    p.add_argument("--rounds", type=int, default=3, help="--fit: rounds of the coordinate search")
+    p.add_argument(
+        "--set-point",
+        choices=("train", "none"),
+        default="none",
+        help="where the Kalman tracker's levels revert to: the train split's long-run box, or nowhere",
+    )
+    p.add_argument("--fit-seeds", type=int, default=1, help="--fit: seeds of train detections to fit on")
+    p.add_argument(
+        "--fit-keys",
+        default=",".join(MOTION_KEYS),
+        help="--fit: the comma-separated motion settings to fit (the others keep their --set values)",
+    )
+    p.add_argument("--max-evals", type=int, default=400, help="--fit: likelihood evaluations (Nelder-Mead)")
+    p.add_argument("--jump-prob", type=float, default=0.04, help="--fit: starting probability of a jump per detection")
 
 
 def _paths(args: argparse.Namespace, split: str) -> list[Path]:
@@ -257,19 +280,33 @@ def run(args: argparse.Namespace) -> dict:
     paths = _paths(args, args.split)
     base = build(TrackerSettings, apply_overrides({}, args.set), source="--set")
     sc = Scenario(fps=args.fps, drop=args.drop, noise=args.noise)
+    target = set_point(_paths(args, "train")) if args.set_point == "train" else None
     fitted = None
     if args.fit:
-        base, train_score = fit(
-            _paths(args, "train"),
+        if not 0 < args.jump_prob < 1 or args.max_evals < 1 or args.fit_seeds < 1:
+            raise UsageError("--jump-prob must be in (0, 1), --max-evals and --fit-seeds ≥ 1")
+        keys = tuple(k for k in args.fit_keys.split(",") if k)
+        unknown = sorted(set(keys) - set(MOTION_KEYS))
+        if unknown or not keys:
+            raise UsageError(f"--fit-keys must name some of {', '.join(MOTION_KEYS)}, got {args.fit_keys!r}")
+        seqs = Sequences.of(detection_sequences(_paths(args, "train"), sc, range(args.fit_seeds)), sc.fps)
+        base, jump, info = fit_motion(
             base,
-            sc,
-            range(args.seeds),
-            args.rounds,
+            seqs,
+            target,
+            keys=keys,
+            jump_prob=args.jump_prob,
+            max_evals=args.max_evals,
             log=lambda line: print(f"convoy bench tracker --fit: {line}", file=sys.stderr, flush=True),
         )
-        fitted = {"settings": {k: round(getattr(base, k), 4) for k in FIT_KEYS}, "train_score": round(train_score, 4)}
+        fitted = {"settings": {k: round(getattr(base, k), 4) for k in keys}, "jump_prob": round(jump, 5), **info}
     trackers = {name: replace(base, name=name) for name in args.trackers.split(",") if name}
-    result = evaluate(paths, trackers, sc, seeds=range(args.seeds))
+    result = evaluate(paths, trackers, sc, seeds=range(args.seeds), set_point=target)
+    result["set_point"] = (
+        None
+        if target is None
+        else {"cx": round(target.cx, 4), "cy": round(target.cy, 4), "area": round(target.area, 4)}
+    )
     result["split"] = args.split
     if fitted is not None:
         result["fitted"] = fitted

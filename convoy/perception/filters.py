@@ -1,37 +1,45 @@
 """Motion models of a box on filterpy: the filter maths under the box tracker, apart from its policy.
 
-A box is measured as ``z = (cx, cy, ln w, ln h)``. Each coordinate is modelled as a slowly
-wandering *level* plus a *deviation* that reverts to it (an Ornstein–Uhlenbeck process):
+**Coordinates.** A box ``(cx, cy, w, h)`` is filtered as ``c = (cx, cy, s, a)``: the centre, the
+log *scale* ``s = ½(ln w + ln h)`` (half the log area: what range changes) and the log *aspect*
+``a = ½(ln w − ln h)`` (what the target's turning changes). It is measured as
+``z = (cx, cy, ln w, ln h)``, a linear function of ``c``.
 
-* ``level``: a random walk (``*_level_std`` per √s), where the target is on average;
-* ``deviation``: the target's swing about that level, stationary std ``*_dev_std``, relaxing back
-  with time constant ``*_tau_s``;
-* ``z = level + deviation + noise`` (``meas_*_std``).
+**Motion.** Each coordinate is the sum of a *level* ``L`` and a *deviation* ``D``; the level has a
+*velocity* ``V``. In continuous time, with ``W`` independent unit Wiener processes,
 
-Why this model and not constant velocity: on the real diver trajectories the motion of the box is
-anti-persistent. The displacement of the last second predicts the next second's with a *negative*
-slope (−0.15 to −0.3 for the centre and the log size; a one-off regression on train/): divers and
-the robot's camera swing about a position, and the box jitters in size as limbs move. A
-constant-velocity model extrapolates that swing and a constant-position model (holding the last box)
-ignores that it reverts; this model predicts the deviation decaying back to the level, and gives
-no velocity to extrapolate with (a target that stops or jitters stays put).
+* ``dL = (V − (L − L*)/τ_revert) dt + σ_level dW``: the level wanders, pushed by its velocity and,
+  when a set point ``L*`` is given, pulled back to it (an Ornstein–Uhlenbeck level). The set
+  point is where the follower's servo keeps the box (its desired centre and area), so a box knocked
+  off it drifts back as the servo corrects; there is none for the aspect, which no servo holds;
+* ``dV = −V/τ_vel dt + σ_vel √(2/τ_vel) dW``: a damped velocity (stationary std ``σ_vel``), so a
+  motion persists for about ``τ_vel`` and is not extrapolated for ever (a target that stops is not
+  predicted to keep going);
+* ``dD = −D/τ_dev dt + σ_dev √(2/τ_dev) dW``: a short swing about the level (limbs, flippers, the
+  camera's jitter) that dies out instead of being followed.
 
-Centre noises are in box widths/heights, scaled by the current box (BoT-SORT); size noises are in
-log units. The fitted defaults (``TrackerSettings``) leave the deviation small, so in practice the
-filter is a lightly smoothing random walk: holding the last box is hard to beat on that data
-(README, "Tracking and control"). ``F`` and ``Q`` are exact discretisations for the real time step of each predict.
+Centre noises are in box widths/heights, scaled by the current box (BoT-SORT); scale and aspect
+noises are in log units. ``F`` and ``Q`` are exact discretisations (Van Loan) for the real time
+step of each predict. Why this model: on the real diver trajectories (``convoy bench tracker``) a
+box's motion persists for a fraction of a second, its size returns towards its usual value within
+seconds, and jumps between long quiet stretches are common; the parameters are maximum-likelihood
+fits of the innovations on the train split (``convoy bench tracker --fit``).
 
-:class:`BoxFilter` wraps one :class:`filterpy.kalman.KalmanFilter`; it knows nothing of detections,
-gates or track lifetimes, which are the tracker's policy (:mod:`convoy.perception.tracker`).
+:class:`BoxFilter` wraps one :class:`filterpy.kalman.KalmanFilter` (12 states, 4 measurements);
+:class:`ImmBoxFilter` mixes a quiet and a jumpy version of the model with
+:class:`filterpy.kalman.IMMEstimator`. Neither knows of detections, gates or track lifetimes,
+which are the tracker's policy (:mod:`convoy.perception.tracker`).
 """
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from filterpy.kalman import IMMEstimator, KalmanFilter
+from scipy.linalg import expm
 
 MIN_SIZE = 1e-3
 """Boxes are never thinner than this (normalised), so log sizes stay finite."""
@@ -39,54 +47,170 @@ MIN_SIZE = 1e-3
 MAX_SIZE = 4.0
 """Nor larger than this (four image sizes): an output bound, never reached by sane input."""
 
-_H = np.hstack([np.eye(4), np.eye(4)])
+GROUPS = ("pos", "scale", "aspect")
+"""The parameter groups: the centre (both axes), the log scale and the log aspect."""
+
+_GROUP_OF = (0, 0, 1, 2)  # the group of each coordinate (cx, cy, s, a)
+_M = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 1.0], [0, 0, 1.0, -1.0]])  # z = M c
+_M_INV = np.linalg.inv(_M)
+H = np.hstack([_M, _M, np.zeros((4, 4))])
+"""Measurement matrix: the state is ``[L (4), D (4), V (4)]`` and ``z = M (L + D)``."""
+_IDX = [np.array([i, 4 + i, 8 + i]) for i in range(4)]  # (L, D, V) of coordinate i in the state
 
 
 @dataclass(frozen=True)
-class RevertingModel:
-    """Noise parameters of the level-plus-reverting-deviation model (see the module docstring)."""
+class Dynamics:
+    """One coordinate's motion (see the module docstring); ``revert_tau_s = math.inf`` never reverts."""
 
-    pos_level_std: float
-    pos_dev_std: float
-    pos_tau_s: float
-    size_level_std: float
-    size_dev_std: float
-    size_tau_s: float
+    level_std: float
+    vel_std: float
+    vel_tau_s: float
+    dev_std: float
+    dev_tau_s: float
+    revert_tau_s: float = math.inf
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            ok = isinstance(v, (int, float)) and v > 0 and (math.isfinite(v) or f.name == "revert_tau_s")
+            if not ok:
+                raise ValueError(f"Dynamics.{f.name} must be a number > 0, got {v!r}")
+
+    def drift(self, reverting: bool) -> np.ndarray:
+        """The continuous-time matrix ``A`` of ``(L, D, V)``: ``d(L, D, V)/dt = A (L, D, V) + noise``."""
+        a = np.zeros((3, 3))
+        a[0, 0] = -1.0 / self.revert_tau_s if reverting else 0.0
+        a[0, 2] = 1.0
+        a[1, 1] = -1.0 / self.dev_tau_s
+        a[2, 2] = -1.0 / self.vel_tau_s
+        return a
+
+    def diffusion(self) -> np.ndarray:
+        """Spectral density of the noise driving ``(L, D, V)``."""
+        return np.diag(
+            [self.level_std**2, 2.0 * self.dev_std**2 / self.dev_tau_s, 2.0 * self.vel_std**2 / self.vel_tau_s]
+        )
+
+    def stationary(self) -> tuple[float, float]:
+        """Variances of ``D`` and ``V`` in their steady state (the initial uncertainty of a new track)."""
+        return self.dev_std**2, self.vel_std**2
+
+
+@functools.lru_cache(maxsize=1024)
+def discretise(dyn: Dynamics, reverting: bool, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, Q)`` of one coordinate over ``dt`` (unit scale), by Van Loan's matrix exponential."""
+    a = dyn.drift(reverting)
+    m = np.zeros((6, 6))
+    m[:3, :3] = -a
+    m[:3, 3:] = dyn.diffusion()
+    m[3:, 3:] = a.T
+    e = expm(m * dt)
+    f = e[3:, 3:].T
+    q = f @ e[:3, 3:]
+    return f, 0.5 * (q + q.T)
+
+
+@dataclass(frozen=True)
+class MotionModel:
+    """The dynamics of the three groups and the measurement noise (the values of ``[tracker]``).
+
+    ``meas_pos_std`` is the detector's centre noise in box widths/heights, ``meas_size_std`` its
+    noise of ``ln w`` and ``ln h`` (each, independent).
+    """
+
+    pos: Dynamics
+    scale: Dynamics
+    aspect: Dynamics
     meas_pos_std: float
     meas_size_std: float
 
     def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"RevertingModel.{name} must be a finite number > 0, got {value!r}")
+        for name in ("meas_pos_std", "meas_size_std"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"MotionModel.{name} must be a finite number > 0, got {v!r}")
+        if math.isfinite(self.aspect.revert_tau_s):
+            raise ValueError("MotionModel.aspect cannot revert: no set point holds the aspect")
 
-    def transition(self, dt: float, w: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(F, Q)`` over ``dt`` seconds for a box of size ``w × h`` (exact discretisation)."""
-        a = np.array([math.exp(-dt / t) for t in (self.pos_tau_s, self.pos_tau_s, self.size_tau_s, self.size_tau_s)])
-        F = np.diag(np.concatenate([np.ones(4), a]))
-        level = np.array([self.pos_level_std * w, self.pos_level_std * h, self.size_level_std, self.size_level_std])
-        dev = np.array([self.pos_dev_std * w, self.pos_dev_std * h, self.size_dev_std, self.size_dev_std])
-        Q = np.diag(np.concatenate([level**2 * dt, dev**2 * (1.0 - a**2)]))
-        return F, Q
+    def with_level_factor(self, factor: float) -> MotionModel:
+        """The same model with every level wandering ``factor`` times faster (the IMM's jump model)."""
+        return replace(
+            self, **{g: replace(getattr(self, g), level_std=getattr(self, g).level_std * factor) for g in GROUPS}
+        )
+
+    def dynamics(self) -> tuple[Dynamics, Dynamics, Dynamics, Dynamics]:
+        """Each coordinate's dynamics, in the order ``(cx, cy, s, a)``."""
+        groups = (self.pos, self.scale, self.aspect)
+        return tuple(groups[g] for g in _GROUP_OF)
+
+    def transition(
+        self, dt: float, w: float, h: float, set_point: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(F, Q, u)`` over ``dt`` seconds for a box of size ``w × h``: ``x' = F x + u + noise(Q)``.
+
+        ``set_point`` is ``(cx*, cy*, s*)`` (or None: no level reverts); ``u`` carries its pull.
+        """
+        # 1 µs steps: the cache sees the same step again instead of float dust.
+        F, Qx, Qy, Qs, pull = _assembled(self, round(dt, 6), set_point is not None)
+        Q = Qx * w**2 + Qy * h**2 + Qs
+        u = np.zeros(12)
+        if set_point is not None:
+            u[:3] = pull * set_point
+        return F, Q, u
 
     def measurement_noise(self, w: float, h: float) -> np.ndarray:
-        """``R`` for a box of size ``w × h``."""
+        """``R`` of ``z = (cx, cy, ln w, ln h)`` for a box of size ``w × h``."""
         return np.diag(
             [(self.meas_pos_std * w) ** 2, (self.meas_pos_std * h) ** 2, self.meas_size_std**2, self.meas_size_std**2]
         )
 
     def initial(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """State and covariance from one measurement: the sum is known, its split into level and
-        deviation is not (so the covariance of level and deviation is negative)."""
+        """State and covariance from one measurement: the sum ``L + D`` is known to the measurement
+        noise, its split is not (so level and deviation are negatively correlated); the velocity
+        starts at zero with its stationary spread."""
         w, h = _size(z)
-        dev = np.array([self.pos_dev_std * w, self.pos_dev_std * h, self.size_dev_std, self.size_dev_std]) ** 2
-        meas = np.diag(self.measurement_noise(w, h))
-        P = np.block([[np.diag(4 * meas + dev), -np.diag(dev)], [-np.diag(dev), np.diag(dev)]])
-        return np.concatenate([z, np.zeros(4)]), P
+        c = _M_INV @ z
+        r = _M_INV @ self.measurement_noise(w, h) @ _M_INV.T
+        scales = (w, h, 1.0, 1.0)
+        P = np.zeros((12, 12))
+        P[:4, :4] = r
+        for i, dyn in enumerate(self.dynamics()):
+            dev, vel = (v * scales[i] ** 2 for v in dyn.stationary())
+            L, D, V = _IDX[i]
+            P[L, L] += dev
+            P[D, D] = dev
+            P[L, D] = P[D, L] = -dev
+            P[V, V] = vel
+        return np.concatenate([c, np.zeros(8)]), P
 
-    def rate(self, x: np.ndarray) -> np.ndarray:
-        """The rate of change of the expected measurement at state ``x`` (per second)."""
-        return -x[4:] / np.array([self.pos_tau_s, self.pos_tau_s, self.size_tau_s, self.size_tau_s])
+    def rate(self, x: np.ndarray, set_point: np.ndarray | None = None) -> np.ndarray:
+        """The rate of change of ``c = (cx, cy, s, a)`` expected at state ``x`` (per second)."""
+        out = np.empty(4)
+        for i, dyn in enumerate(self.dynamics()):
+            L, D, V = (float(x[j]) for j in _IDX[i])
+            pull = (L - float(set_point[i])) / dyn.revert_tau_s if set_point is not None and i < 3 else 0.0
+            out[i] = V - pull - D / dyn.dev_tau_s
+        return out
+
+
+@functools.lru_cache(maxsize=256)
+def _assembled(model: MotionModel, dt: float, reverting: bool) -> tuple[np.ndarray, ...]:
+    """The 12-state ``F``, the unit ``Q`` of the centre's x and y blocks and of the size blocks, and
+    the set point's pull ``1 − F_LL`` of ``(cx, cy, s)``, over ``dt``."""
+    F = np.zeros((12, 12))
+    Qs = [np.zeros((12, 12)) for _ in range(3)]
+    pull = np.zeros(3)
+    for i, dyn in enumerate(model.dynamics()):
+        revert = reverting and i < 3
+        f, q = discretise(dyn, revert, dt)
+        ix = np.ix_(_IDX[i], _IDX[i])
+        F[ix] = f
+        Qs[min(i, 2)][ix] = q
+        if revert:
+            pull[i] = 1.0 - f[0, 0]
+    for m in (F, *Qs, pull):
+        m.setflags(write=False)
+    return (F, *Qs, pull)
 
 
 def _size(z: np.ndarray) -> tuple[float, float]:
@@ -99,18 +223,28 @@ def measurement(cx: float, cy: float, w: float, h: float) -> np.ndarray:
     return np.array([cx, cy, math.log(max(w, MIN_SIZE)), math.log(max(h, MIN_SIZE))])
 
 
+def set_point_of(cx: float, cy: float, area: float) -> np.ndarray:
+    """The set point ``(cx*, cy*, s*)`` of a desired box centre and area (``s* = ½ ln area``)."""
+    if not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(area) and area > 0):
+        raise ValueError(f"a set point needs a finite centre and an area > 0, got ({cx}, {cy}, {area})")
+    return np.array([cx, cy, 0.5 * math.log(area)])
+
+
 class BoxFilter:
-    """One target's Kalman filter (:class:`filterpy.kalman.KalmanFilter`, 8 states, 4 measurements).
+    """One target's Kalman filter (:class:`filterpy.kalman.KalmanFilter`, 12 states, 4 measurements).
 
     ``predict`` takes the real time step and an optional image shift of the centre (the follower's
     own turn: it moves the level, the whole scene); ``update`` returns the normalised innovation
-    squared (NIS) of the measurement it folds in.
+    squared (NIS) of the measurement it folds in. ``set_point`` (see :func:`set_point_of`) is where
+    the levels revert to; None: nowhere.
     """
 
-    def __init__(self, model: RevertingModel, z: np.ndarray) -> None:
+    def __init__(self, model: MotionModel, z: np.ndarray, set_point: np.ndarray | None = None) -> None:
         self.model = model
-        self.kf = KalmanFilter(dim_x=8, dim_z=4)
-        self.kf.H = _H.copy()
+        self.set_point = None if set_point is None else np.asarray(set_point, float)
+        self.kf = KalmanFilter(dim_x=12, dim_z=4)
+        self.kf.H = H.copy()
+        self.kf.B = np.eye(12)
         x, P = model.initial(np.asarray(z, float))
         self.kf.x, self.kf.P = x, P
         self._estimate = self.kf  # what x and P read: the filter, or the IMM's mixture
@@ -132,36 +266,42 @@ class BoxFilter:
         self.kf.x, self.kf.P = state[0].copy(), state[1].copy()
 
     def mean(self, x: np.ndarray | None = None) -> np.ndarray:
-        """The expected measurement ``H x`` (of the current state unless ``x`` is given)."""
-        return _H @ (self.kf.x if x is None else x)
+        """The expected measurement ``z = H x`` (of the current estimate unless ``x`` is given)."""
+        return H @ (self.x if x is None else x)
 
     def size(self, x: np.ndarray | None = None) -> tuple[float, float]:
         """Box width and height of ``H x``, bounded to [:data:`MIN_SIZE`, :data:`MAX_SIZE`]."""
         return _size(self.mean(x))
 
+    def rate(self, x: np.ndarray | None = None) -> np.ndarray:
+        """Expected rate of change of ``(cx, cy, s, a)`` (per second)."""
+        return self.model.rate(self.x if x is None else x, self.set_point)
+
+    def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.model.transition(dt, *self.size(), self.set_point)
+
     # -- maths ---------------------------------------------------------------------------------
     def predicted(self, dt: float, shift: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
         """``(x, P)`` predicted ``dt`` seconds on, without changing the filter."""
-        if dt <= 0:
-            x, P = self.state()
-        else:
-            F, Q = self.model.transition(dt, *self.size())
-            x, P = F @ self.kf.x, F @ self.kf.P @ F.T + Q
+        x, P = self.x.copy(), self.P.copy()
+        if dt > 0:
+            F, Q, u = self._transition(dt)
+            x, P = F @ x + u, F @ P @ F.T + Q
         x[0] += shift[0]
         x[1] += shift[1]
         return x, P
 
     def predict(self, dt: float, shift: tuple[float, float] = (0.0, 0.0)) -> None:
-        """Advance the filter ``dt`` seconds (``filterpy``'s predict with this step's ``F`` and ``Q``)."""
+        """Advance the filter ``dt`` seconds (``filterpy``'s predict with this step's ``F``, ``Q`` and ``u``)."""
         if dt > 0:
-            F, Q = self.model.transition(dt, *self.size())
-            self.kf.predict(F=F, Q=Q)
+            F, Q, u = self._transition(dt)
+            self.kf.predict(u=u, F=F, Q=Q)
         self.kf.x[0] += shift[0]
         self.kf.x[1] += shift[1]
 
     def innovation(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residual ``z − H x`` and its covariance ``S``."""
-        S = _H @ self.kf.P @ _H.T + self.model.measurement_noise(*self.size())
+        S = H @ self.P @ H.T + self.model.measurement_noise(*self.size())
         return np.asarray(z, float) - self.mean(), S
 
     def nis(self, z: np.ndarray) -> float:
@@ -170,7 +310,7 @@ class BoxFilter:
         return float(y @ np.linalg.solve(S, y))
 
     def update(self, z: np.ndarray) -> float:
-        """Fold ``z`` in (Joseph form, in filterpy); returns its NIS before the update."""
+        """Fold ``z`` in (filterpy's update, Joseph form); returns its NIS before the update."""
         d2 = self.nis(z)
         self.kf.update(np.asarray(z, float), R=self.model.measurement_noise(*self.size()))
         self.kf.P = 0.5 * (self.kf.P + self.kf.P.T)
@@ -178,7 +318,7 @@ class BoxFilter:
 
 
 class ImmBoxFilter(BoxFilter):
-    """Two :class:`RevertingModel` filters mixed by :class:`filterpy.kalman.IMMEstimator`.
+    """Two :class:`MotionModel` filters mixed by :class:`filterpy.kalman.IMMEstimator`.
 
     A *quiet* model and a *jump* model whose levels wander ``jump_factor`` times faster: the box
     mostly keeps still and sometimes jumps (a limb swings into view, the camera lurches), which one
@@ -187,24 +327,25 @@ class ImmBoxFilter(BoxFilter):
     """
 
     def __init__(
-        self, model: RevertingModel, z: np.ndarray, *, jump_factor: float, jump_rate_hz: float, settle_rate_hz: float
+        self,
+        model: MotionModel,
+        z: np.ndarray,
+        set_point: np.ndarray | None = None,
+        *,
+        jump_factor: float,
+        jump_rate_hz: float,
+        settle_rate_hz: float,
     ) -> None:
         if not (jump_factor >= 1 and jump_rate_hz > 0 and settle_rate_hz > 0):
             raise ValueError(
                 f"need jump_factor ≥ 1 and positive rates, got {jump_factor}, {jump_rate_hz}, {settle_rate_hz}"
             )
-        super().__init__(model, z)
-        jump = RevertingModel(
-            **{
-                **vars(model),
-                "pos_level_std": model.pos_level_std * jump_factor,
-                "size_level_std": model.size_level_std * jump_factor,
-            }
-        )
-        self.models = (model, jump)
+        super().__init__(model, z, set_point)
+        self.models = (model, model.with_level_factor(jump_factor))
         self.rates = (jump_rate_hz, settle_rate_hz)
-        second = KalmanFilter(dim_x=8, dim_z=4)
-        second.H = _H.copy()
+        second = KalmanFilter(dim_x=12, dim_z=4)
+        second.H = H.copy()
+        second.B = np.eye(12)
         second.x, second.P = self.kf.x.copy(), self.kf.P.copy()
         self.filters = (self.kf, second)
         mu = np.array([settle_rate_hz, jump_rate_hz]) / (jump_rate_hz + settle_rate_hz)
@@ -227,13 +368,13 @@ class ImmBoxFilter(BoxFilter):
         self.imm.x, self.imm.P, self.imm.mu, self.imm.omega = x.copy(), P.copy(), mu.copy(), omega.copy()
 
     def predicted(self, dt: float, shift: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
-        # Both models share F (they differ in Q only), so the mixture predicts exactly as one filter with the mean Q.
+        # Both models share F and u (they differ in Q only), so the mixture predicts exactly as one filter with the mean Q.
         x, P = self.imm.x.copy(), self.imm.P.copy()
         if dt > 0:
             w, h = self.size()
-            (F, Q0), (_, Q1) = (m.transition(dt, w, h) for m in self.models)
+            (F, Q0, u), (_, Q1, _) = (m.transition(dt, w, h, self.set_point) for m in self.models)
             mu = self.imm.mu
-            x, P = F @ x, F @ P @ F.T + mu[0] * Q0 + mu[1] * Q1
+            x, P = F @ x + u, F @ P @ F.T + mu[0] * Q0 + mu[1] * Q1
         x[0] += shift[0]
         x[1] += shift[1]
         return x, P
@@ -241,11 +382,12 @@ class ImmBoxFilter(BoxFilter):
     def predict(self, dt: float, shift: tuple[float, float] = (0.0, 0.0)) -> None:
         if dt > 0:
             w, h = self.size()
+            u = None
             for f, m in zip(self.filters, self.models, strict=True):
-                f.F, f.Q = m.transition(dt, w, h)
+                f.F, f.Q, u = m.transition(dt, w, h, self.set_point)
             self.imm.M = self._switching(dt)
             self.imm._compute_mixing_probabilities()  # with this step's switching matrix
-            self.imm.predict()
+            self.imm.predict(u=u)
         for arr in (*(f.x for f in self.filters), self.imm.x):
             arr[0] += shift[0]
             arr[1] += shift[1]

@@ -79,25 +79,49 @@ class TrackerSettings:
         "rejected the frame before: the target jumped, not a one-frame false positive",
     )
     motion: str = setting(
-        "reverting",
-        choices=("reverting", "imm"),
-        doc="the filter: one level-plus-reverting-deviation model, or an IMM of a quiet and a jump model of it",
+        "single",
+        choices=("single", "imm"),
+        doc="the filter: one motion model (convoy.perception.filters), or an IMM of a quiet and a jumpy version of it",
     )
     jump_factor: float = setting(8.0, ge=1, doc="imm: the jump model's levels wander this many times faster")
     jump_rate_hz: float = setting(0.5, gt=0, doc="imm: rate of switching from quiet into a jump")
     settle_rate_hz: float = setting(5.0, gt=0, doc="imm: rate of settling from a jump back to quiet")
-    pos_level_std: float = setting(
-        0.6, gt=0, doc="process noise: random walk of the centre's level, box sizes per √s (std)"
+    pos_level_std: float = setting(0.0746, gt=0, doc="the centre's level: random walk, box sizes per √s (std)")
+    pos_vel_std: float = setting(0.8752, gt=0, doc="the centre's velocity: stationary std, box sizes per s")
+    pos_vel_tau_s: float = setting(0.1303, gt=0, doc="the centre's velocity decays with this time constant")
+    pos_dev_std: float = setting(
+        0.0143, gt=0, doc="the centre's short swing about its level: stationary std, box sizes"
     )
-    pos_dev_std: float = setting(0.025, gt=0, doc="stationary swing of the centre about its level, box sizes (std)")
-    pos_tau_s: float = setting(1.0, gt=0, doc="the centre's swing reverts to its level with this time constant")
-    size_level_std: float = setting(0.6, gt=0, doc="process noise: random walk of the log-size level, per √s (std)")
-    size_dev_std: float = setting(0.01, gt=0, doc="stationary swing of log width/height about their level (std)")
-    size_tau_s: float = setting(1.0, gt=0, doc="the size swing reverts to its level with this time constant")
+    pos_dev_tau_s: float = setting(0.7548, gt=0, doc="the centre's swing dies out with this time constant")
+    pos_revert_tau_s: float = setting(
+        41.96,
+        gt=0,
+        doc="the centre's level returns to the set point (the servo's desired centre) with this time constant",
+    )
+    scale_level_std: float = setting(0.1413, gt=0, doc="the log scale's level (½ ln area): random walk per √s (std)")
+    scale_vel_std: float = setting(0.3269, gt=0, doc="the log scale's velocity: stationary std, per s")
+    scale_vel_tau_s: float = setting(0.6174, gt=0, doc="the log scale's velocity decays with this time constant")
+    scale_dev_std: float = setting(0.0274, gt=0, doc="the log scale's short swing about its level: stationary std")
+    scale_dev_tau_s: float = setting(0.5122, gt=0, doc="the log scale's swing dies out with this time constant")
+    scale_revert_tau_s: float = setting(
+        2.3335, gt=0, doc="the log scale returns to the set point (the servo's desired area) with this time constant"
+    )
+    aspect_level_std: float = setting(0.1413, gt=0, doc="the log aspect's level (½ ln w/h): random walk per √s (std)")
+    aspect_vel_std: float = setting(0.3269, gt=0, doc="the log aspect's velocity: stationary std, per s")
+    aspect_vel_tau_s: float = setting(0.6174, gt=0, doc="the log aspect's velocity decays with this time constant")
+    aspect_dev_std: float = setting(0.0274, gt=0, doc="the log aspect's short swing about its level: stationary std")
+    aspect_dev_tau_s: float = setting(0.5122, gt=0, doc="the log aspect's swing dies out with this time constant")
     meas_pos_std: float = setting(
-        0.05, gt=0, doc="measurement noise of the centre, in box sizes (std; BoT-SORT uses 1/20)"
+        0.03, gt=0, doc="measurement noise of the centre, in box sizes (std; BoT-SORT uses 1/20)"
     )
-    meas_size_std: float = setting(0.05, gt=0, doc="measurement noise of log width and log height (std)")
+    meas_size_std: float = setting(0.03, gt=0, doc="measurement noise of log width and log height (std)")
+    border_snap_sigmas: float = setting(
+        1.0,
+        ge=0,
+        le=10,
+        doc="a box edge estimated within this many standard deviations of the image border is reported on it "
+        "(a target cut by the image keeps its edge there); 0 = off",
+    )
     oru: bool = setting(
         True, doc="OC-SORT observation-centric re-update: on re-acquisition replay a straight path through the gap"
     )

@@ -9,9 +9,10 @@ The Kalman tracker (:class:`KalmanBoxTracker`) is the tracking *policy* around a
 :mod:`convoy.perception.filters` (``filterpy.kalman.KalmanFilter``; the motion model and its noise
 live there, so either can change alone). It follows ``notes/tracking.md``:
 
-* the filter's state is the box ``(cx, cy, ln w, ln h)`` as a level plus a deviation that reverts
-  to it, stepped with the real time between calls, never a frame count (sizes stay positive, size
-  noise is relative);
+* the filter's state is the box (centre, log scale, log aspect), each a level with a damped
+  velocity plus a short swing, the centre and scale pulled back to the servo's set point when one
+  is given; stepped with the real time between calls, never a frame count (sizes stay positive,
+  size noise is relative);
 * process and measurement noise of the centre scale with the box (BoT-SORT: x with w, y with h);
 * it keeps predicting through dropouts, reporting ``Track.stale_s`` (time since the last accepted
   detection) and ``Track.sigma`` (std of the centre, growing while it coasts), and drops the track
@@ -23,6 +24,8 @@ live there, so either can change alone). It follows ``notes/tracking.md``:
   or at once when it repeats the one rejected the frame before (``confirm_reacquire``);
 * on re-acquisition after a gap it replays a straight path of virtual observations through the gap
   (OC-SORT's observation-centric re-update), so the state is not left wrong by the coasting;
+* the reported box has an edge on the image border where the estimate puts it within
+  ``border_snap_sigmas`` standard deviations of it (a target cut by the image);
 * the follower's own yaw and pitch rates, when given, move the predicted box by the image shift
   they cause (``Δcx = f_x·ω_yaw·dt``, ``Δcy = f_y·ω_pitch·dt`` with ``f`` the focal length in
   image widths/heights).
@@ -40,7 +43,16 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from convoy.perception.filters import MIN_SIZE, BoxFilter, ImmBoxFilter, RevertingModel, measurement
+from convoy.perception.filters import (
+    MIN_SIZE,
+    BoxFilter,
+    Dynamics,
+    H,
+    ImmBoxFilter,
+    MotionModel,
+    measurement,
+    set_point_of,
+)
 from convoy.perception.registry import TRACKERS
 from convoy.perception.settings import TrackerSettings
 from convoy.types import Box, Detection, Track
@@ -91,13 +103,18 @@ def focal_from_fov(hfov_deg: float, aspect: float) -> tuple[float, float]:
     return fx, fx * aspect
 
 
-def create_tracker(settings: TrackerSettings, *, focal: tuple[float, float]) -> BoxTracker:
+def create_tracker(
+    settings: TrackerSettings, *, focal: tuple[float, float], set_point: Box | None = None
+) -> BoxTracker:
     """The tracker named by ``settings.name``.
 
     ``focal`` is the camera's normalised focal length ``(f_x, f_y)`` (see :func:`focal_from_fov`),
     which the tracker needs to fold the follower's own turn rates into its prediction.
+    ``set_point`` is the box the follower's servo steers to (its centre and area count): the Kalman
+    tracker's box returns towards it while it coasts, as the servo brings it back. None where
+    nothing holds the target in place (a recording, a dataset).
     """
-    return TRACKERS.create(settings.name, settings, focal=focal)
+    return TRACKERS.create(settings.name, settings, focal=focal, set_point=set_point)
 
 
 def _check_time(t: float, last: float | None) -> None:
@@ -119,16 +136,46 @@ def _measurement(box: Box) -> np.ndarray:
     return measurement(box.cx, box.cy, box.w, box.h)
 
 
-def model_of(settings: TrackerSettings) -> RevertingModel:
+def _snapped(box: Box, Pz: np.ndarray, sigmas: float) -> Box:
+    """``box`` with each edge that lies within ``sigmas`` standard deviations inside the image border
+    moved onto it.
+
+    A target cut by the image (a diver half out of view) has its visible edge exactly on the
+    border, and stays cut while it moves; an estimated edge just inside is the border blurred by
+    the noise. ``Pz`` is the covariance of ``(cx, cy, ln w, ln h)``; an edge's variance follows
+    from it (``x0 = cx − w/2``: ``var cx + (w/2)² var ln w − w cov``).
+    """
+    if sigmas <= 0:
+        return box
+    x0, y0, x1, y1 = box.xyxy()
+    edges = []
+    for lo, hi, size, c, s in ((x0, x1, box.w, 0, 2), (y0, y1, box.h, 1, 3)):
+        common = Pz[c, c] + 0.25 * size**2 * Pz[s, s]
+        near = sigmas * math.sqrt(max(0.0, common - size * Pz[c, s]))
+        far = sigmas * math.sqrt(max(0.0, common + size * Pz[c, s]))
+        edges.append((0.0 if 0.0 < lo < near else lo, 1.0 if 1.0 - far < hi < 1.0 else hi))
+    (x0, x1), (y0, y1) = edges
+    return Box.from_xyxy(x0, y0, x1, y1)
+
+
+def model_of(settings: TrackerSettings) -> MotionModel:
     """The motion model the settings describe (the noise values of ``[tracker]``)."""
     s = settings
-    return RevertingModel(
-        pos_level_std=s.pos_level_std,
-        pos_dev_std=s.pos_dev_std,
-        pos_tau_s=s.pos_tau_s,
-        size_level_std=s.size_level_std,
-        size_dev_std=s.size_dev_std,
-        size_tau_s=s.size_tau_s,
+
+    def group(g: str, revert: bool = True) -> Dynamics:
+        return Dynamics(
+            level_std=getattr(s, f"{g}_level_std"),
+            vel_std=getattr(s, f"{g}_vel_std"),
+            vel_tau_s=getattr(s, f"{g}_vel_tau_s"),
+            dev_std=getattr(s, f"{g}_dev_std"),
+            dev_tau_s=getattr(s, f"{g}_dev_tau_s"),
+            revert_tau_s=getattr(s, f"{g}_revert_tau_s") if revert else math.inf,
+        )
+
+    return MotionModel(
+        pos=group("pos"),
+        scale=group("scale"),
+        aspect=group("aspect", revert=False),
         meas_pos_std=s.meas_pos_std,
         meas_size_std=s.meas_size_std,
     )
@@ -143,12 +190,20 @@ class KalmanBoxTracker(BoxTracker):
     ``keep_nis = False`` stops collecting them.
     """
 
-    def __init__(self, settings: TrackerSettings, *, focal: tuple[float, float], keep_nis: bool = False) -> None:
+    def __init__(
+        self,
+        settings: TrackerSettings,
+        *,
+        focal: tuple[float, float],
+        set_point: Box | None = None,
+        keep_nis: bool = False,
+    ) -> None:
         self.settings = settings
         self.focal = tuple(focal)
         if not all(math.isfinite(f) and f > 0 for f in self.focal):
             raise ValueError(f"tracker focal length must be two positive numbers, got {self.focal!r}")
         self.model = model_of(settings)
+        self.set_point = None if set_point is None else set_point_of(set_point.cx, set_point.cy, set_point.area)
         self.nis: list[float] | None = [] if keep_nis else None
         self._next_id = 1
         self._t: float | None = None
@@ -191,10 +246,15 @@ class KalmanBoxTracker(BoxTracker):
         z = _measurement(det.box)
         s = self.settings
         self._filter = (
-            BoxFilter(self.model, z)
-            if s.motion == "reverting"
+            BoxFilter(self.model, z, self.set_point)
+            if s.motion == "single"
             else ImmBoxFilter(
-                self.model, z, jump_factor=s.jump_factor, jump_rate_hz=s.jump_rate_hz, settle_rate_hz=s.settle_rate_hz
+                self.model,
+                z,
+                self.set_point,
+                jump_factor=s.jump_factor,
+                jump_rate_hz=s.jump_rate_hz,
+                settle_rate_hz=s.settle_rate_hz,
             )
         )
         self._state_t = t
@@ -273,15 +333,15 @@ class KalmanBoxTracker(BoxTracker):
         assert f is not None
         cx, cy = (float(v) for v in f.mean(x)[:2])
         w, h = f.size(x)
-        rate = self.model.rate(x)
+        Pz = H @ P @ H.T  # covariance of (cx, cy, ln w, ln h)
+        box = _snapped(Box(cx, cy, w, h), Pz, s.border_snap_sigmas)
+        rate = f.rate(x)  # of (cx, cy, s, a)
         stale = max(0.0, t - self._last_det_t)
-        # Std of the expected centre: level and deviation together (H P H').
-        var = [P[i, i] + P[i + 4, i + 4] + 2 * P[i, i + 4] for i in (0, 1)]
         return Track(
-            box=Box(cx, cy, w, h),
-            velocity=(float(rate[0]), float(rate[1]), float(rate[2]) * w, float(rate[3]) * h),
+            box=box,
+            velocity=(float(rate[0]), float(rate[1]), float(rate[2] + rate[3]) * w, float(rate[2] - rate[3]) * h),
             stale_s=stale,
-            sigma=math.sqrt(max(0.0, 0.5 * (var[0] + var[1]))),
+            sigma=math.sqrt(max(0.0, 0.5 * (Pz[0, 0] + Pz[1, 1]))),
             track_id=self._track_id,
             confidence=self._last_conf * max(0.0, 1.0 - stale / s.drop_after_s),
             age_s=max(0.0, t - self._start_t),
@@ -336,7 +396,13 @@ class KalmanBoxTracker(BoxTracker):
 class HoldLastTracker(BoxTracker):
     """Baseline: report the last confident detection unchanged until ``drop_after_s`` without one."""
 
-    def __init__(self, settings: TrackerSettings | None = None, *, focal: tuple[float, float] | None = None) -> None:
+    def __init__(
+        self,
+        settings: TrackerSettings | None = None,
+        *,
+        focal: tuple[float, float] | None = None,
+        set_point: Box | None = None,
+    ) -> None:
         self.settings = settings if settings is not None else TrackerSettings()
         self._next_id = 1
         self._t: float | None = None

@@ -97,8 +97,8 @@ def test_sigma_grows_while_coasting_and_shrinks_on_redetection() -> None:
     assert track.stale_s == 0 and track.sigma < sigmas[-1]
 
 
-def test_a_swing_reverts_towards_the_level_not_extrapolated() -> None:
-    """After a target swings off its usual place, the prediction drifts back, never further out."""
+def test_a_motion_is_extrapolated_briefly_then_stops() -> None:
+    """A damped velocity: after a swing the prediction runs on a little, then stays (no set point)."""
     tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
     for k in range(60):
         tr.update([det(0.5)], k / 30)
@@ -106,7 +106,25 @@ def test_a_swing_reverts_towards_the_level_not_extrapolated() -> None:
         tr.update([det(0.5 + 0.01 * (k - 59))], k / 30)  # swinging right at 0.3 widths/s
     now = tr.predict(65 / 30).box.cx
     later = [tr.predict(65 / 30 + dt).box.cx for dt in (0.5, 1.0, 1.9)]
-    assert 0.5 < later[-1] <= later[1] <= later[0] <= now + 1e-9
+    assert now - 1e-9 <= later[0] < now + 0.05, "it runs on less than the swing's last 0.2 s (0.06)"
+    assert later[-1] == pytest.approx(later[1], abs=0.002), "then it stays, never extrapolated for ever"
+
+
+def test_with_a_set_point_a_coasting_box_returns_towards_it() -> None:
+    """The servo keeps its target at the set point: a box off it drifts back while the track coasts."""
+    target = Box(0.5, 0.5, 0.2, 0.2)
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL, set_point=target)
+    for k in range(60):
+        tr.update([det(0.3, 0.5, 0.1, 0.1)], k / 30)
+    now = tr.predict(59 / 30).box
+    later = [tr.predict(59 / 30 + dt).box for dt in (0.5, 1.0, 1.9)]
+    areas = [now.area] + [b.area for b in later]
+    assert all(a < b for a, b in zip(areas, areas[1:])) and areas[-1] < target.area, "the size returns to it"
+    assert now.cx - 1e-9 <= later[0].cx <= later[-1].cx < 0.5, "and the centre too, much more slowly"
+    free = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)  # no set point: nothing pulls
+    for k in range(60):
+        free.update([det(0.3, 0.5, 0.1, 0.1)], k / 30)
+    assert free.predict(59 / 30 + 1.9).box.area == pytest.approx(0.01, rel=0.01)
 
 
 def test_real_time_step_not_frame_count() -> None:
@@ -170,7 +188,7 @@ def test_the_imm_option_mixes_two_filterpy_filters_and_coasts_and_replays() -> N
         max_size=40,
     )
 )
-@pytest.mark.parametrize("motion", ["reverting", "imm"])
+@pytest.mark.parametrize("motion", ["single", "imm"])
 def test_the_kalman_tracker_never_returns_a_non_finite_box(motion: str, steps) -> None:
     tr = KalmanBoxTracker(TrackerSettings(motion=motion), focal=FOCAL)
     t = 0.0
