@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import minimize
 
-from convoy.perception.filters import discretise
+from convoy.perception.filters import MAX_SIZE, MIN_SIZE, discretise
 from convoy.perception.settings import TrackerSettings
 from convoy.perception.tracker import model_of
 from convoy.types import Box
@@ -67,6 +67,16 @@ class Sequences:
         return cls(z, seen, 1.0 / fps)
 
 
+def _scales(x: np.ndarray) -> np.ndarray:
+    """Per coordinate the unit its noise is in: the box width and height for the centre, 1 for the log sizes."""
+    c = x[:, :, 0] + x[:, :, 1]
+    lo, hi = math.log(MIN_SIZE), math.log(MAX_SIZE)
+    out = np.ones(c.shape)
+    out[:, 0] = np.exp(np.clip(c[:, 2] + c[:, 3], lo, hi))
+    out[:, 1] = np.exp(np.clip(c[:, 2] - c[:, 3], lo, hi))
+    return out
+
+
 def log_likelihood(
     settings: TrackerSettings, seqs: Sequences, set_point: Box | None, jump_prob: float
 ) -> tuple[float, float, int]:
@@ -100,12 +110,11 @@ def log_likelihood(
     nll, n, explained, inside = 0.0, 0, 0, 0
     drop_frames = settings.drop_after_s / seqs.dt + 1e-6
     for t in range(T):
+        # Q scales with the box before the step, R with the box predicted (as BoxFilter does).
+        P = np.einsum("jab,njbc,jcd->njad", F, P, FT) + Q * (_scales(x) ** 2)[:, :, None, None]
         x = np.einsum("jab,njb->nja", F, x) + u
         level = x[:, :, 0] + x[:, :, 1]
-        scale = np.ones((B, 4))
-        scale[:, 0] = np.exp(np.clip(level[:, 2] + level[:, 3], -7.0, 1.4))
-        scale[:, 1] = np.exp(np.clip(level[:, 2] - level[:, 3], -7.0, 1.4))
-        P = np.einsum("jab,njbc,jcd->njad", F, P, FT) + Q * (scale**2)[:, :, None, None]
+        scale = _scales(x)
         alive &= (t - last) <= drop_frames
         seen = seqs.seen[:, t]
         if not seen.any():

@@ -306,3 +306,20 @@ def test_on_real_diver_trajectories_never_reports_a_box_past_drop_after_s() -> N
         assert row["frames"] > 0 and 0.0 < row["kalman"] <= 1.0
     # During short gaps the filtered box still overlaps the truth well.
     assert result["gap_iou"][0]["kalman"] > 0.5
+
+
+def test_an_edge_just_inside_the_border_is_reported_on_it() -> None:
+    """A target cut by the image: its visible edge is the border, blurred by the detector's noise."""
+    rng = random.Random(2)
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    off = KalmanBoxTracker(TrackerSettings(border_snap_sigmas=0.0), focal=FOCAL)
+    for k in range(30):
+        x0 = abs(rng.gauss(0, 0.004))  # the true edge is at 0; the detector puts it just inside
+        box = Box.from_xyxy(x0, 0.3, 0.35 + rng.gauss(0, 0.004), 0.6)
+        track, plain = (t.update([Detection(box, 0.9)], k / 30) for t in (tr, off))
+    assert track.box.xyxy()[0] == 0.0 < plain.box.xyxy()[0]
+    assert track.box.xyxy()[2] == pytest.approx(plain.box.xyxy()[2]), "the far edge is not moved"
+    inner = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    for k in range(30):
+        inner.update([det(0.5)], k / 30)
+    assert inner.predict(1.0).box.xyxy()[0] == pytest.approx(0.4, abs=1e-3), "an edge far from the border stays"
