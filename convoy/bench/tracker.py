@@ -255,7 +255,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set-point",
         choices=("train", "none"),
-        default="none",
+        default="train",
         help="where the Kalman tracker's levels revert to: the train split's long-run box, or nowhere",
     )
     p.add_argument("--fit-seeds", type=int, default=1, help="--fit: seeds of train detections to fit on")
@@ -263,6 +263,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--fit-keys",
         default=",".join(MOTION_KEYS),
         help="--fit: the comma-separated motion settings to fit (the others keep their --set values)",
+    )
+    p.add_argument(
+        "--horizon-weighted",
+        action="store_true",
+        help="--fit: weigh each detection by the frames it was predicted over (long gaps count as often as "
+        "the tracker reports boxes in them)",
     )
     p.add_argument("--max-evals", type=int, default=400, help="--fit: likelihood evaluations (Nelder-Mead)")
     p.add_argument("--jump-prob", type=float, default=0.04, help="--fit: starting probability of a jump per detection")
@@ -296,6 +302,7 @@ def run(args: argparse.Namespace) -> dict:
             target,
             keys=keys,
             jump_prob=args.jump_prob,
+            horizon_weighted=args.horizon_weighted,
             max_evals=args.max_evals,
             log=lambda line: print(f"convoy bench tracker --fit: {line}", file=sys.stderr, flush=True),
         )

@@ -78,10 +78,19 @@ def _scales(x: np.ndarray) -> np.ndarray:
 
 
 def log_likelihood(
-    settings: TrackerSettings, seqs: Sequences, set_point: Box | None, jump_prob: float
+    settings: TrackerSettings,
+    seqs: Sequences,
+    set_point: Box | None,
+    jump_prob: float,
+    *,
+    horizon_weighted: bool = False,
 ) -> tuple[float, float, int]:
     """Mean negative log-likelihood per continued detection, the fraction of the model-explained
-    ones whose NIS is within the 4-dof χ² 95 % bound, and their number."""
+    ones whose NIS is within the 4-dof χ² 95 % bound, and their number.
+
+    ``horizon_weighted`` counts each detection as many times as the frames it was predicted over
+    (a detection after a 1 s gap weighs 30 at 30 fps): the likelihood then weighs the predictions
+    as often as the tracker reports them, instead of mostly one frame ahead."""
     model = model_of(settings)
     dyns = model.dynamics()
     B, T = seqs.seen.shape
@@ -126,8 +135,9 @@ def log_likelihood(
         d2 = (y * y / S).sum(1)
         log_g = -0.5 * (np.log(2 * np.pi * S).sum(1) + d2) + log_stay
         go_on = seen & alive
-        nll -= float(np.logaddexp(log_g[go_on], log_jump).sum())
-        n += int(go_on.sum())
+        weight = (t - last[go_on]) if horizon_weighted else 1.0
+        nll -= float((weight * np.logaddexp(log_g[go_on], log_jump)).sum())
+        n += int(np.sum(weight * np.ones(int(go_on.sum()))))
         stay = go_on & (log_g >= log_jump)
         explained += int(stay.sum())
         inside += int((d2[stay] <= 9.4877).sum())
@@ -161,6 +171,7 @@ def fit(
     *,
     keys: Sequence[str] = MOTION_KEYS,
     jump_prob: float = 0.04,
+    horizon_weighted: bool = False,
     max_evals: int = 400,
     log: Callable[[str], None] | None = None,
 ) -> tuple[TrackerSettings, float, dict]:
@@ -178,7 +189,7 @@ def fit(
         evals += 1
         try:
             s, p = unpack(theta)
-            value = log_likelihood(s, seqs, set_point, p)[0]
+            value = log_likelihood(s, seqs, set_point, p, horizon_weighted=horizon_weighted)[0]
         except ValueError:  # a parameter left its range (a time constant of 0)
             return math.inf
         if log is not None and evals % 10 == 0:
@@ -193,5 +204,5 @@ def fit(
         options={"maxfev": max_evals, "xatol": 1e-3, "fatol": 1e-5, "adaptive": True},
     )
     best, p = unpack(res.x)
-    nll, nis, n = log_likelihood(best, seqs, set_point, p)
+    nll, nis, n = log_likelihood(best, seqs, set_point, p, horizon_weighted=horizon_weighted)
     return best, p, {"nll": round(nll, 5), "nis_within_95": round(nis, 4), "detections": n, "evaluations": evals}

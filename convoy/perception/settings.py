@@ -68,7 +68,7 @@ class TrackerSettings:
         18.467, gt=0, doc="gate for high-confidence detections (chi-square, 4 dof; 18.467 = 99.9 %)"
     )
     reacquire_after_s: float = setting(
-        0.2,
+        0.0,
         ge=0,
         le=60,
         doc="a confident detection outside the gate restarts the track once the track has had no update this long",
@@ -79,38 +79,38 @@ class TrackerSettings:
         "rejected the frame before: the target jumped, not a one-frame false positive",
     )
     motion: str = setting(
-        "single",
+        "imm",
         choices=("single", "imm"),
         doc="the filter: one motion model (convoy.perception.filters), or an IMM of a quiet and a jumpy version of it",
     )
     jump_factor: float = setting(8.0, ge=1, doc="imm: the jump model's levels wander this many times faster")
     jump_rate_hz: float = setting(0.5, gt=0, doc="imm: rate of switching from quiet into a jump")
     settle_rate_hz: float = setting(5.0, gt=0, doc="imm: rate of settling from a jump back to quiet")
-    pos_level_std: float = setting(0.0746, gt=0, doc="the centre's level: random walk, box sizes per √s (std)")
-    pos_vel_std: float = setting(0.8752, gt=0, doc="the centre's velocity: stationary std, box sizes per s")
-    pos_vel_tau_s: float = setting(0.1303, gt=0, doc="the centre's velocity decays with this time constant")
+    pos_level_std: float = setting(0.0551, gt=0, doc="the centre's level: random walk, box sizes per √s (std)")
+    pos_vel_std: float = setting(0.9073, gt=0, doc="the centre's velocity: stationary std, box sizes per s")
+    pos_vel_tau_s: float = setting(0.0938, gt=0, doc="the centre's velocity decays with this time constant")
     pos_dev_std: float = setting(
-        0.0143, gt=0, doc="the centre's short swing about its level: stationary std, box sizes"
+        0.0251, gt=0, doc="the centre's short swing about its level: stationary std, box sizes"
     )
-    pos_dev_tau_s: float = setting(0.7548, gt=0, doc="the centre's swing dies out with this time constant")
+    pos_dev_tau_s: float = setting(0.7777, gt=0, doc="the centre's swing dies out with this time constant")
     pos_revert_tau_s: float = setting(
-        41.96,
+        11.365,
         gt=0,
         doc="the centre's level returns to the set point (the servo's desired centre) with this time constant",
     )
-    scale_level_std: float = setting(0.1413, gt=0, doc="the log scale's level (½ ln area): random walk per √s (std)")
-    scale_vel_std: float = setting(0.3269, gt=0, doc="the log scale's velocity: stationary std, per s")
-    scale_vel_tau_s: float = setting(0.6174, gt=0, doc="the log scale's velocity decays with this time constant")
-    scale_dev_std: float = setting(0.0274, gt=0, doc="the log scale's short swing about its level: stationary std")
-    scale_dev_tau_s: float = setting(0.5122, gt=0, doc="the log scale's swing dies out with this time constant")
+    scale_level_std: float = setting(0.1454, gt=0, doc="the log scale's level (½ ln area): random walk per √s (std)")
+    scale_vel_std: float = setting(0.14, gt=0, doc="the log scale's velocity: stationary std, per s")
+    scale_vel_tau_s: float = setting(0.605, gt=0, doc="the log scale's velocity decays with this time constant")
+    scale_dev_std: float = setting(0.0679, gt=0, doc="the log scale's short swing about its level: stationary std")
+    scale_dev_tau_s: float = setting(0.5971, gt=0, doc="the log scale's swing dies out with this time constant")
     scale_revert_tau_s: float = setting(
-        2.3335, gt=0, doc="the log scale returns to the set point (the servo's desired area) with this time constant"
+        7.5333, gt=0, doc="the log scale returns to the set point (the servo's desired area) with this time constant"
     )
-    aspect_level_std: float = setting(0.1413, gt=0, doc="the log aspect's level (½ ln w/h): random walk per √s (std)")
-    aspect_vel_std: float = setting(0.3269, gt=0, doc="the log aspect's velocity: stationary std, per s")
-    aspect_vel_tau_s: float = setting(0.6174, gt=0, doc="the log aspect's velocity decays with this time constant")
-    aspect_dev_std: float = setting(0.0274, gt=0, doc="the log aspect's short swing about its level: stationary std")
-    aspect_dev_tau_s: float = setting(0.5122, gt=0, doc="the log aspect's swing dies out with this time constant")
+    aspect_level_std: float = setting(0.0749, gt=0, doc="the log aspect's level (½ ln w/h): random walk per √s (std)")
+    aspect_vel_std: float = setting(0.0721, gt=0, doc="the log aspect's velocity: stationary std, per s")
+    aspect_vel_tau_s: float = setting(0.6264, gt=0, doc="the log aspect's velocity decays with this time constant")
+    aspect_dev_std: float = setting(0.0846, gt=0, doc="the log aspect's short swing about its level: stationary std")
+    aspect_dev_tau_s: float = setting(0.6262, gt=0, doc="the log aspect's swing dies out with this time constant")
     meas_pos_std: float = setting(
         0.03, gt=0, doc="measurement noise of the centre, in box sizes (std; BoT-SORT uses 1/20)"
     )
