@@ -10,6 +10,11 @@ is scored against the true box by IoU. The figures: mean IoU during the inserted
 length, for each tracker (``kalman`` against ``hold``, which keeps the last detection), the mean
 IoU over all annotated frames, and the longest time any tracker reported a box after its last
 detection (the contract is ≤ ``drop_after_s``; a 3 s blackout ends each target to check it).
+
+The Kalman tracker is given the train split's long-run box as its set point (``--set-point
+train``: what the filming robot kept the divers about; ``none`` for no reversion). ``--fit``
+estimates the motion settings on the train split by maximum likelihood of the innovations
+(:mod:`convoy.bench.tracker_fit`) and then reports the fitted tracker on ``--split``.
 """
 
 from __future__ import annotations
