@@ -13,6 +13,7 @@ from convoy.perception.filters import BoxFilter, measurement
 from convoy.perception.settings import TrackerSettings
 from convoy.perception.tracker import model_of
 from convoy.types import Box
+from tests.conftest import ROOT, run_convoy
 
 
 def _walk(seed: int, n: int = 90) -> dict[int, Box]:
@@ -57,3 +58,19 @@ def test_a_fit_lowers_the_negative_log_likelihood() -> None:
     best, jump, info = fit(start, seqs, None, keys=("pos_level_std", "scale_level_std"), max_evals=40)
     assert info["nll"] < before and 0 < jump < 1
     assert best.pos_vel_std == start.pos_vel_std, "only the keys asked for move"
+
+
+@pytest.mark.skipif(not (ROOT.parent / "shared/data/diver-trajectories/train").is_dir(), reason="shared data absent")
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--fit", "--fit-keys", "pos_level_std,bogus"), "--fit-keys must name some of pos_level_std"),
+        (("--fit", "--jump-prob", "1.5"), "--jump-prob must be in (0, 1)"),
+        (("--set", "scale_vel_tau_s=0"), "scale_vel_tau_s must be > 0"),
+    ],
+)
+def test_bad_fit_arguments_are_one_line_and_exit_2(args: tuple[str, ...], message: str) -> None:
+    out = run_convoy("bench", "tracker", *args)
+    assert out.returncode == 2, (out.stdout, out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], out.stderr
