@@ -6,7 +6,9 @@ through the water also feels quadratic drag ``−k|u|u`` with the thrust feeding
 held command is reached while a released one decays faster than the lag alone (coasting); hard
 turns cost ``turn_speed_loss`` of the speed. Roll and pitch are pulled to level by the restoring
 rates. Kinematics: attitude integrates the Euler rates; position integrates
-``R(attitude)·[u_eff, 0, w] + v_current``, the Fossen relative-velocity model with no sway.
+``R(attitude)·[u_eff, 0, w] + v_current``, the Fossen relative-velocity model with no sway. The
+water column bounds the position: a body rests on the sea floor or at the surface
+(:meth:`Body.keep_between`) rather than passing through either.
 """
 
 from __future__ import annotations
@@ -78,6 +80,15 @@ class Body:
         water_rel = r @ np.array([st.forward * loss, 0.0, st.vertical])
         st.ground_velocity = water_rel + current
         st.position = st.position + st.ground_velocity * h
+
+    def keep_between(self, z_low: float, z_high: float) -> None:
+        """Hold the body's height within [``z_low``, ``z_high``] (m, up positive), stopping its vertical
+        motion over ground where it meets a bound."""
+        st = self.state
+        z = float(st.position[2])
+        if z < z_low or z > z_high:
+            st.position[2] = min(max(z, z_low), z_high)
+            st.ground_velocity[2] = 0.0
 
     def pose(self) -> Pose:
         """The current pose, with velocities over ground in the body frame."""

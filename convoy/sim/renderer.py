@@ -311,7 +311,8 @@ class Renderer:
             sky_lo = np.clip((dz - SNELL_COS) / 0.15, 0.0, 1.0) ** 2  # soft-edged
         colour_lo = np.empty(0)
         if self._floor:
-            down = dz < -1e-4
+            # a camera on or under the floor (a caller's pose; the world keeps bodies above it) sees none
+            down = (dz < -1e-4) & (zc > -self.floor_depth)
             reach = min(FAR_M, 1.5 * self.visibility_m + 5.0)
             tf = np.minimum(np.where(down, (-self.floor_depth - zc) / np.where(down, dz, -1.0), FAR_M), reach)
             rng_lo = np.where(down, tf, rng_lo)

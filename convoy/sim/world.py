@@ -105,6 +105,8 @@ class World:
             y = float(init_rng.uniform(-1, 1)) * sim.lateral_jitter_m if r.rank > 0 else 0.0
             st = BodyState(position=np.array([-r.rank * sim.spacing_m, y, -sim.depth_m]))
             self._bodies.append(Body(r.body, st))
+        # a body's centre stays half its height (about 0.2 m for Aqua) above the sea floor
+        self._floor_z = [-sim.floor_depth_m + 0.2 * r.body.scale for r in self.robots]
         self._held = [Command.zero() for _ in self.robots]
         self._last_cmd = [-math.inf for _ in self.robots]
         self._frames = [0 for _ in self.robots]
@@ -145,6 +147,7 @@ class World:
                 cmd = self._held[i] if tk - self._last_cmd[i] <= timeout + 1e-9 else Command.zero()
                 depth = -float(body.state.position[2])
                 body.step(cmd, self._h, self.current.velocity(depth))
+                body.keep_between(self._floor_z[i], 0.0)
         self._time = t + dt
 
     def pose(self, robot_id: str) -> Pose:

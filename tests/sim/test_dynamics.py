@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -154,3 +155,15 @@ def test_figure8_returns_to_its_start() -> None:
         x += c.forward * math.cos(yaw) * 0.05
         y += c.forward * math.sin(yaw) * 0.05
     assert math.hypot(x, y) < 0.3
+
+
+def test_a_body_rests_on_the_sea_floor_and_at_the_surface() -> None:
+    """Driven down (or up) without end, a body stops at the floor (or the surface), never beyond."""
+    sim = dataclasses.replace(CALM, floor_depth_m=6.0)
+    w = _world(sim)
+    for _ in range(600):
+        w.step({"aqua-0": Command(vertical=-1.0, forward=0.3)}, 0.1)
+    assert w.pose("aqua-0").depth == pytest.approx(6.0 - 0.2)
+    for _ in range(600):
+        w.step({"aqua-0": Command(vertical=1.0)}, 0.1)
+    assert w.pose("aqua-0").depth == pytest.approx(0.0)

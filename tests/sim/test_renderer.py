@@ -266,3 +266,12 @@ def test_floor_rows_cover_every_row_the_upsampled_floor_reaches() -> None:
         y0, y1 = r._floor_rows(down)
         assert y0 <= reached.min() and reached.max() < y1
     assert r._floor_rows(np.zeros((lh, lw), bool)) == (0, 0)
+
+
+@pytest.mark.parametrize("background", ["seafloor", "reef"])
+def test_a_camera_under_the_floor_renders_a_finite_frame(background: str) -> None:
+    """A pose below the sea floor (no world makes one) is water with no floor, not overflowed planes."""
+    r = Renderer(CAM, Water.of_type("II"), background=background, floor_depth=5.0, seed=1)
+    with np.errstate(all="raise"):
+        out = r.render(CameraPose.looking([0.0, 0.0, -9.0], 0.0, pitch=-0.5), [], 0.0, np.random.default_rng(0))
+    assert out.image.dtype == np.uint8 and np.isfinite(out.range_m).all() and (out.range_m > 0).all()
