@@ -30,6 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--format", choices=("json", "table"), default="table")
+    p.add_argument(
+        "--report-every",
+        type=float,
+        default=None,
+        metavar="S",
+        help="every S simulated seconds, one JSON line of the figures so far on stderr (for long runs)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,11 +45,23 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--duration must be > 0, got {args.duration}")
     topo = load_topology(args.topology, args.set)
     ff = {"config": None, "on": True, "off": False}[args.feed_forward]
+    every = args.report_every
+    if every is not None and not every > 0:
+        raise ConfigError(f"--report-every must be > 0, got {every}")
     t0 = time.perf_counter()
     progress = None
-    if args.format == "table" and sys.stderr.isatty():
+    if every is not None:
+        next_report = [every]
 
-        def progress(t: float) -> None:
+        def progress(t: float, followers) -> None:
+            if t + 1e-9 >= next_report[0]:
+                next_report[0] += every
+                line = {"t": round(t), "wall_s": round(time.perf_counter() - t0, 1), "followers": followers()}
+                print(json.dumps(line), file=sys.stderr, flush=True)
+
+    elif args.format == "table" and sys.stderr.isatty():
+
+        def progress(t: float, followers) -> None:
             print(f"\r  simulated {t:6.0f} / {args.duration:.0f} s", end="", file=sys.stderr, flush=True)
 
     result = simulate(topo, args.duration, detector=args.detector, seed=args.seed, feed_forward=ff, progress=progress)

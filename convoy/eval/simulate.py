@@ -15,12 +15,13 @@ def simulate(
     detector: str | None = None,
     seed: int | None = None,
     feed_forward: bool | None = None,
-    progress: Callable[[float], None] | None = None,
+    progress: Callable[[float, Callable[[], list[dict]]], None] | None = None,
 ) -> dict:
     """Run a topology's convoy in lockstep for ``duration_s`` simulated seconds; its figures.
 
     See :meth:`convoy.agent.lockstep.Lockstep.from_topology` for ``detector``, ``seed`` and
-    ``feed_forward``. ``progress(t)`` is called once per simulated second.
+    ``feed_forward``. ``progress(t, followers)`` is called once per simulated second; ``followers()``
+gives the per-follower figures so far (what the result's ``followers`` would be if the run ended now).
     """
     run = Lockstep.from_topology(topology, detector=detector, seed=seed, feed_forward=feed_forward)
     stats = {core.config.id: FollowerStats(core.config.id) for core in run.cores[1:]}
@@ -34,7 +35,7 @@ def simulate(
             area = frame.result.errors.area if track is not None else None
             stats[frame.robot].add(frame.t, truth is not None, iou, frame.distance_m, area)
         if progress is not None and t >= next_progress:
-            progress(t)
+            progress(t, lambda: [s.summary() for s in stats.values()])
             next_progress += 1.0
     return {
         "topology": topology.name,
