@@ -58,6 +58,7 @@ def test_light_commands_do_not_import_heavy_libraries(command: str, allowed: tup
         (("sim", "--topology", "nowhere.toml"), "nowhere.toml: no such file"),
         (("sim", "--topology", "topology/demo.toml", "--duration", "-1"), "--duration must be > 0, got -1.0"),
         (("sim", "--topology", "topology/demo.toml", "--set", "simulation.water=X"), "simulation.water must be one of"),
+        (("sim", "--topology", "topology/demo.toml", "--report-every", "0"), "--report-every must be > 0, got 0.0"),
         (("world", "--topology", "topology/demo.toml", "--rate", "0"), "--rate must be > 0, got 0.0"),
         (
             ("agent", "--config", "robots/aqua-1.toml", "--set", "servo.desired_area=3"),
@@ -87,11 +88,16 @@ def test_sim_prints_the_per_follower_figures_as_json() -> None:
         "oracle",
         "--format",
         "json",
+        "--report-every",
+        "1",
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
     assert result["detector"] == "oracle" and result["duration_s"] == pytest.approx(3.0)
+    reports = [json.loads(line) for line in out.stderr.splitlines() if line.startswith("{")]
+    assert [r["t"] for r in reports] == [1, 2]  # the figures so far, each simulated second
+    assert [f["id"] for f in reports[-1]["followers"]] == ["aqua-1", "aqua-2"]
     assert [f["id"] for f in result["followers"]] == ["aqua-1", "aqua-2"]
     for f in result["followers"]:
         assert set(f) == {
