@@ -21,7 +21,7 @@ def simulate(
 
     See :meth:`convoy.agent.lockstep.Lockstep.from_topology` for ``detector``, ``seed`` and
     ``feed_forward``. ``progress(t, followers)`` is called once per simulated second; ``followers()``
-gives the per-follower figures so far (what the result's ``followers`` would be if the run ended now).
+    gives the per-follower figures so far (what the result's ``followers`` would be if the run ended now).
     """
     run = Lockstep.from_topology(topology, detector=detector, seed=seed, feed_forward=feed_forward)
     stats = {core.config.id: FollowerStats(core.config.id) for core in run.cores[1:]}
