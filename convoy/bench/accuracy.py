@@ -20,7 +20,7 @@ from convoy.perception.tracker import create_tracker, focal_from_fov
 from convoy.settings import UsageError, usage_errors
 
 
-def _seeds(text: str) -> list[int]:
+def seed_list(text: str) -> list[int]:
     try:
         if "-" in text:
             a, b = (int(x) for x in text.split("-", 1))
@@ -40,7 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=("onnx", "torch"), default="onnx")
     p.add_argument("--tracker", choices=("none", *TRACKERS), default="none", help="score through this box tracker")
     p.add_argument(
-        "--seeds", type=_seeds, default=list(TEST_SEEDS), help="test seeds, A-B or a,b,c (default: 3000-3007)"
+        "--seeds", type=seed_list, default=list(TEST_SEEDS), help="test seeds, A-B or a,b,c (default: 3000-3007)"
     )
     p.add_argument("--threshold-seed", type=int, default=VALIDATION_SEED, help="validation seed for the threshold")
     p.add_argument("--threshold", type=float, default=None, help="a fixed threshold instead of choosing one")

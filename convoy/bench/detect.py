@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -50,34 +50,40 @@ def _time(
 
 
 def run(args: argparse.Namespace) -> list[dict]:
+    return speed_rows(args.models, args.backends, args.threads, args.seconds, args.min_runs)
+
+
+def speed_rows(
+    models: Sequence[str], backends: Sequence[str], threads: int = 1, seconds: float = 2.0, min_runs: int = 5
+) -> list[dict]:
+    """One row per network and backend (see the module docstring); ReducedYOLO's rows carry
+    ``speedup_vs_tiny_yolov2`` when TinyYOLOv2 was timed on the same backend."""
     import torch
 
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(threads)
     rows = []
     camera = np.random.default_rng(0).integers(0, 256, (240, 320, 3), dtype=np.uint8)
     with tempfile.TemporaryDirectory() as tmp:
-        for name in args.models:
+        for name in models:
             sp = spec(name)
             torch.manual_seed(0)
             model = sp.build().eval()
             w, h = sp.input_size
             x = np.random.default_rng(1).random((1, 3, h, w), dtype=np.float32)
-            for backend in args.backends:
+            for backend in backends:
                 if backend == "onnx":
-                    engine: Any = OnnxBackend(
-                        export_onnx(model, sp.input_size, Path(tmp) / f"{name}.onnx"), args.threads
-                    )
+                    engine: Any = OnnxBackend(export_onnx(model, sp.input_size, Path(tmp) / f"{name}.onnx"), threads)
                 else:
-                    engine = TorchBackend(model, args.threads)
-                times = _time(lambda e=engine, x=x: e.run(x), args.seconds, args.min_runs)
-                settings = DetectorSettings(name=name, backend=backend, threads=args.threads)
+                    engine = TorchBackend(model, threads)
+                times = _time(lambda e=engine, x=x: e.run(x), seconds, min_runs)
+                settings = DetectorSettings(name=name, backend=backend, threads=threads)
                 det = _REGISTRY[name].with_backend(settings, engine)  # type: ignore[attr-defined]
-                dtimes = _time(lambda d=det: d.detect(camera, 0.0), args.seconds / 2, args.min_runs)
+                dtimes = _time(lambda d=det: d.detect(camera, 0.0), seconds / 2, min_runs)
                 rows.append(
                     {
                         "model": name,
                         "backend": backend,
-                        "threads": args.threads,
+                        "threads": threads,
                         "input": f"{w}x{h}",
                         "fps": round(float(1.0 / times.mean()), 2),
                         "p50_ms": round(percentile(times, 50) * 1e3, 3),
@@ -88,7 +94,7 @@ def run(args: argparse.Namespace) -> list[dict]:
                     }
                 )
     by = {(r["model"], r["backend"]): r for r in rows}
-    for b in args.backends:
+    for b in backends:
         if ("reduced_yolo", b) in by and ("tiny_yolov2", b) in by:
             by[("reduced_yolo", b)]["speedup_vs_tiny_yolov2"] = round(
                 by[("reduced_yolo", b)]["fps"] / by[("tiny_yolov2", b)]["fps"], 1

@@ -38,6 +38,7 @@ COMMANDS = {
     "export": "export detector weights to ONNX (checked against PyTorch to 1e-4)",
     "eval": "score detectors on a labelled dataset: accuracy, precision, recall, IoU, LFR, FPS at the P≥0.95 threshold",
     "bench": "run a benchmark and print its figures",
+    "compare": "the paper's Table I: every detector by the accuracy protocol, PR curves, confidence vs IoU, speed",
     "sweep": "run the lockstep convoy over a grid of conditions on Ray; a table and heatmaps of what held",
 }
 """Every subcommand and its one-line help."""

@@ -113,8 +113,12 @@ def score_protocol(
     tracker: Callable | None = None,
     threshold: float | None = None,
     log: Callable[[str], None] = lambda m: None,
+    frames_out: list[FrameOutcome] | None = None,
 ) -> dict:
-    """Score ``detector`` (through ``tracker`` when given) by the protocol; the result as a dict."""
+    """Score ``detector`` (through ``tracker`` when given) by the protocol; the result as a dict.
+
+    ``frames_out``, when given, receives every test frame's outcome (the seeds pooled, in order),
+    for curves and scatter plots over the whole protocol."""
     if threshold_seed in seeds:
         raise ValueError(f"the threshold seed {threshold_seed} must not be one of the test seeds {list(seeds)}")
     if threshold is None:
@@ -140,6 +144,8 @@ def score_protocol(
         pooled_frames += run.frames
         conditions.update(json.loads((path / "manifest.json").read_text()).get("sequence_conditions", {}))
         log(f"seed {seed}: " + " ".join(f"{m}={figures[m]:.3f}" for m in METRICS))
+    if frames_out is not None:
+        frames_out.extend(pooled_frames)
     return {
         "threshold": round(threshold, 4),
         "threshold_chosen_on": chosen_on,

@@ -1,0 +1,119 @@
+"""``convoy compare``: Table I over the accuracy protocol; bad weights make one row an error, not the table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from convoy.bench.compare import PAPER_TABLE_I, Row, load_frames, paper_rows, parse_row, pearson, save_frames
+from convoy.settings import ConfigError
+from convoy.types import Box, Detection
+from tests.conftest import ROOT, run_convoy
+
+
+def test_the_paper_rows_are_table_i_in_order_with_trained_weights_from_the_weights_dir(tmp_path: Path) -> None:
+    rows = paper_rows(tmp_path)
+    assert [r.label for r in rows] == list(PAPER_TABLE_I)
+    assert len(rows) == 15 and {r.detector for r in rows if r.label.startswith("rrolo-")} == {"rrolo"}
+    by = {r.label: r for r in rows}
+    assert by["reduced_yolo"].weights == "" and by["mdpm"].weights == ""  # what the package ships
+    assert by["rrolo-n6-z2"].weights == str(tmp_path / "rrolo-n6-z2.pt")
+
+
+def test_rows_parse_with_and_without_weights(tmp_path: Path) -> None:
+    assert parse_row("vgg8", tmp_path) == Row("vgg8", "vgg8", str(tmp_path / "vgg8.pt"))
+    assert parse_row("rrolo-n9-z1:/w/x.pt", tmp_path) == Row("rrolo-n9-z1", "rrolo", "/w/x.pt")
+    assert parse_row("reduced_yolo", tmp_path) == Row("reduced_yolo", "reduced_yolo", "")
+    with pytest.raises(ConfigError, match="unknown row 'yolo9'"):
+        parse_row("yolo9", tmp_path)
+
+
+def test_frames_round_trip_and_pearson(tmp_path: Path) -> None:
+    frames = [
+        (Box(0.5, 0.5, 0.2, 0.1), Detection(Box(0.52, 0.5, 0.2, 0.1), 0.9)),
+        (None, Detection(Box(0.1, 0.1, 0.05, 0.05), 0.2)),
+        (Box(0.3, 0.4, 0.1, 0.1), None),
+        (None, None),
+    ]
+    save_frames(frames, tmp_path / "f.npz")
+    back = load_frames(tmp_path / "f.npz")
+    assert [(t is None, p is None) for t, p in back] == [(False, False), (True, False), (False, True), (True, True)]
+    assert back[0][1].confidence == pytest.approx(0.9) and back[0][0].cx == pytest.approx(0.5)
+    x = np.array([0.1, 0.5, 0.9, 0.7])
+    assert pearson(x, 2 * x + 1) == pytest.approx(1.0) and pearson(x, -x) == pytest.approx(-1.0)
+    assert pearson(x[:2], x[:2]) is None and pearson(np.ones(4), x) is None
+
+
+def test_one_command_scores_the_rows_keeps_going_past_bad_weights_and_resumes(tmp_path: Path) -> None:
+    """A missing and a mismatched weights file are their rows' errors naming the file; the good row
+    is scored alone and through the tracker, the table, JSON and both PNGs are written, the command
+    exits 1, and the same command again scores nothing anew."""
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    args = (
+        "compare",
+        "--row",
+        "reduced_yolo",
+        "--row",
+        f"tiny_yolov2:{ROOT / 'robots/weights/reduced_yolo.pt'}",
+        "--row",
+        f"vgg8:{junk}",
+        "--row",
+        "rrolo-n3-z2",
+        "--weights-dir",
+        str(tmp_path / "none-here"),
+        "--seeds",
+        "3000",
+        "--count",
+        "150",
+        "--cache",
+        str(tmp_path / "cache"),
+        "--out",
+        str(tmp_path / "out"),
+        "--speed-seconds",
+        "0",
+        "--format",
+        "json",
+    )
+    out = run_convoy(*args, timeout=400)
+    assert out.returncode == 1, out.stderr[-2000:]
+    result = json.loads(out.stdout)
+    rows = {r["row"]: r for r in result["rows"]}
+    assert list(rows) == ["reduced_yolo", "tiny_yolov2", "vgg8", "rrolo-n3-z2"]
+    assert (
+        "reduced_yolo.pt" in rows["tiny_yolov2"]["error"] and "expected 'tiny_yolov2'" in rows["tiny_yolov2"]["error"]
+    )
+    assert str(junk) in rows["vgg8"]["error"]
+    assert str(tmp_path / "none-here" / "rrolo-n3-z2.pt") in rows["rrolo-n3-z2"]["error"]
+    good = rows["reduced_yolo"]
+    assert good["summary"]["precision"]["mean"] > 0.9 and good["summary"]["iou"]["mean"] > 0.5
+    assert good["tracked"]["tracker"] == "kalman" and good["tracked"]["summary"]["iou"]["mean"] > 0.5
+    assert good["confidence_iou"]["pairs"] > 100 and good["confidence_iou"]["pearson_r"] > 0.2
+    assert good["fps"] > 0 and result["summary"]["errors"] == 3
+    o = tmp_path / "out"
+    table = (o / "table.md").read_text()
+    assert "| reduced_yolo |" in table and "0.85 / 0.50 / 0.95 / 0.86 / 13.3 / 40%" in table  # beside the paper's
+    assert "error: WeightsError" in table
+    for png in ("pr-curves.png", "confidence-iou.png"):
+        assert (o / png).stat().st_size > 5_000
+    again = run_convoy(*args, timeout=120)
+    assert again.returncode == 1
+    assert again.stderr.count("done before, kept") == 4 and "seed 3000" not in again.stderr
+    assert json.loads(again.stdout)["rows"] == result["rows"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (("--row", "yolo9"), "unknown row 'yolo9'"),
+        (("--row", "vgg8", "--row", "vgg8"), "each row once"),
+        (("--seeds", "200"), "--threshold-seed 200 is one of the test --seeds"),
+        (("--count", "10"), "--count must be ≥ 150"),
+    ],
+)
+def test_bad_usage_is_one_line_and_exit_2(tmp_path: Path, extra: tuple[str, ...], message: str) -> None:
+    out = run_convoy("compare", "--out", str(tmp_path), *extra, timeout=60)
+    assert out.returncode == 2 and message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
