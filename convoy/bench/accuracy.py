@@ -48,11 +48,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", type=Path, default=Path("runs/protocol"), help="where the rendered sets are kept")
 
 
-def run(args: argparse.Namespace) -> dict:
+def check_protocol_args(args: argparse.Namespace) -> None:
+    """``--count`` holds a sequence and ``--threshold-seed`` is not a test seed, else a ``UsageError``."""
     if args.count < 150:
         raise UsageError(f"--count must be ≥ 150 (one sequence), got {args.count}")
     if args.threshold_seed in args.seeds:
         raise UsageError(f"--threshold-seed {args.threshold_seed} is one of the test --seeds")
+
+
+def run(args: argparse.Namespace) -> dict:
+    check_protocol_args(args)
     settings = DetectorSettings(
         name=args.detector, weights=str(args.weights or ""), backend=args.backend, threads=1, confidence=0.0
     )

@@ -193,6 +193,14 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def save_pr_curves(curves: dict[str, Sequence[FrameOutcome]], path: Path, title: str = "") -> Path:
     """Every row's precision–recall curve over its pooled test frames, in one PNG."""
     plt = _pyplot()
@@ -208,11 +216,7 @@ def save_pr_curves(curves: dict[str, Sequence[FrameOutcome]], path: Path, title:
     if any(curves.values()):
         ax.legend(loc="lower left", fontsize=7, ncol=2)
     ax.set_title(title or f"precision–recall over the test seeds (dashed: P = {MIN_PRECISION})", fontsize=9)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def save_confidence_iou(curves: dict[str, Sequence[FrameOutcome]], path: Path) -> Path:
@@ -235,11 +239,7 @@ def save_confidence_iou(curves: dict[str, Sequence[FrameOutcome]], path: Path) -
         ax.grid(alpha=0.3)
     fig.supxlabel("confidence", fontsize=9)
     fig.supylabel("IoU with the true box", fontsize=9)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def save_frames(frames: Sequence[FrameOutcome], path: Path) -> None:

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from convoy.bench.accuracy import seed_list
+from convoy.bench.accuracy import check_protocol_args, seed_list
 from convoy.bench.compare import (
     load_frames,
     markdown,
@@ -83,10 +83,7 @@ def _done(path: Path) -> dict[str, dict]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.count < 150:
-        raise UsageError(f"--count must be ≥ 150 (one sequence), got {args.count}")
-    if args.threshold_seed in args.seeds:
-        raise UsageError(f"--threshold-seed {args.threshold_seed} is one of the test --seeds")
+    check_protocol_args(args)
     if not args.speed_seconds >= 0:
         raise UsageError(f"--speed-seconds must be ≥ 0, got {args.speed_seconds}")
     with usage_errors(ConfigError):
