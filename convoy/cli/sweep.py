@@ -23,6 +23,7 @@ from convoy.eval.sweep import (
     Results,
     aggregate,
     axes_pairs,
+    fingerprint,
     load_plan,
     markdown,
     parse_grid,
@@ -151,15 +152,17 @@ def _run_ray(plan: Plan, cells, results: Results, progress: _Progress, address: 
 
 def run(args: argparse.Namespace) -> int:
     plan = build_plan(args)
+    cells = plan.cells()
     try:
         args.out.mkdir(parents=True, exist_ok=True)
-        results = Results(args.out / "cells.jsonl")
+        results = Results(args.out / "cells.jsonl", {c.id: fingerprint(plan.topology, c) for c in cells})
     except OSError as exc:
         raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
-    cells = plan.cells()
     todo = results.missing(cells)
+    stale = sum(c.id in results.records for c in todo)
     print(
-        f"convoy sweep: {len(cells)} cells, {len(cells) - len(todo)} already done, {len(todo)} to run",
+        f"convoy sweep: {len(cells)} cells, {len(cells) - len(todo)} already done, {len(todo)} to run"
+        + (f" ({stale} done before by other code, settings or weights: run again)" if stale else ""),
         file=sys.stderr,
         flush=True,
     )

@@ -13,6 +13,7 @@ files it is asked to read and write; how cells are spread over processes is the 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -29,6 +30,7 @@ import numpy as np
 
 from convoy.config import load_topology, read_toml
 from convoy.eval.simulate import simulate
+from convoy.perception.detector import WeightsError, resolve_weights
 from convoy.settings import ConfigError
 from convoy.sim.contrast import contrast_at_range
 from convoy.sim.water import Water
@@ -257,14 +259,55 @@ def run_cell(topology: Path, cell: Cell) -> dict:
     }
 
 
+def _digest_file(path: Path) -> str:
+    st = path.stat()
+    return _digest_bytes(path, st.st_mtime_ns, st.st_size)
+
+
+@functools.cache
+def _digest_bytes(path: Path, mtime_ns: int, size: int) -> str:  # cached while the file is unchanged
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@functools.cache
+def _code_digest() -> str:
+    root = Path(__file__).resolve().parent.parent  # the convoy package
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + bytes.fromhex(_digest_file(f)))
+    return h.hexdigest()
+
+
+def fingerprint(topology: Path, cell: Cell) -> str:
+    """What a cell's result depends on besides its id: the convoy code, the cell's loaded settings
+    (topology, robot files and overrides) and the weights files its followers load. A result with
+    another fingerprint was made by other code or settings and is not reused."""
+    h = hashlib.sha256(_code_digest().encode())
+    try:
+        topo = load_topology(topology, cell.sets)
+    except (ConfigError, OSError) as exc:  # the cell will fail and say so; fingerprint the failure
+        h.update(f"{type(exc).__name__}: {exc}".encode())
+        return h.hexdigest()[:16]
+    h.update(repr(topo).encode())
+    for robot, path in zip(topo.robots[1:], topo.robot_files[1:], strict=True):
+        try:
+            h.update(_digest_file(resolve_weights(robot.detector, path.parent).resolve()).encode())
+        except (WeightsError, OSError) as exc:
+            h.update(str(exc).encode())
+    return h.hexdigest()[:16]
+
+
 class Results:
     """The sweep's results file: one JSON line per finished cell, appended and flushed as it finishes.
 
-    Reading skips a torn last line (a sweep killed while writing), so a restart re-runs that cell.
+    Reading skips a torn last line (a sweep killed while writing), so a restart re-runs that cell. A
+    cell counts as done only when its record carries the fingerprint it has now (:func:`fingerprint`):
+    a sweep restarted after the code, the settings or the weights changed runs those cells again.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, fingerprints: dict[str, str] | None = None) -> None:
         self.path = path
+        self.fingerprints = fingerprints or {}
         self.records: dict[str, dict] = {}
         if path.is_file():
             with path.open("rb") as fh:
@@ -284,6 +327,9 @@ class Results:
                     fh.truncate(good)
 
     def add(self, record: dict) -> None:
+        """Append ``record``, with its cell's fingerprint when one was given."""
+        if record["cell"] in self.fingerprints:
+            record = {**record, "fingerprint": self.fingerprints[record["cell"]]}
         self.records[record["cell"]] = record
         with self.path.open("a", encoding="utf-8") as fh:
             fh.write(json.dumps(record) + "\n")
@@ -291,7 +337,13 @@ class Results:
             os.fsync(fh.fileno())
 
     def missing(self, cells: Iterable[Cell]) -> list[Cell]:
-        return [c for c in cells if c.id not in self.records]
+        """The cells with no record, or with a record of another fingerprint than the one given."""
+        fp = self.fingerprints
+        return [
+            c
+            for c in cells
+            if c.id not in self.records or (c.id in fp and self.records[c.id].get("fingerprint") != fp[c.id])
+        ]
 
 
 def status_of(record: dict) -> str:

@@ -4,11 +4,23 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 from pathlib import Path
 
 import pytest
 
-from convoy.eval.sweep import Cell, Plan, Results, aggregate, held, load_plan, parse_grid, split_values, table
+from convoy.eval.sweep import (
+    Cell,
+    Plan,
+    Results,
+    aggregate,
+    fingerprint,
+    held,
+    load_plan,
+    parse_grid,
+    split_values,
+    table,
+)
 from convoy.settings import ConfigError
 from tests.conftest import ROOT
 
@@ -93,6 +105,30 @@ def test_the_results_file_resumes_and_drops_a_torn_last_line(tmp_path: Path) -> 
     again = Results(path)
     assert [c.id for c in again.missing(cells)] == [cells[2].id]
     assert path.read_text().count("\n") == 2 and path.read_text().endswith("\n")
+
+
+def test_a_result_of_other_code_settings_or_weights_is_run_again(tmp_path: Path) -> None:
+    """The fingerprint follows the robot files and the weights the followers load; a record made
+    under another fingerprint is not reused, and one made under this one is."""
+    shutil.copytree(ROOT / "topology", tmp_path / "topology")
+    shutil.copytree(ROOT / "robots", tmp_path / "robots", ignore=shutil.ignore_patterns("*.png"))
+    topo = tmp_path / "topology" / "demo.toml"
+    cells = Plan(topo, ((parse_grid("simulation.water=IB,5C"),),)).cells()
+    before = [fingerprint(topo, c) for c in cells]
+    assert before == [fingerprint(topo, c) for c in cells] and before[0] != before[1]
+    res = Results(tmp_path / "cells.jsonl", dict(zip([c.id for c in cells], before, strict=True)))
+    res.add(_record(cells[0]))
+    res.add(_record(cells[1]))
+    assert res.missing(cells) == [] and res.records[cells[0].id]["fingerprint"] == before[0]
+    robot = tmp_path / "robots" / "aqua-2.toml"
+    robot.write_text(robot.read_text().replace("drop_after_s = 2.0", "drop_after_s = 1.5"))
+    after_robot = [fingerprint(topo, c) for c in cells]
+    assert all(a != b for a, b in zip(before, after_robot, strict=True))
+    weights = tmp_path / "robots" / "weights" / "reduced_yolo.pt"
+    weights.write_bytes(weights.read_bytes() + b"\0")
+    assert fingerprint(topo, cells[0]) not in (before[0], after_robot[0])
+    again = Results(tmp_path / "cells.jsonl", {c.id: fingerprint(topo, c) for c in cells})
+    assert again.missing(cells) == cells  # both records are stale now
 
 
 def test_held_applies_every_target_per_follower() -> None:
