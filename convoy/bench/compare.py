@@ -6,8 +6,8 @@ MDPM and the model-free tracker standing for TLD). :func:`score_row` scores one 
 protocol of :mod:`convoy.eval.protocol` (threshold fixed on a validation seed at P ≥ 0.95, then the
 unseen test seeds: mean, worst seed), once on the detector's own boxes and once through a box
 tracker behind it, and keeps the pooled test frames for the PR curves and for the Pearson
-correlation of confidence with IoU over the true positives (the paper's argument for trusting the
-confidence). A row whose weights are missing or do not fit is an error naming the file; the others
+correlation of confidence with IoU over the frames with the robot in view and a prediction (the
+true positives at threshold 0; the paper's argument for trusting the confidence). A row whose weights are missing or do not fit is an error naming the file; the others
 are still scored. :func:`save_pr_curves` and :func:`save_confidence_iou` draw every row in one PNG each.
 """
 
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -24,6 +25,7 @@ import numpy as np
 
 from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, pr_curve
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, score_protocol
+from convoy.files import atomic_path
 from convoy.perception.detector import WeightsError, create
 from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings, TrackerSettings
@@ -72,12 +74,27 @@ def paper_rows(weights_dir: Path) -> list[Row]:
     ]
 
 
+_RROLO = re.compile(r"rrolo-n(\d+)-z(\d+)")
+
+
 def _detector_of(label: str) -> str:
     if label in DETECTORS:
         return label
-    if label.startswith("rrolo-"):
+    if _RROLO.fullmatch(label):
         return "rrolo"
     raise ConfigError(f"unknown row {label!r}: a detector ({', '.join(DETECTORS)}) or rrolo-nN-zZ")
+
+
+def _label_mismatch(row: Row, detector) -> str | None:
+    """An error when an ``rrolo-nN-zZ`` row's weights hold another history length or depth."""
+    m = _RROLO.fullmatch(row.label)
+    if m is None:
+        return None
+    n, z = int(m[1]), int(m[2])
+    got = (getattr(detector, "steps", None), getattr(getattr(detector, "model", None), "layers", None))
+    if got != (n, z):
+        return f"WeightsError: {row.weights}: holds RROLO n={got[0]} z={got[1]}, not the row's n={n} z={z}"
+    return None
 
 
 def parse_row(text: str, weights_dir: Path) -> Row:
@@ -93,7 +110,8 @@ def parse_row(text: str, weights_dir: Path) -> Row:
 
 
 def confidence_iou(frames: Sequence[FrameOutcome]) -> tuple[np.ndarray, np.ndarray]:
-    """Confidence and IoU of every frame with the robot in view and a prediction (at any confidence)."""
+    """Confidence and IoU of every frame with the robot in view and a prediction at any confidence
+    (the true positives at threshold 0, whatever their IoU)."""
     pairs = [(p.confidence, p.box.iou(t)) for t, p in frames if t is not None and p is not None]
     a = np.asarray(pairs, float).reshape(-1, 2)
     return a[:, 0], a[:, 1]
@@ -126,14 +144,23 @@ def score_row(
         detector = create(settings, Path.cwd())
     except (WeightsError, ConfigError, ValueError, OSError) as exc:
         return {**head, "error": f"{type(exc).__name__}: {exc}"}, []
+    mismatch = _label_mismatch(row, detector)
+    if mismatch:
+        return {**head, "error": mismatch}, []
     frames: list[FrameOutcome] = []
     say = lambda m: log(f"{row.label}: {m}")  # noqa: E731
     common = {"seeds": seeds, "threshold_seed": threshold_seed, "count": count, "log": say}
-    plain = score_protocol(detector, root, frames_out=frames, **common)
-    out = {**head, **_figures(plain)}
-    if tracker:
-        factory = functools.partial(create_tracker, TrackerSettings(name=tracker), focal=focal_from_fov(74.0, 4 / 3))
-        out["tracked"] = {"tracker": tracker, **_figures(score_protocol(detector, root, tracker=factory, **common))}
+    try:
+        plain = score_protocol(detector, root, frames_out=frames, **common)
+        out = {**head, **_figures(plain)}
+        if tracker:
+            factory = functools.partial(
+                create_tracker, TrackerSettings(name=tracker), focal=focal_from_fov(74.0, 4 / 3)
+            )
+            tracked = score_protocol(detector, root, tracker=factory, **common)
+            out["tracked"] = {"tracker": tracker, **_figures(tracked)}
+    except Exception as exc:  # one row that fails while scoring is that row's error; the table goes on
+        return {**head, "error": f"{type(exc).__name__} while scoring: {exc}"}, []
     conf, iou = confidence_iou(frames)
     r = pearson(conf, iou)
     out["confidence_iou"] = {"pearson_r": None if r is None else round(r, 3), "pairs": len(conf)}
@@ -165,7 +192,8 @@ def markdown(rows: Sequence[dict]) -> str:
         paper = PAPER_TABLE_I.get(r["row"])
         paper_txt = " / ".join(f"{v:.2f}" for v in paper[:4]) + f" / {paper[4]:g} / {paper[5]:.0%}" if paper else "–"
         if "error" in r:
-            lines.append(f"| {r['row']} | error: {r['error']} |" + " |" * 9 + f" {paper_txt} | |")
+            err = " ".join(r["error"].replace("|", "/").split())
+            lines.append(f"| {r['row']} | error: {err} |" + " |" * 8 + f" {paper_txt} | |")
             continue
         s = r["summary"]
 
@@ -251,7 +279,8 @@ def save_frames(frames: Sequence[FrameOutcome], path: Path) -> None:
         [nan4 + (math.nan,) if p is None else (p.box.cx, p.box.cy, p.box.w, p.box.h, p.confidence) for _, p in frames],
         float,
     ).reshape(-1, 5)
-    np.savez_compressed(path, truth=truth, pred=pred)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:  # never a torn file behind a kept row
+        np.savez_compressed(fh, truth=truth, pred=pred)
 
 
 def load_frames(path: Path) -> list[FrameOutcome]:

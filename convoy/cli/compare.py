@@ -2,8 +2,10 @@
 
 Every row (``--row``, repeatable; default the paper's rows) is scored on the multi-seed first-person
 protocol of ``convoy bench accuracy``, alone and with the Kalman tracker behind it. Each finished row
-is appended to ``OUT/rows.jsonl`` with its pooled frames in ``OUT/frames-<row>.npz``, so the same
-command after an interruption scores only the rows that are missing. At the end: ``OUT/table.md``
+is appended to ``OUT/rows.jsonl`` with its pooled frames in ``OUT/frames-<row>-<key>.npz``, so the
+same command after an interruption scores only the rows that are missing; a row is kept only while
+the code, the weights it loads and the protocol's arguments are the same, and a row that was an
+error is tried again. At the end: ``OUT/table.md``
 (Table I beside the paper's), ``OUT/compare.json``, ``OUT/pr-curves.png``,
 ``OUT/confidence-iou.png`` and the speed table (batch 1, one thread, ONNX Runtime and torch, with the
 ReducedYOLO/TinyYOLOv2 ratio). A row whose weights are missing or do not fit is an error naming
@@ -13,6 +15,7 @@ the file, the other rows are still produced, and the command exits 1.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -31,7 +34,9 @@ from convoy.bench.compare import (
 )
 from convoy.bench.detect import speed_rows
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED
+from convoy.eval.provenance import code_digest, weights_digest
 from convoy.perception.models import MODELS
+from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError, UsageError, usage_errors
 
 
@@ -56,13 +61,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _key(row, args) -> dict:
-    w = Path(row.weights) if row.weights else None
-    stat = w.stat() if w is not None and w.is_file() else None
+    """What a row's result depends on: the protocol's arguments, the code and the weights it loads."""
+    settings = DetectorSettings(name=row.detector, weights=row.weights)
     return {
         "row": row.label,
         "weights": row.weights,
-        "weights_size": stat.st_size if stat else None,
-        "weights_mtime": stat.st_mtime if stat else None,
+        "weights_sha256": weights_digest(settings, Path.cwd()),
+        "code_sha256": code_digest(),
         "seeds": list(args.seeds),
         "threshold_seed": args.threshold_seed,
         "count": args.count,
@@ -70,15 +75,29 @@ def _key(row, args) -> dict:
     }
 
 
+def _digest(key: dict) -> str:
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def _done(path: Path) -> dict[str, dict]:
-    out = {}
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                continue  # a line torn by a kill: its row is scored again
-            out[json.dumps(rec["key"], sort_keys=True)] = rec
+    """The scored rows of ``rows.jsonl`` by key digest; a torn last line (a kill while writing) is cut off."""
+    out: dict[str, dict] = {}
+    if not path.is_file():
+        return out
+    data = path.read_bytes()
+    good = 0
+    for line in data.splitlines(keepends=True):
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            break
+        if not line.endswith(b"\n") or not isinstance(rec, dict) or not isinstance(rec.get("key"), dict):
+            break
+        out[_digest(rec["key"])] = rec
+        good += len(line)
+    if good != len(data):
+        with path.open("r+b") as fh:
+            fh.truncate(good)
     return out
 
 
@@ -102,9 +121,9 @@ def run(args: argparse.Namespace) -> int:
     say = lambda m: print(f"convoy compare: {m}", file=sys.stderr, flush=True)  # noqa: E731
     for row in rows:
         key = _key(row, args)
-        frames_path = args.out / f"frames-{row.label}.npz"
-        rec = done.get(json.dumps(key, sort_keys=True))
-        if rec is not None and ("error" in rec["result"] or frames_path.is_file()):
+        frames_path = args.out / f"frames-{row.label}-{_digest(key)}.npz"
+        rec = done.get(_digest(key))
+        if rec is not None and frames_path.is_file():  # an error row is tried again every time
             say(f"{row.label}: done before, kept")
             result = rec["result"]
             curves[row.label] = load_frames(frames_path) if "error" not in result else []
@@ -115,8 +134,8 @@ def run(args: argparse.Namespace) -> int:
             result, frames = score_row(row, args.cache, tracker=tracker, log=say, **kwargs)
             if "error" not in result:
                 save_frames(frames, frames_path)
-            with log_path.open("a") as f:
-                f.write(json.dumps({"key": key, "result": result}) + "\n")
+                with log_path.open("a") as f:
+                    f.write(json.dumps({"key": key, "result": result}) + "\n")
             curves[row.label] = frames
         if "error" in result:
             say(f"{row.label}: {result['error']}")

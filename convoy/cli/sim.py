@@ -35,7 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="every S simulated seconds, one JSON line of the figures so far on stderr (for long runs)",
+        help="every S ≥ 1 simulated seconds (on the whole second), one JSON line of the figures so far on stderr",
     )
 
 
@@ -46,16 +46,17 @@ def run(args: argparse.Namespace) -> int:
     topo = load_topology(args.topology, args.set)
     ff = {"config": None, "on": True, "off": False}[args.feed_forward]
     every = args.report_every
-    if every is not None and not every > 0:
-        raise ConfigError(f"--report-every must be > 0, got {every}")
+    if every is not None and not every >= 1:
+        raise ConfigError(f"--report-every must be ≥ 1 (s; figures are taken once a simulated second), got {every}")
     t0 = time.perf_counter()
     progress = None
     if every is not None:
         next_report = [every]
 
-        def progress(t: float, followers) -> None:
+        def progress(t: float, followers) -> None:  # called once per simulated second
             if t + 1e-9 >= next_report[0]:
-                next_report[0] += every
+                while next_report[0] <= t + 1e-9:
+                    next_report[0] += every
                 line = {"t": round(t), "wall_s": round(time.perf_counter() - t0, 1), "followers": followers()}
                 print(json.dumps(line), file=sys.stderr, flush=True)
 

@@ -13,7 +13,6 @@ files it is asked to read and write; how cells are spread over processes is the 
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import itertools
 import json
@@ -29,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from convoy.config import load_topology, read_toml
+from convoy.eval.provenance import code_digest, weights_digest
 from convoy.eval.simulate import simulate
-from convoy.perception.detector import WeightsError, resolve_weights
 from convoy.settings import ConfigError
 from convoy.sim.contrast import contrast_at_range
 from convoy.sim.water import Water
@@ -259,30 +258,11 @@ def run_cell(topology: Path, cell: Cell) -> dict:
     }
 
 
-def _digest_file(path: Path) -> str:
-    st = path.stat()
-    return _digest_bytes(path, st.st_mtime_ns, st.st_size)
-
-
-@functools.cache
-def _digest_bytes(path: Path, mtime_ns: int, size: int) -> str:  # cached while the file is unchanged
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-@functools.cache
-def _code_digest() -> str:
-    root = Path(__file__).resolve().parent.parent  # the convoy package
-    h = hashlib.sha256()
-    for f in sorted(root.rglob("*.py")):
-        h.update(f.relative_to(root).as_posix().encode() + b"\0" + bytes.fromhex(_digest_file(f)))
-    return h.hexdigest()
-
-
 def fingerprint(topology: Path, cell: Cell) -> str:
     """What a cell's result depends on besides its id: the convoy code, the cell's loaded settings
     (topology, robot files and overrides) and the weights files its followers load. A result with
     another fingerprint was made by other code or settings and is not reused."""
-    h = hashlib.sha256(_code_digest().encode())
+    h = hashlib.sha256(code_digest().encode())
     try:
         topo = load_topology(topology, cell.sets)
     except (ConfigError, OSError) as exc:  # the cell will fail and say so; fingerprint the failure
@@ -290,10 +270,7 @@ def fingerprint(topology: Path, cell: Cell) -> str:
         return h.hexdigest()[:16]
     h.update(repr(topo).encode())
     for robot, path in zip(topo.robots[1:], topo.robot_files[1:], strict=True):
-        try:
-            h.update(_digest_file(resolve_weights(robot.detector, path.parent).resolve()).encode())
-        except (WeightsError, OSError) as exc:
-            h.update(str(exc).encode())
+        h.update(weights_digest(robot.detector, path.parent).encode())
     return h.hexdigest()[:16]
 
 

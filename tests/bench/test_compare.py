@@ -27,8 +27,9 @@ def test_rows_parse_with_and_without_weights(tmp_path: Path) -> None:
     assert parse_row("vgg8", tmp_path) == Row("vgg8", "vgg8", str(tmp_path / "vgg8.pt"))
     assert parse_row("rrolo-n9-z1:/w/x.pt", tmp_path) == Row("rrolo-n9-z1", "rrolo", "/w/x.pt")
     assert parse_row("reduced_yolo", tmp_path) == Row("reduced_yolo", "reduced_yolo", "")
-    with pytest.raises(ConfigError, match="unknown row 'yolo9'"):
-        parse_row("yolo9", tmp_path)
+    for bad in ("yolo9", "rrolo-3-1", "rrolo-n3"):
+        with pytest.raises(ConfigError, match=f"unknown row '{bad}'"):
+            parse_row(bad, tmp_path)
 
 
 def test_frames_round_trip_and_pearson(tmp_path: Path) -> None:
@@ -97,12 +98,17 @@ def test_one_command_scores_the_rows_keeps_going_past_bad_weights_and_resumes(tm
     table = (o / "table.md").read_text()
     assert "| reduced_yolo |" in table and "0.85 / 0.50 / 0.95 / 0.86 / 13.3 / 40%" in table  # beside the paper's
     assert "error: WeightsError" in table
+    widths = {line.count("|") for line in table.split("\n\n")[0].splitlines()}
+    assert widths == {13}, widths  # every row, error rows too, has the header's twelve cells
     for png in ("pr-curves.png", "confidence-iou.png"):
         assert (o / png).stat().st_size > 5_000
+    with (o / "rows.jsonl").open("a") as fh:
+        fh.write('{"key": {"row": "vgg')  # a kill while writing the next row
     again = run_convoy(*args, timeout=120)
     assert again.returncode == 1
-    assert again.stderr.count("done before, kept") == 4 and "seed 3000" not in again.stderr
+    assert again.stderr.count("done before, kept") == 1 and "seed 3000" not in again.stderr  # errors tried again
     assert json.loads(again.stdout)["rows"] == result["rows"]
+    assert (o / "rows.jsonl").read_text().count("\n") == 1 and (o / "rows.jsonl").read_text().endswith("\n")
 
 
 @pytest.mark.parametrize(

@@ -58,7 +58,7 @@ def test_light_commands_do_not_import_heavy_libraries(command: str, allowed: tup
         (("sim", "--topology", "nowhere.toml"), "nowhere.toml: no such file"),
         (("sim", "--topology", "topology/demo.toml", "--duration", "-1"), "--duration must be > 0, got -1.0"),
         (("sim", "--topology", "topology/demo.toml", "--set", "simulation.water=X"), "simulation.water must be one of"),
-        (("sim", "--topology", "topology/demo.toml", "--report-every", "0"), "--report-every must be > 0, got 0.0"),
+        (("sim", "--topology", "topology/demo.toml", "--report-every", "0.5"), "--report-every must be ≥ 1"),
         (("world", "--topology", "topology/demo.toml", "--rate", "0"), "--rate must be > 0, got 0.0"),
         (
             ("agent", "--config", "robots/aqua-1.toml", "--set", "servo.desired_area=3"),

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from convoy.eval import sweep
 from convoy.eval.sweep import (
     Cell,
     Plan,
@@ -107,7 +108,9 @@ def test_the_results_file_resumes_and_drops_a_torn_last_line(tmp_path: Path) -> 
     assert path.read_text().count("\n") == 2 and path.read_text().endswith("\n")
 
 
-def test_a_result_of_other_code_settings_or_weights_is_run_again(tmp_path: Path) -> None:
+def test_a_result_of_other_code_settings_or_weights_is_run_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The fingerprint follows the robot files and the weights the followers load; a record made
     under another fingerprint is not reused, and one made under this one is."""
     shutil.copytree(ROOT / "topology", tmp_path / "topology")
@@ -129,6 +132,9 @@ def test_a_result_of_other_code_settings_or_weights_is_run_again(tmp_path: Path)
     assert fingerprint(topo, cells[0]) not in (before[0], after_robot[0])
     again = Results(tmp_path / "cells.jsonl", {c.id: fingerprint(topo, c) for c in cells})
     assert again.missing(cells) == cells  # both records are stale now
+    now = fingerprint(topo, cells[0])
+    monkeypatch.setattr(sweep, "code_digest", lambda: "other code")
+    assert fingerprint(topo, cells[0]) != now
 
 
 def test_held_applies_every_target_per_follower() -> None:
