@@ -2,7 +2,9 @@
 
 Renders ``--frames`` follower-camera frames of the robot ahead (the simulator's renderer, robot
 1.5–2.2 m ahead at varied bearings), encodes them as the world would (JPEG), then times
-``AgentCore.step_encoded`` over ``--steps`` steps cycling through them, after ``--warmup`` steps.
+``AgentCore.step_encoded`` over ``--steps`` steps cycling through them, after ``--warmup`` steps,
+with frame stamps that vary by up to ``--jitter-ms`` about the camera's period (a real camera's
+are never on an exact grid, and the tracker's per-step discretisation depends on the step).
 The detector is the robot's (the shipped ``robots/aqua-1.toml``: the shipped ReducedYOLO), forced to one thread;
 ``--detector none`` measures the pipeline without it. Reports p50/p99 of the whole step and of
 each stage, in milliseconds (target: step p99 ≤ 8 ms).
@@ -38,6 +40,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--warmup", type=int, default=30)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a robot setting")
+    p.add_argument(
+        "--jitter-ms",
+        type=float,
+        default=2.0,
+        help="frame stamps vary by up to ± this about the camera's period, as a real camera's do (0: exact grid)",
+    )
 
 
 def _frames(cfg, n: int) -> list[bytes]:
@@ -82,10 +90,14 @@ def run(args: argparse.Namespace) -> dict:
     core = build_core(cfg, args.robot.parent, detector=detector)
     core.set_context(True, None)
     dt = 1.0 / cfg.camera.rate_hz
+    if not 0.0 <= args.jitter_ms < 500.0 * dt:
+        raise UsageError(f"--jitter-ms must be in [0, {500.0 * dt:g}) (half the camera's period), got {args.jitter_ms}")
+    # a real camera's frames do not come on an exact grid: stamps jitter by ±jitter_ms (seeded)
+    jitter = np.random.default_rng(0).uniform(-1.0, 1.0, args.warmup + args.steps) * args.jitter_ms * 1e-3
     stages: dict[str, list[float]] = {"decode": [], "detect": [], "track": [], "servo": []}
     steps: list[float] = []
     for k in range(args.warmup + args.steps):
-        t = k * dt
+        t = k * dt + float(jitter[k])
         t0 = time.perf_counter()
         res = core.step_encoded(frames[k % len(frames)], t, t)
         elapsed = (time.perf_counter() - t0) * 1e3
