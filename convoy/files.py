@@ -3,10 +3,13 @@
 :func:`atomic_path` and :func:`write_atomic` write beside the target and ``os.replace`` onto it (atomic
 on one file system), through a temporary name carrying the process id and a random token, so
 concurrent writers (agents exporting one ONNX model at start-up) never share a temporary file.
+:func:`read_records` reads a file of JSON lines that is only ever appended to, cutting off a line
+torn by a kill while writing.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import uuid
 from collections.abc import Iterator
@@ -41,3 +44,26 @@ def shipped(name: str) -> Path:
     """
     installed = Path(__file__).resolve().parent / "_shipped" / name
     return installed if installed.is_dir() else Path(__file__).resolve().parent.parent / name
+
+
+def read_records(path: Path, key: str) -> list[dict]:
+    """The JSON-object lines of ``path`` (none if it is absent) that carry ``key``, up to the first
+    line that is torn, not an object or without ``key``; the file is cut there, so what is appended
+    next starts on a clean line."""
+    if not path.is_file():
+        return []
+    data = path.read_bytes()
+    out, good = [], 0
+    for line in data.splitlines(keepends=True):
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            break
+        if not line.endswith(b"\n") or not isinstance(rec, dict) or key not in rec:
+            break
+        out.append(rec)
+        good += len(line)
+    if good != len(data):
+        with path.open("r+b") as fh:
+            fh.truncate(good)
+    return out

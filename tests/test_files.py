@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from convoy.files import atomic_path, write_atomic
+from convoy.files import atomic_path, read_records, write_atomic
 
 
 def test_write_atomic_writes_str_and_bytes_and_leaves_no_temp_file(tmp_path: Path) -> None:
@@ -46,3 +46,15 @@ def test_concurrent_writers_each_leave_a_whole_file(tmp_path: Path) -> None:
     text = target.read_text()
     assert len(text) == 10000 and len(set(text)) == 1
     assert [p.name for p in tmp_path.iterdir()] == ["model.onnx"]
+
+
+def test_appended_records_stop_at_a_torn_line_and_the_file_is_cut_there(tmp_path: Path) -> None:
+    p = tmp_path / "r.jsonl"
+    assert read_records(p, "k") == []
+    p.write_text('{"k": 1}\n{"k": 2}\n{"k": 3')  # killed while writing the third
+    assert read_records(p, "k") == [{"k": 1}, {"k": 2}]
+    assert p.read_text() == '{"k": 1}\n{"k": 2}\n'
+    p.write_text('{"k": 1}\n[1, 2]\n{"k": 3}\n')
+    assert read_records(p, "k") == [{"k": 1}] and p.read_text() == '{"k": 1}\n'
+    p.write_text('{"k": 1}\n{"other": 2}\n')
+    assert read_records(p, "k") == [{"k": 1}]

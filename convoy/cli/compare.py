@@ -35,6 +35,7 @@ from convoy.bench.compare import (
 from convoy.bench.detect import speed_rows
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED
 from convoy.eval.provenance import code_digest, weights_digest
+from convoy.files import read_records
 from convoy.perception.models import MODELS
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError, UsageError, usage_errors
@@ -80,25 +81,8 @@ def _digest(key: dict) -> str:
 
 
 def _done(path: Path) -> dict[str, dict]:
-    """The scored rows of ``rows.jsonl`` by key digest; a torn last line (a kill while writing) is cut off."""
-    out: dict[str, dict] = {}
-    if not path.is_file():
-        return out
-    data = path.read_bytes()
-    good = 0
-    for line in data.splitlines(keepends=True):
-        try:
-            rec = json.loads(line)
-        except ValueError:
-            break
-        if not line.endswith(b"\n") or not isinstance(rec, dict) or not isinstance(rec.get("key"), dict):
-            break
-        out[_digest(rec["key"])] = rec
-        good += len(line)
-    if good != len(data):
-        with path.open("r+b") as fh:
-            fh.truncate(good)
-    return out
+    """The scored rows of ``rows.jsonl`` by key digest (a line torn by a kill is cut off)."""
+    return {_digest(rec["key"]): rec for rec in read_records(path, "key") if isinstance(rec["key"], dict)}
 
 
 def run(args: argparse.Namespace) -> int:

@@ -30,6 +30,7 @@ import numpy as np
 from convoy.config import load_topology, read_toml
 from convoy.eval.provenance import code_digest, weights_digest
 from convoy.eval.simulate import simulate
+from convoy.files import read_records
 from convoy.settings import ConfigError
 from convoy.sim.contrast import contrast_at_range
 from convoy.sim.water import Water
@@ -285,23 +286,7 @@ class Results:
     def __init__(self, path: Path, fingerprints: dict[str, str] | None = None) -> None:
         self.path = path
         self.fingerprints = fingerprints or {}
-        self.records: dict[str, dict] = {}
-        if path.is_file():
-            with path.open("rb") as fh:
-                data = fh.read()
-            good = 0
-            for line in data.splitlines(keepends=True):
-                try:
-                    rec = json.loads(line)
-                except ValueError:
-                    break
-                if not line.endswith(b"\n") or not isinstance(rec, dict) or "cell" not in rec:
-                    break
-                self.records[rec["cell"]] = rec
-                good += len(line)
-            if good != len(data):
-                with path.open("r+b") as fh:
-                    fh.truncate(good)
+        self.records: dict[str, dict] = {rec["cell"]: rec for rec in read_records(path, "cell")}
 
     def add(self, record: dict) -> None:
         """Append ``record``, with its cell's fingerprint when one was given."""
