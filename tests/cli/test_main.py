@@ -4,6 +4,7 @@ bad usage into one line and exit code 2 (end-to-end, through real processes)."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -111,3 +112,14 @@ def test_sim_prints_the_per_follower_figures_as_json() -> None:
             "area_error_rms",
         }
         assert f["in_view"] > 0.9  # three seconds in, the robot ahead is in view
+
+
+@pytest.mark.parametrize(("given", "expected"), [(None, "1"), ("3", "3")])
+def test_the_command_caps_openblas_at_one_thread_unless_the_user_chose(given: str | None, expected: str) -> None:
+    """Before numpy loads: beside a busy core OpenBLAS's threads made the tracker's update 10× slower."""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    code = "import convoy.cli.main, numpy, os; print(os.environ['OPENBLAS_NUM_THREADS'])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env, cwd=ROOT)
+    assert out.returncode == 0 and out.stdout.strip() == expected, out.stderr
