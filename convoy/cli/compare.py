@@ -105,12 +105,13 @@ def run(args: argparse.Namespace) -> int:
     say = lambda m: print(f"convoy compare: {m}", file=sys.stderr, flush=True)  # noqa: E731
     for row in rows:
         key = _key(row, args)
-        frames_path = args.out / f"frames-{row.label}-{_digest(key)}.npz"
-        rec = done.get(_digest(key))
-        if rec is not None and frames_path.is_file():  # an error row is tried again every time
+        digest = _digest(key)
+        frames_path = args.out / f"frames-{row.label}-{digest}.npz"
+        rec = done.get(digest)  # only scored rows are written, so an error row is tried again every time
+        if rec is not None and frames_path.is_file():
             say(f"{row.label}: done before, kept")
             result = rec["result"]
-            curves[row.label] = load_frames(frames_path) if "error" not in result else []
+            curves[row.label] = load_frames(frames_path)
         else:
             say(f"{row.label}: scoring")
             kwargs = {"seeds": args.seeds, "threshold_seed": args.threshold_seed, "count": args.count}
@@ -153,9 +154,10 @@ def run(args: argparse.Namespace) -> int:
         if ratio:
             speed_md += "\n\nReducedYOLO / TinyYOLOv2 speed: " + ", ".join(ratio) + " (the paper: 14.6×)"
     (args.out / "table.md").write_text(table + speed_md + "\n")
-    (args.out / "compare.json").write_text(json.dumps({"summary": total, "rows": results, "speed": speed}) + "\n")
+    doc = json.dumps({"summary": total, "rows": results, "speed": speed})
+    (args.out / "compare.json").write_text(doc + "\n")
     if args.format == "json":
-        print(json.dumps({"summary": total, "rows": results, "speed": speed}))
+        print(doc)
     else:
         print(table + speed_md)
         print(f"\n{total['rows']} rows, {total['errors']} errors, {total['wall_s']:.0f} s; {pr}, {ci}")
