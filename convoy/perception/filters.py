@@ -38,8 +38,10 @@ import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
-from filterpy.kalman import IMMEstimator, KalmanFilter
-from scipy.linalg import expm
+
+# filterpy and scipy are imported where a filter is first built: filterpy's package imports
+# scipy.stats, about a second on this project's machines, which an agent without perception, and
+# every command passing through this module, would otherwise wait for before it joins the fleet.
 
 MIN_SIZE = 1e-3
 """Boxes are never thinner than this (normalised), so log sizes stay finite."""
@@ -104,6 +106,8 @@ def discretise(dyn: Dynamics, reverting: bool, dt: float) -> tuple[np.ndarray, n
     m[:3, :3] = -a
     m[:3, 3:] = dyn.diffusion()
     m[3:, 3:] = a.T
+    from scipy.linalg import expm
+
     e = expm(m * dt)
     f = e[3:, 3:].T
     q = f @ e[:3, 3:]
@@ -242,6 +246,8 @@ class BoxFilter:
     def __init__(self, model: MotionModel, z: np.ndarray, set_point: np.ndarray | None = None) -> None:
         self.model = model
         self.set_point = None if set_point is None else np.asarray(set_point, float)
+        from filterpy.kalman import KalmanFilter
+
         self.kf = KalmanFilter(dim_x=12, dim_z=4)
         self.kf.H = H.copy()
         self.kf.B = np.eye(12)
@@ -343,6 +349,8 @@ class ImmBoxFilter(BoxFilter):
         super().__init__(model, z, set_point)
         self.models = (model, model.with_level_factor(jump_factor))
         self.rates = (jump_rate_hz, settle_rate_hz)
+        from filterpy.kalman import IMMEstimator, KalmanFilter
+
         second = KalmanFilter(dim_x=12, dim_z=4)
         second.H = H.copy()
         second.B = np.eye(12)

@@ -307,7 +307,7 @@ def test_the_chain_forms_and_relinks_within_the_targets(
         assert t_back <= 2.0 + 1.0, f"restart: chain whole again after {t_back:.2f} s (incl. process start)"
         t_stop, t_cont = freeze_aqua_2_and_thaw(station, procs.procs["aqua-2"], list(robots))
     print(
-        f"secured {shape}: formed {took:.2f} s, SIGKILL {t_kill:.2f} s, SIGSTOP {t_stop:.2f} s, SIGCONT {t_cont:.2f} s"
+        f"{'secured' if secure else 'unsecured'} {shape}: formed {took:.2f} s, SIGKILL {t_kill:.2f} s, SIGSTOP {t_stop:.2f} s, SIGCONT {t_cont:.2f} s"
     )
     for robot in robots:
         assert procs.stop(robot) == 0, procs.log(robot)[-2000:]
