@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/convoy demo $(ARGS)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(ARGS)
+	$(BIN)/python -m pytest -q --durations=25 $(ARGS)
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -m '' $(ARGS)
