@@ -75,8 +75,12 @@ class LocalCamera:
                 self.ended.set()
                 return
             now = self._clock()
+            # A video frame's time is its place on the video's own timeline (the pacing schedule),
+            # not when the decoder happened to return it: a slow first read or a stall must not
+            # squeeze frames together. A device frame's time is when it was read.
+            stamp = min(next_t, now) if self.period else now
             with self._lock:
-                self._frame = (image, now)
+                self._frame = (image, stamp)
                 self.frames += 1
             if self.notify is not None:
                 self.notify()

@@ -377,7 +377,9 @@ class AgentNode:
         except ValueError as exc:
             self.counters.bad("camera", exc)
             return None
-        return pipe.step(frame, now), self._wall() - (now - stamp)
+        # The frame's time on the wall clock: its monotonic stamp plus the clocks' offset, both read
+        # together (reading the wall clock after the step would add the step's duration).
+        return pipe.step(frame, now), stamp + (self._wall() - self._mono())
 
     def _on_frame(self, worker: PerceptionWorker | None, sample: Any, tele_pub: Any) -> None:
         """Loop: validate a camera sample (cheap) and hand it to the perception worker (None: no pipeline yet)."""
