@@ -39,9 +39,17 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-# filterpy and scipy are imported where a filter is first built: filterpy's package imports
-# scipy.stats, about a second on this project's machines, which an agent without perception, and
-# every command passing through this module, would otherwise wait for before it joins the fleet.
+# filterpy and scipy are imported by :func:`preload`, which a tracker calls when it is built:
+# filterpy's package imports scipy.stats, about a second on this project's machines, which an agent
+# without perception, and every command passing through this module, would otherwise wait for
+# before it joins the fleet. (Left to the first filter, the import would stall the first detection.)
+
+
+def preload() -> None:
+    """Import filterpy and scipy now, where a tracker is built (the agent does so in the background)."""
+    import filterpy.kalman  # noqa: F401
+    import scipy.linalg  # noqa: F401
+
 
 MIN_SIZE = 1e-3
 """Boxes are never thinner than this (normalised), so log sizes stay finite."""

@@ -51,6 +51,7 @@ from convoy.perception.filters import (
     ImmBoxFilter,
     MotionModel,
     measurement,
+    preload,
     set_point_of,
 )
 from convoy.perception.registry import TRACKERS
@@ -202,6 +203,7 @@ class KalmanBoxTracker(BoxTracker):
         self.focal = tuple(focal)
         if not all(math.isfinite(f) and f > 0 for f in self.focal):
             raise ValueError(f"tracker focal length must be two positive numbers, got {self.focal!r}")
+        preload()
         self.model = model_of(settings)
         self.set_point = None if set_point is None else set_point_of(set_point.cx, set_point.cy, set_point.area)
         self.nis: list[float] | None = [] if keep_nis else None

@@ -51,13 +51,24 @@ def _rendered_video(path) -> None:
 def test_an_agent_alone_on_a_rendered_video_detects_tracks_and_follows_by_sight(
     procs: Processes, fleet: str, tmp_path
 ) -> None:
-    # No world, no other robot, no shore: only this test's subscriber to the agent's telemetry.
+    # No world, no other robot, no shore: only this test's subscriber to the agent's telemetry. It is
+    # an advanced subscriber that fetches the agent's cache when it discovers it: the agent may start
+    # its camera before the two sessions have linked, and the telemetry of those first frames is
+    # then in the cache only (as a shore started late would find it).
     import zenoh
+    from zenoh import ext
 
     clip = tmp_path / "clip.avi"
     _rendered_video(clip)
     with open_session(NetworkOptions(fleet=fleet)) as s:
-        sub = s.declare_subscriber(keys.robot_topic(fleet, "aqua-1", "telemetry"), zenoh.handlers.FifoChannel(4096))
+        sub = ext.declare_advanced_subscriber(
+            s,
+            keys.robot_topic(fleet, "aqua-1", "telemetry"),
+            zenoh.handlers.FifoChannel(4096),
+            history=ext.HistoryConfig(detect_late_publishers=True),
+            recovery=ext.RecoveryConfig(heartbeat=True),
+            subscriber_detection=True,
+        )
         procs.start(
             "aqua-1",
             "agent",
