@@ -37,7 +37,7 @@ LAZY = {
     "ray": "seconds to import and a cluster to start; only convoy sweep needs it",
     "cryptography": "only making a fleet's keys and a secured node's start check certificates",
     "foxglove": "a native extension (~25 ms to import); only the viewable channels (recording, live view) need it",
-    "filterpy": "its package imports scipy.stats, ~1.5 s of every agent's start; only a built Kalman filter needs it",
+    "filterpy": "its package imports scipy.stats, ~1.5 s of every agent's start; a Kalman tracker imports it when built",
     "scipy": "~0.3 s more; only the filter's matrix exponential needs it",
 }
 """The only libraries that may be imported inside a function, each for its reason."""
