@@ -17,7 +17,9 @@ from convoy.perception.detector import REPO_WEIGHTS
 
 pytestmark = pytest.mark.skipif(not (REPO_WEIGHTS / "reduced_yolo.pt").is_file(), reason="no shipped ReducedYOLO")
 
-LINE5 = Path(__file__).resolve().parents[2] / "topology" / "line-5.toml"
+TOPOLOGY = Path(__file__).resolve().parents[2] / "topology"
+LINE5 = TOPOLOGY / "line-5.toml"
+APPEARANCES = ("aqua-yellow", "aqua-red", "aqua-grey", "aqua-sensor-pack")
 
 
 def _check(summary: dict, min_track_s: float) -> None:
@@ -40,3 +42,21 @@ def test_line5_convoy_holds_through_the_first_150_s():
 def test_line5_convoy_holds_for_600_s():
     """The README's figure: every follower in view ≥ 95%, gaps ≤ 3 s, mean track ≥ 120 s."""
     _check(simulate(load_topology(LINE5), 600.0), min_track_s=120.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("appearance", APPEARANCES)
+def test_line5_convoy_of_one_appearance_holds_for_600_s(appearance):
+    """Issue 10's closed-loop check: every robot of the fleet in one look (~12 min of one core each)."""
+    topology = load_topology(LINE5, [f"robots.body.appearance={appearance}"])
+    _check(simulate(topology, 600.0), min_track_s=120.0)
+
+
+@pytest.mark.slow
+def test_line10_convoy_holds_for_an_hour():
+    """Ten robots for 3600 s (about 2.5 h of one core here): in view ≥ 95%, no gap > 3 s."""
+    s = simulate(load_topology(TOPOLOGY / "line-10.toml"), 3600.0)
+    assert [f["id"] for f in s["followers"]] == [f"aqua-{k}" for k in range(1, 10)]
+    for f in s["followers"]:
+        assert f["in_view"] >= 0.95, f
+        assert f["max_gap_s"] <= 3.0, f
