@@ -14,12 +14,14 @@ import pytest
 from convoy.config import load_topology
 from convoy.eval.simulate import simulate
 from convoy.perception.detector import REPO_WEIGHTS
+from convoy.sim.settings import APPEARANCES, BodySettings
 
 pytestmark = pytest.mark.skipif(not (REPO_WEIGHTS / "reduced_yolo.pt").is_file(), reason="no shipped ReducedYOLO")
 
 TOPOLOGY = Path(__file__).resolve().parents[2] / "topology"
 LINE5 = TOPOLOGY / "line-5.toml"
-APPEARANCES = ("aqua-yellow", "aqua-red", "aqua-grey", "aqua-sensor-pack")
+# line-5's robots keep the default look, so test_line5_convoy_holds_for_600_s is that fleet's run.
+OTHER_LOOKS = tuple(a for a in APPEARANCES if a != BodySettings().appearance)
 
 
 def _check(summary: dict, min_track_s: float) -> None:
@@ -45,9 +47,9 @@ def test_line5_convoy_holds_for_600_s():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("appearance", APPEARANCES)
+@pytest.mark.parametrize("appearance", OTHER_LOOKS)
 def test_line5_convoy_of_one_appearance_holds_for_600_s(appearance):
-    """Issue 10's closed-loop check: every robot of the fleet in one look (~12 min of one core each)."""
+    """Issue 10's closed-loop check: every robot of the fleet in one other look (~12 min of one core each)."""
     topology = load_topology(LINE5, [f"robots.body.appearance={appearance}"])
     _check(simulate(topology, 600.0), min_track_s=120.0)
 
