@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from convoy.data.convoy_views import generate_convoy_views
-from convoy.data.generate import conditions_named, generate
+from convoy.data.generate import CONDITIONS, conditions_named, generate
 from convoy.data.reader import detect_format, read_dataset
 from convoy.data.sample import DatasetError
 from convoy.settings import usage_errors
@@ -31,9 +31,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--out", required=True, type=Path)
     g.add_argument(
         "--conditions",
-        choices=("train", "test"),
+        choices=tuple(CONDITIONS),
         default=None,
-        help="water/light/appearance table (default: test for first-person, train otherwise)",
+        help="water/light/appearance table (default: test for first-person, train otherwise; "
+        "train-wide: training's, with water from the continuum between the Jerlov types)",
     )
     g.add_argument(
         "--appearance",

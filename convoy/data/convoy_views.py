@@ -56,6 +56,8 @@ def generate_convoy_views(
     if count < 1:
         raise ValueError(f"dataset count must be ≥ 1, got {count}")
     cond = conditions_named(conditions, **({"appearances": tuple(appearances)} if appearances else {}))
+    if cond.water_continuum:  # the lockstep world takes a named water type, and these types are the ones to avoid
+        raise ValueError(f"convoy views draw named water types; conditions {conditions!r} draw from the continuum")
     out = Path(out)
     if (out / "manifest.json").exists():
         raise ValueError(f"{out}: already holds a dataset (manifest.json); choose another --out")

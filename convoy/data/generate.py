@@ -64,6 +64,9 @@ class Conditions:
     negatives: float = 0.1
     min_visible_fraction: float = 0.2
     min_box_px: float = 3.0
+    water_continuum: bool = False
+    """Draw water from the continuum along the Jerlov series (:meth:`Water.continuum`), avoiding
+    ``water_types``' neighbourhoods, instead of drawing one of ``water_types``."""
 
 
 TRAIN = Conditions(
@@ -93,7 +96,11 @@ TEST = Conditions(
 )
 """Test conditions (first-person): water types, depths (light) and an appearance training never sees."""
 
-CONDITIONS = {"train": TRAIN, "test": TEST}
+TRAIN_WIDE = replace(TRAIN, water_types=TEST.water_types, water_continuum=True)
+"""The training conditions with water from the continuum between and beyond the Jerlov types
+(turbid coastal water past 9C included), kept away from the test table's water types."""
+
+CONDITIONS = {"train": TRAIN, "test": TEST, "train-wide": TRAIN_WIDE}
 
 
 @dataclass
@@ -107,7 +114,9 @@ class _Scene:
 
 def _scene(cond: Conditions, rng: np.random.Generator, seed: int, camera: Any | None = None) -> _Scene:
 
-    water = Water.random(rng, cond.water_types)
+    water = (
+        Water.continuum(rng, avoid=cond.water_types) if cond.water_continuum else Water.random(rng, cond.water_types)
+    )
     background = str(rng.choice(cond.backgrounds))
     floor = float(rng.uniform(*cond.floor_depth_m))
     depth = float(min(rng.uniform(*cond.camera_depth_m), floor - 1.0))
@@ -291,7 +300,8 @@ def generate(
         (labels_dir / f"{name}.txt").write_text(format_label([box] if box is not None else []))
         stats["images"] += 1
         stats["with_robot" if box is not None else "without_robot"] += 1
-        for key, val in (("water", scene.water), ("background", scene.background), ("appearance", scene.appearance)):
+        water = scene.water.split("@")[0]  # a continuum water counts under its segment (e.g. 7C~9C)
+        for key, val in (("water", water), ("background", scene.background), ("appearance", scene.appearance)):
             stats[key][val] = stats[key].get(val, 0) + 1
         if progress is not None:
             progress(stats["images"], count)
@@ -364,7 +374,7 @@ def renderer_digest() -> str:
 
 
 def conditions_named(name: str, **overrides: Any) -> Conditions:
-    """``train`` or ``test`` conditions, with fields replaced by ``overrides``."""
+    """The conditions table ``name`` (one of :data:`CONDITIONS`), with fields replaced by ``overrides``."""
     if name not in CONDITIONS:
         raise ValueError(f"conditions must be one of {', '.join(CONDITIONS)}, got {name!r}")
     return replace(CONDITIONS[name], **overrides)

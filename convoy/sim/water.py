@@ -48,6 +48,9 @@ _SENSITIVITY = np.array(
 )
 _SENSITIVITY /= _SENSITIVITY.sum(axis=1, keepdims=True)
 
+_SERIES = (("I", "IA", "IB", "II", "III"), ("1C", "3C", "5C", "7C", "9C"))
+"""Jerlov's oceanic and coastal series, clearest first: :meth:`Water.continuum` draws between neighbours."""
+
 
 @dataclass(frozen=True)
 class Water:
@@ -66,15 +69,31 @@ class Water:
     @classmethod
     def of_type(cls, name: str, turbidity: float = 1.0) -> Water:
         """The water of Jerlov type ``name``, with its scattering scaled by ``turbidity``."""
-        if name not in _IOP:
-            raise ValueError(f"water type must be one of {', '.join(WATER_TYPES)}, got {name!r}")
+        return cls.between(name, name, 0.0, turbidity)
+
+    @classmethod
+    def between(cls, first: str, second: str, t: float, turbidity: float = 1.0) -> Water:
+        """The water ``t`` of the way from Jerlov type ``first`` to ``second`` (the inherent optical
+        properties interpolated in log space; ``t`` may lie a little outside [0, 1] to go beyond
+        either type), with its scattering scaled by ``turbidity``."""
+        for name in (first, second):
+            if name not in _IOP:
+                raise ValueError(f"water type must be one of {', '.join(WATER_TYPES)}, got {name!r}")
         if not turbidity > 0:
             raise ValueError(f"turbidity must be > 0, got {turbidity}")
-        a, b0, kd = (np.asarray(v, float) for v in _IOP[name])
+        if not -1.0 <= t <= 2.0:
+            raise ValueError(f"t must be in [-1, 2], got {t}")
+        if first == second or t == 0.0:
+            a, b0, kd = (np.asarray(v, float) for v in _IOP[first])
+        else:
+            a, b0, kd = (
+                np.exp((1.0 - t) * np.log(u) + t * np.log(v)) for u, v in zip(_IOP[first], _IOP[second], strict=True)
+            )
         b = b0 * turbidity
         kd = np.maximum(kd + 0.05 * (turbidity - 1.0) * b0, 0.5 * kd)  # more particles, faster fall-off of daylight
         c = a + b
         s = _SENSITIVITY
+        name = first if first == second or t == 0.0 else f"{first}~{second}@{t:.2f}"
         return cls(name=name, beta_d=s @ (a + 0.3 * b), beta_b=s @ c, albedo=s @ (b / c), kd=s @ kd)
 
     @classmethod
@@ -84,9 +103,38 @@ class Water:
         names = types or WATER_TYPES
         weights = np.array([{"IB": 3, "II": 3, "III": 2, "1C": 3, "3C": 2}.get(n, 1) for n in names], float)
         name = names[int(rng.choice(len(names), p=weights / weights.sum()))]
-        w = cls.of_type(name, turbidity=float(rng.uniform(0.6, 1.4)))
-        beta_d = np.minimum(w.beta_d * rng.uniform(0.8, 1.3, 3), w.beta_b)
-        return cls(w.name, beta_d, w.beta_b, w.albedo, w.kd)
+        return cls.of_type(name, turbidity=float(rng.uniform(0.6, 1.4)))._jittered(rng)
+
+    @classmethod
+    def continuum(cls, rng: np.random.Generator, avoid: tuple[str, ...] = (), factor: float = 1.25) -> Water:
+        """A water body drawn from the continuum along the Jerlov series rather than from its ten
+        types: a segment between neighbouring types of the oceanic (I … III) or coastal (1C … 9C)
+        series, a point on it (U[0, 1], the last segment of each series reaching 30% beyond its
+        end), turbidity × U[0.5, 1.6] and the jitter of :meth:`random`.
+
+        A draw whose β^D and β^B are both within ``factor`` of those of a type in ``avoid`` in every
+        channel is drawn again, so that waters kept for testing stay unseen (at most 1000 draws)."""
+        refs = [cls.of_type(name) for name in avoid]
+        lim = math.log(factor)
+        for _ in range(1000):
+            series = _SERIES[int(rng.integers(len(_SERIES)))]
+            i = int(rng.integers(len(series) - 1))
+            t = float(rng.uniform(0.0, 1.3 if i == len(series) - 2 else 1.0))
+            w = cls.between(series[i], series[i + 1], t, turbidity=float(rng.uniform(0.5, 1.6)))._jittered(rng)
+            if not any(w._within(ref, lim) for ref in refs):
+                return w
+        raise ValueError(f"no water outside a factor {factor} of {', '.join(avoid)} in 1000 draws")
+
+    def _jittered(self, rng: np.random.Generator) -> Water:
+        beta_d = np.minimum(self.beta_d * rng.uniform(0.8, 1.3, 3), self.beta_b)
+        return Water(self.name, beta_d, self.beta_b, self.albedo, self.kd)
+
+    def _within(self, other: Water, log_factor: float) -> bool:
+        """Both coefficients within ``exp(log_factor)`` of ``other``'s in every channel."""
+        return all(
+            float(np.max(np.abs(np.log(u / v)))) < log_factor
+            for u, v in ((self.beta_d, other.beta_d), (self.beta_b, other.beta_b))
+        )
 
     def ambient(self, depth: float) -> np.ndarray:
         """Daylight irradiance reaching ``depth`` metres, per channel (surface = 1)."""

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from convoy.data.generate import TEST, TRAIN, generate
+from convoy.data.generate import TEST, TRAIN, conditions_named, generate
 from convoy.data.reader import read_dataset
 
 
@@ -105,3 +105,14 @@ def test_cli_unknown_appearance_exits_2(tmp_path, capsys):
             ]
         )
     assert e.value.code == 2 and "aqua-pink" in capsys.readouterr().err
+
+
+def test_train_wide_conditions_draw_continuum_water_away_from_the_test_types(tmp_path):
+    from convoy.data.convoy_views import generate_convoy_views
+
+    m = generate("third-person", 8, 5, tmp_path / "wide", conditions=conditions_named("train-wide"), scene_size=2)
+    waters = set(m["stats"]["water"])
+    assert waters and all("~" in w for w in waters) and not waters & set(TEST.water_types)
+    assert m["conditions"]["water_continuum"] is True
+    with pytest.raises(ValueError, match="draw from the continuum"):
+        generate_convoy_views(4, 0, tmp_path / "cv", conditions="train-wide")
