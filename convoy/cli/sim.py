@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
 from pathlib import Path
 
 from convoy.config import load_topology
-from convoy.eval.simulate import simulate
+from convoy.eval.simulate import simulate, trace_record
 from convoy.settings import ConfigError
 
 
@@ -36,6 +37,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="S",
         help="every S ≥ 1 simulated seconds (on the whole second), one JSON line of the figures so far on stderr",
+    )
+    p.add_argument(
+        "--trace",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write one JSON line per follower frame (truth, detection, track, what the track is on, command)",
     )
 
 
@@ -65,7 +73,20 @@ def run(args: argparse.Namespace) -> int:
         def progress(t: float, followers) -> None:
             print(f"\r  simulated {t:6.0f} / {args.duration:.0f} s", end="", file=sys.stderr, flush=True)
 
-    result = simulate(topo, args.duration, detector=args.detector, seed=args.seed, feed_forward=ff, progress=progress)
+    with contextlib.ExitStack() as stack:
+        trace = None
+        if args.trace is not None:
+            try:
+                out = stack.enter_context(args.trace.open("w"))
+            except OSError as exc:
+                raise ConfigError(f"--trace: cannot write {args.trace}: {exc.strerror}") from exc
+
+            def trace(frame) -> None:
+                out.write(json.dumps(trace_record(frame)) + "\n")
+
+        result = simulate(
+            topo, args.duration, detector=args.detector, seed=args.seed, feed_forward=ff, progress=progress, trace=trace
+        )
     result["wall_s"] = round(time.perf_counter() - t0, 2)
     result["realtime_factor"] = round(result["duration_s"] / result["wall_s"], 2)
     if args.format == "json":

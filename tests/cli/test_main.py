@@ -60,6 +60,7 @@ def test_light_commands_do_not_import_heavy_libraries(command: str, allowed: tup
         (("sim", "--topology", "topology/demo.toml", "--duration", "-1"), "--duration must be > 0, got -1.0"),
         (("sim", "--topology", "topology/demo.toml", "--set", "simulation.water=X"), "simulation.water must be one of"),
         (("sim", "--topology", "topology/demo.toml", "--report-every", "0.5"), "--report-every must be ≥ 1"),
+        (("sim", "--topology", "topology/demo.toml", "--trace", "no/such/dir/t.jsonl"), "--trace: cannot write"),
         (("world", "--topology", "topology/demo.toml", "--rate", "0"), "--rate must be > 0, got 0.0"),
         (
             ("agent", "--config", "robots/aqua-1.toml", "--set", "servo.desired_area=3"),
@@ -78,7 +79,8 @@ def test_bad_usage_is_one_line_and_exit_2(args: tuple[str, ...], message: str) -
     assert len(lines) == 1 and lines[0].startswith(f"convoy {args[0]}") and message in lines[0], out.stderr
 
 
-def test_sim_prints_the_per_follower_figures_as_json() -> None:
+def test_sim_prints_the_per_follower_figures_as_json(tmp_path) -> None:
+    trace = tmp_path / "trace.jsonl"
     out = run_convoy(
         "sim",
         "--topology",
@@ -91,10 +93,18 @@ def test_sim_prints_the_per_follower_figures_as_json() -> None:
         "json",
         "--report-every",
         "1",
+        "--trace",
+        str(trace),
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
+    records = [json.loads(line) for line in trace.read_text().splitlines()]
+    assert len(records) == 2 * 45  # two followers, three seconds of a 15 Hz camera
+    assert [(r["robot"], r["ahead"]) for r in records[:2]] == [("aqua-1", "aqua-0"), ("aqua-2", "aqua-1")]
+    assert [r["t"] for r in records[::2]] == sorted(r["t"] for r in records[::2])
+    followed = [r for r in records if r["truth"] is not None and r["track"] is not None]
+    assert len(followed) > 80 and all(r["on"] == r["ahead"] and r["iou"] > 0.3 for r in followed)
     assert result["detector"] == "oracle" and result["duration_s"] == pytest.approx(3.0)
     reports = [json.loads(line) for line in out.stderr.splitlines() if line.startswith("{")]
     assert [r["t"] for r in reports] == [1, 2]  # the figures so far, each simulated second
