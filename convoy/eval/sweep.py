@@ -31,8 +31,10 @@ from convoy.config import load_topology, read_toml
 from convoy.eval.provenance import code_digest, weights_digest
 from convoy.eval.simulate import simulate
 from convoy.files import read_records
+from convoy.perception.detector import NetworkDetector
+from convoy.perception.detector import create as create_detector
 from convoy.settings import ConfigError
-from convoy.sim.contrast import contrast_at_range
+from convoy.sim.contrast import contrast_at_range, empty_views
 from convoy.sim.water import Water
 
 TARGETS = {"in_view": 0.95, "max_gap_s": 3.0, "mean_track_s": 120.0}
@@ -226,6 +228,49 @@ def following_contrast(topology) -> dict[str, float]:
     return out
 
 
+def following_phantoms(topology, seed: int, frames: int = 4) -> dict[str, list[float] | None]:
+    """Per follower: ``[top confidence, threshold]`` of its detector on robot-free views of its water
+    (:func:`convoy.sim.contrast.empty_views`, rendered from ``seed``); a top confidence at or above the threshold is a robot
+    seen where there is none. None for a detector without a confidence threshold (MDPM, model-free)."""
+    sim = topology.simulation
+    water = Water.of_type(sim.water, sim.turbidity)
+    out: dict[str, list[float] | None] = {}
+    seen: dict[str, list[float] | None] = {}  # followers alike in camera and detector see alike
+    for robot, path in zip(topology.robots[1:], topology.robot_files[1:], strict=True):
+        key = repr((robot.camera, robot.detector, path.parent))
+        if key not in seen:
+            seen[key] = _phantom(robot, path.parent, sim, water, frames, seed)
+        out[robot.id] = seen[key]
+    return out
+
+
+def _phantom(robot, base_dir: Path, sim, water: Water, frames: int, seed: int) -> list[float] | None:
+    det = create_detector(robot.detector, base_dir)
+    if not isinstance(det, NetworkDetector):
+        return None
+    views = empty_views(
+        water,
+        frames,
+        depth_m=sim.depth_m,
+        background=sim.background,
+        floor_depth_m=sim.floor_depth_m,
+        camera=robot.camera,
+        seed=seed,
+    )
+    top = max((d.confidence for raw in det.infer(views) for d in det.decode(raw, 0.0)), default=0.0)
+    return [round(top, 3), round(det.threshold, 3)]
+
+
+def phantom_reason(record: dict) -> str | None:
+    """Why a cell may have broken that its figures do not say: the follower whose detector is surest
+    of a robot in robot-free views, when that is at or above its threshold (else None)."""
+    seen = [(v[0], v[1], rid) for rid, v in (record.get("phantom") or {}).items() if v is not None and v[0] >= v[1]]
+    if not seen:
+        return None
+    top, thr, rid = max(seen)
+    return f"{rid}'s detector fires on empty water ({top:.2f} ≥ {thr:.2f})"
+
+
 def run_cell(topology: Path, cell: Cell) -> dict:
     """Run one cell; its record for the results file (``status`` ok or failed, never an exception)."""
     t0 = time.perf_counter()
@@ -234,6 +279,7 @@ def run_cell(topology: Path, cell: Cell) -> dict:
         topo = load_topology(topology, cell.sets)
         result = simulate(topo, cell.duration_s, seed=cell.seed)
         contrast = following_contrast(topo)
+        phantom = following_phantoms(topo, cell.seed)
     except Exception as exc:  # a cell that raises is reported with its error; the sweep goes on
         last = traceback.extract_tb(exc.__traceback__)[-1:] or [None]
         where = f" at {Path(last[0].filename).name}:{last[0].lineno}" if last[0] is not None else ""
@@ -253,6 +299,7 @@ def run_cell(topology: Path, cell: Cell) -> dict:
         "contrast": contrast,
         "contrast_floor": floor,
         "beyond_physics": not ok and min(contrast.values()) < floor,
+        "phantom": phantom,
         "followers": result["followers"],
         "detector": result["detector"],
         "wall_s": round(time.perf_counter() - t0, 2),
@@ -345,7 +392,10 @@ def table(records: Sequence[dict], factor_names: Sequence[str]) -> list[dict]:
                 **w,
                 "contrast": min(r["contrast"].values()) if r.get("contrast") else math.nan,
                 "status": status,
-                "why": r.get("error") or "; ".join(r.get("reasons", [])[:3]),
+                "why": r.get("error")
+                or "; ".join(
+                    ([phantom_reason(r)] if status == "broke" and phantom_reason(r) else []) + r.get("reasons", [])[:3]
+                ),
             }
         )
     return rows

@@ -7,6 +7,9 @@ marine snow, motion blur or JPEG, so the figure is the scene's and not one frame
 contrast is Weber's, ``|I_robot − I_water| / I_water`` over the robot's pixels in linear units,
 in the channel where it is largest: what any detector has to work with. Where it is below the
 camera's noise a robot cannot be told from the water, whatever the detector.
+
+:func:`empty_views` renders the same water with no robot in it, with every effect of the camera
+(noise, marine snow, JPEG): what a detector that fires on them would mistake for a robot.
 """
 
 from __future__ import annotations
@@ -48,3 +51,24 @@ def contrast_at_range(
     lin_w = (without.image[mask].astype(np.float64) / 255.0) ** 2
     water_level = np.maximum(lin_w.mean(axis=0), 1e-6)
     return float(np.max(np.sqrt(np.mean((lin_r - lin_w) ** 2, axis=0)) / water_level))
+
+
+def empty_views(
+    water: Water,
+    n: int,
+    *,
+    depth_m: float = 7.0,
+    background: str = "open",
+    floor_depth_m: float = 14.0,
+    camera: CameraSettings | None = None,
+    seed: int = 0,
+) -> list[np.ndarray]:
+    """``n`` robot-free frames (BGR) of ``water`` from a level camera at ``depth_m``, a camera
+    period apart, with the renderer's default effects."""
+    if n < 1:
+        raise ValueError(f"n must be ≥ 1, got {n}")
+    cam_s = camera or CameraSettings()
+    r = Renderer(cam_s, water, background=background, effects=EffectSettings(), floor_depth=floor_depth_m, seed=seed)
+    cam = CameraPose.looking([0.0, 0.0, -depth_m], yaw=0.0, pitch=0.0)
+    rng = np.random.default_rng(seed)
+    return [r.render(cam, [], k / cam_s.rate_hz, rng).image for k in range(n)]

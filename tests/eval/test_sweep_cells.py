@@ -185,3 +185,39 @@ def test_a_broken_cell_is_beyond_physics_only_below_the_contrast_floor() -> None
     assert status_of({**base, "held": True}) == "held" and status_of({"status": "failed"}) == "failed"
     s = summary([{**base, "beyond_physics": True}, {**base, "held": True}, {**base, "held": True}])
     assert s["beyond_physics"] == 1 and s["held"] == 2 and s["held_of_allowed"] == 1.0
+
+
+def test_empty_views_are_robot_free_frames_of_the_water_with_the_cameras_effects() -> None:
+    import numpy as np
+
+    from convoy.sim.contrast import empty_views
+    from convoy.sim.water import Water
+
+    views = empty_views(Water.of_type("7C"), 3, seed=4)
+    again = empty_views(Water.of_type("7C"), 3, seed=4)
+    assert len(views) == 3 and views[0].shape == (240, 320, 3) and views[0].dtype == np.uint8
+    assert all(np.array_equal(a, b) for a, b in zip(views, again, strict=True))
+    assert not np.array_equal(views[0], views[1])  # sensor noise and marine snow move frame to frame
+    with pytest.raises(ValueError, match="n must be ≥ 1"):
+        empty_views(Water.of_type("7C"), 0)
+
+
+def test_phantoms_are_each_followers_detector_on_empty_water_and_explain_a_break() -> None:
+    from convoy.config import load_topology
+    from convoy.eval.sweep import following_phantoms, phantom_reason
+
+    topo = load_topology(DEMO, ["simulation.water=9C"])
+    phantoms = following_phantoms(topo, seed=3)
+    assert list(phantoms) == [r.id for r in topo.robots[1:]]
+    for top, threshold in phantoms.values():
+        assert 0.0 <= top <= 1.0 and threshold == pytest.approx(0.14, abs=0.01)  # the shipped weights' stored floor
+    other = following_phantoms(load_topology(DEMO, ["robots.detector.name=mdpm"]), seed=3)
+    assert set(other.values()) == {None}  # no confidence threshold to compare with
+
+    record = {"status": "ok", "held": False, "factors": {}, "seed": 1, "reasons": ["aqua-2 in view 10.0%"]}
+    record["phantom"] = {"aqua-1": [0.12, 0.14], "aqua-2": [0.37, 0.14]}
+    assert phantom_reason(record) == "aqua-2's detector fires on empty water (0.37 ≥ 0.14)"
+    assert table([record], [])[0]["why"] == "aqua-2's detector fires on empty water (0.37 ≥ 0.14); aqua-2 in view 10.0%"
+    calm = {**record, "phantom": {"aqua-1": [0.12, 0.14], "aqua-2": None}}
+    assert phantom_reason(calm) is None and table([calm], [])[0]["why"] == "aqua-2 in view 10.0%"
+    assert table([{**record, "held": True, "reasons": []}], [])[0]["why"] == ""  # a held cell needs no reason
