@@ -78,6 +78,13 @@ class TrackerSettings:
         doc="a confident detection outside the gate also restarts the track when it repeats (IoU ≥ 0.3) the one "
         "rejected the frame before: the target jumped, not a one-frame false positive",
     )
+    nearer_ratio: float = setting(
+        1.5,
+        ge=0,
+        doc="a confident detection apart from the one continuing the track (IoU < 0.3) with at least this many times "
+        "its area takes the track over when it repeats the frame after: in a line of robots the one directly ahead "
+        "is the nearest, so the largest; 0 = off",
+    )
     motion: str = setting(
         "imm",
         choices=("single", "imm"),

@@ -22,6 +22,9 @@ live there, so either can change alone). It follows ``notes/tracking.md``:
   ``high_confidence``) only inside the strict gate (ByteTrack's second pass); a confident detection
   outside the gate restarts the track once the track has gone ``reacquire_after_s`` without update,
   or at once when it repeats the one rejected the frame before (``confirm_reacquire``);
+* the robot directly ahead is the nearest: a confident detection apart from the one continuing the
+  track and ``nearer_ratio`` times its area or more takes the track over when it repeats the next
+  frame (a track that slid onto the robot beyond the leader is handed back);
 * on re-acquisition after a gap it replays a straight path of virtual observations through the gap
   (OC-SORT's observation-centric re-update), so the state is not left wrong by the coasting;
 * the reported box has an edge on the image border where the estimate puts it within
@@ -225,10 +228,14 @@ class KalmanBoxTracker(BoxTracker):
         self._coasting = False
         self._candidate: Detection | None = None  # the confident detection the gate rejected last frame
 
+    def _repeats(self, det: Detection) -> bool:
+        """Whether ``det`` repeats (IoU ≥ 0.3) the detection set aside last frame."""
+        c = self._candidate
+        return c is not None and det.box.iou(c.box) >= 0.3
+
     def _confirmed(self, det: Detection) -> bool:
         """Whether a gated-out confident detection repeats last frame's (the target really moved)."""
-        c = self._candidate
-        return self.settings.confirm_reacquire and c is not None and det.box.iou(c.box) >= 0.3
+        return self.settings.confirm_reacquire and self._repeats(det)
 
     @property
     def _x(self) -> np.ndarray | None:
@@ -325,6 +332,21 @@ class KalmanBoxTracker(BoxTracker):
             return best_high[1]
         return best_low[1] if best_low is not None else None
 
+    def _nearer(self, detections: Sequence[Detection], det: Detection) -> Detection | None:
+        """The largest confident detection apart from ``det`` (IoU < 0.3) with at least
+        ``nearer_ratio`` times its area, or None: in a line of robots the one directly ahead is the
+        nearest, so a track that slid onto the robot beyond it is handed back."""
+        s = self.settings
+        if s.nearer_ratio <= 0:
+            return None
+        least = s.nearer_ratio * det.box.w * det.box.h
+        found = [
+            d
+            for d in detections
+            if d.confidence >= s.init_confidence and d.box.w * d.box.h >= least and d.box.iou(det.box) < 0.3
+        ]
+        return max(found, key=lambda d: d.box.w * d.box.h, default=None)
+
     @staticmethod
     def _box_of(z: np.ndarray) -> Box:
         return Box(float(z[0]), float(z[1]), math.exp(float(z[2])), math.exp(float(z[3])))
@@ -364,8 +386,12 @@ class KalmanBoxTracker(BoxTracker):
             self._filter.predict(dt, self._shift(dt, rates))
             self._state_t = t
             det = self._select(detections)
-            if det is not None:
+            nearer = self._nearer(detections, det) if det is not None else None
+            if nearer is not None and self._repeats(nearer):
+                self._start(nearer, t)
+            elif det is not None:
                 self._accept(det, t)
+                self._candidate = nearer
             else:
                 confident = [d for d in detections if d.confidence >= s.init_confidence]
                 best = max(confident, key=lambda d: d.confidence) if confident else None

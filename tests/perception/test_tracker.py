@@ -254,6 +254,37 @@ def test_the_gated_detection_is_preferred_over_a_more_confident_outlier() -> Non
     assert out.box.cx == pytest.approx(0.31, abs=0.01) and out.stale_s == 0
 
 
+def test_a_track_on_the_robot_beyond_is_handed_to_the_nearer_one_when_it_repeats() -> None:
+    """A line of robots: the far one (small, where the track is) and the one directly ahead (big, apart)."""
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    for k in range(10):
+        tr.update([det(0.45, w=0.2, h=0.1)], k / 15)
+    first_id = tr.predict(9 / 15).track_id
+    near = det(0.75, w=0.4, h=0.2, conf=0.7)  # four times the area, no overlap with the far box
+    out = tr.update([det(0.45, w=0.2, h=0.1), near], 10 / 15)
+    assert out.box.cx == pytest.approx(0.45, abs=0.01) and out.track_id == first_id  # one frame: not yet
+    out = tr.update([det(0.45, w=0.2, h=0.1), det(0.76, w=0.4, h=0.2, conf=0.7)], 11 / 15)
+    assert out.box.cx == pytest.approx(0.76, abs=0.01) and out.track_id != first_id
+
+
+@pytest.mark.parametrize(
+    ("settings", "other"),
+    [
+        (TrackerSettings(nearer_ratio=0.0), det(0.75, w=0.4, h=0.2, conf=0.7)),  # the rule off
+        (TrackerSettings(), det(0.75, w=0.22, h=0.11, conf=0.7)),  # not much bigger: a second robot, not nearer
+        (TrackerSettings(), det(0.75, w=0.4, h=0.2, conf=0.3)),  # not confident
+        (TrackerSettings(), det(0.46, w=0.28, h=0.14, conf=0.7)),  # overlaps the track's box (IoU 0.5): the same robot
+    ],
+)
+def test_the_track_stays_where_no_nearer_robot_repeats(settings: TrackerSettings, other: Detection) -> None:
+    tr = KalmanBoxTracker(settings, focal=FOCAL)
+    for k in range(10):
+        tr.update([det(0.45, w=0.2, h=0.1)], k / 15)
+    for k in range(10, 14):
+        out = tr.update([det(0.45, w=0.2, h=0.1), other], k / 15)
+    assert out.box.cx == pytest.approx(0.45, abs=0.02) and out.stale_s == 0
+
+
 @pytest.mark.parametrize(
     ("yaw", "pitch", "dx_sign", "dy_sign"), [(0.3, 0.0, 1, 0), (-0.3, 0.0, -1, 0), (0.0, 0.3, 0, 1)]
 )
