@@ -228,7 +228,7 @@ def following_contrast(topology) -> dict[str, float]:
     return out
 
 
-def following_phantoms(topology, seed: int, frames: int = 4) -> dict[str, list[float] | None]:
+def following_phantoms(topology, seed: int, frames: int = 8) -> dict[str, list[float] | None]:
     """Per follower: ``[top confidence, threshold]`` of its detector on robot-free views of its water
     (:func:`convoy.sim.contrast.empty_views`, rendered from ``seed``); a top confidence at or above the threshold is a robot
     seen where there is none. None for a detector without a confidence threshold (MDPM, model-free)."""
