@@ -37,9 +37,7 @@ def contrast_at_range(
     """Weber contrast (best channel) of a robot of ``appearance`` seen from behind at ``range_m``."""
     if not range_m > 0:
         raise ValueError(f"range_m must be > 0, got {range_m}")
-    cam_s = camera or CameraSettings()
-    r = Renderer(cam_s, water, background=background, effects=_EFFECTS, floor_depth=floor_depth_m, seed=0)
-    cam = CameraPose.looking([0.0, 0.0, -depth_m], yaw=0.0, pitch=0.0)
+    r, cam = _level(water, depth_m, background, floor_depth_m, camera or CameraSettings(), _EFFECTS, 0)
     target = Target("ahead", Pose(x=range_m, z=-depth_m, yaw=0.0), BodySettings(appearance=appearance))
     rng = np.random.default_rng(0)
     with_robot = r.render(cam, [target], 0.2, rng)
@@ -68,7 +66,14 @@ def empty_views(
     if n < 1:
         raise ValueError(f"n must be ≥ 1, got {n}")
     cam_s = camera or CameraSettings()
-    r = Renderer(cam_s, water, background=background, effects=EffectSettings(), floor_depth=floor_depth_m, seed=seed)
-    cam = CameraPose.looking([0.0, 0.0, -depth_m], yaw=0.0, pitch=0.0)
+    r, cam = _level(water, depth_m, background, floor_depth_m, cam_s, EffectSettings(), seed)
     rng = np.random.default_rng(seed)
     return [r.render(cam, [], k / cam_s.rate_hz, rng).image for k in range(n)]
+
+
+def _level(
+    water: Water, depth_m: float, background: str, floor_depth_m: float, camera: CameraSettings, effects, seed: int
+) -> tuple[Renderer, CameraPose]:
+    """A renderer of ``water`` and a level camera at ``depth_m`` looking along +x."""
+    r = Renderer(camera, water, background=background, effects=effects, floor_depth=floor_depth_m, seed=seed)
+    return r, CameraPose.looking([0.0, 0.0, -depth_m], yaw=0.0, pitch=0.0)
