@@ -229,9 +229,11 @@ def following_contrast(topology) -> dict[str, float]:
 
 
 def following_phantoms(topology, seed: int, frames: int = 8) -> dict[str, list[float] | None]:
-    """Per follower: ``[top confidence, threshold]`` of its detector on robot-free views of its water
-    (:func:`convoy.sim.contrast.empty_views`, rendered from ``seed``); a top confidence at or above the threshold is a robot
-    seen where there is none. None for a detector without a confidence threshold (MDPM, model-free)."""
+    """Per follower: ``[share fired, top confidence, threshold]`` of its detector on ``frames``
+    robot-free views of its water (:func:`convoy.sim.contrast.empty_views`, rendered from ``seed``):
+    the share of those frames with a detection at or above the detector's threshold (a robot seen
+    where there is none), the most confident such detection, and the threshold. None for a detector
+    without a confidence threshold (MDPM, model-free)."""
     sim = topology.simulation
     water = Water.of_type(sim.water, sim.turbidity)
     out: dict[str, list[float] | None] = {}
@@ -257,18 +259,26 @@ def _phantom(robot, base_dir: Path, sim, water: Water, frames: int, seed: int) -
         camera=robot.camera,
         seed=seed,
     )
-    top = max((d.confidence for raw in det.infer(views) for d in det.decode(raw, 0.0)), default=0.0)
-    return [round(top, 3), round(det.threshold, 3)]
+    tops = [max((d.confidence for d in det.decode(raw, 0.0)), default=0.0) for raw in det.infer(views)]
+    fired = sum(1 for c in tops if c >= det.threshold) / len(tops)
+    return [round(fired, 3), round(max(tops), 3), round(det.threshold, 3)]
+
+
+PHANTOM_SHARE = 0.5
+"""A broken cell is said to have a detector firing on empty water when it fires on this share of the
+robot-free frames or more (a detector at its P ≥ 0.95 threshold fires on some empty frames anyway)."""
 
 
 def phantom_reason(record: dict) -> str | None:
-    """Why a cell may have broken that its figures do not say: the follower whose detector is surest
-    of a robot in robot-free views, when that is at or above its threshold (else None)."""
-    seen = [(v[0], v[1], rid) for rid, v in (record.get("phantom") or {}).items() if v is not None and v[0] >= v[1]]
+    """Why a cell may have broken that its figures do not say: the follower whose detector fired on
+    the largest share of robot-free views of its water, when that share is ``PHANTOM_SHARE`` or more."""
+    seen = [
+        (v[0], v[1], rid) for rid, v in (record.get("phantom") or {}).items() if v is not None and v[0] >= PHANTOM_SHARE
+    ]
     if not seen:
         return None
-    top, thr, rid = max(seen)
-    return f"{rid}'s detector fires on empty water ({top:.2f} ≥ {thr:.2f})"
+    share, top, rid = max(seen)
+    return f"{rid}'s detector fires on {share:.0%} of robot-free frames of this water (up to {top:.2f})"
 
 
 def run_cell(topology: Path, cell: Cell) -> dict:

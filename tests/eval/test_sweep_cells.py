@@ -209,15 +209,18 @@ def test_phantoms_are_each_followers_detector_on_empty_water_and_explain_a_break
     topo = load_topology(DEMO, ["simulation.water=9C"])
     phantoms = following_phantoms(topo, seed=3)
     assert list(phantoms) == [r.id for r in topo.robots[1:]]
-    for top, threshold in phantoms.values():
-        assert 0.0 <= top <= 1.0 and threshold == pytest.approx(0.14, abs=0.01)  # the shipped weights' stored floor
+    for share, top, threshold in phantoms.values():
+        assert share in {k / 8 for k in range(9)} and 0.0 <= top <= 1.0  # eight robot-free frames
+        assert threshold == pytest.approx(0.14, abs=0.01)  # the shipped weights' stored floor
+        assert (share > 0) == (top >= threshold)
     other = following_phantoms(load_topology(DEMO, ["robots.detector.name=mdpm"]), seed=3)
     assert set(other.values()) == {None}  # no confidence threshold to compare with
 
     record = {"status": "ok", "held": False, "factors": {}, "seed": 1, "reasons": ["aqua-2 in view 10.0%"]}
-    record["phantom"] = {"aqua-1": [0.12, 0.14], "aqua-2": [0.37, 0.14]}
-    assert phantom_reason(record) == "aqua-2's detector fires on empty water (0.37 ≥ 0.14)"
-    assert table([record], [])[0]["why"] == "aqua-2's detector fires on empty water (0.37 ≥ 0.14); aqua-2 in view 10.0%"
-    calm = {**record, "phantom": {"aqua-1": [0.12, 0.14], "aqua-2": None}}
+    record["phantom"] = {"aqua-1": [0.125, 0.2, 0.14], "aqua-2": [0.75, 0.55, 0.14]}
+    why = "aqua-2's detector fires on 75% of robot-free frames of this water (up to 0.55)"
+    assert phantom_reason(record) == why
+    assert table([record], [])[0]["why"] == why + "; aqua-2 in view 10.0%"
+    calm = {**record, "phantom": {"aqua-1": [0.375, 0.2, 0.14], "aqua-2": None}}  # now and then: the threshold's 5%
     assert phantom_reason(calm) is None and table([calm], [])[0]["why"] == "aqua-2 in view 10.0%"
     assert table([{**record, "held": True, "reasons": []}], [])[0]["why"] == ""  # a held cell needs no reason
