@@ -4,7 +4,8 @@ Every cell of the grid (``--grid KEY=V1,V2`` per factor, any key ``--set`` takes
 seeds) runs the same agent code as ``convoy sim``. Results are appended to ``OUT/cells.jsonl`` as
 cells finish, so the same command after an interruption runs only the cells that are missing. At
 the end: a table (markdown or JSON) on stdout, ``OUT/table.md``, ``OUT/summary.json`` and one
-heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``).
+heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``). ``--report`` runs nothing and writes
+those of the cells already finished (a sweep stopped before its end).
 """
 
 from __future__ import annotations
@@ -50,6 +51,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--serial", action="store_true", help="run the cells one after another in this process, no Ray")
     p.add_argument("--out", type=Path, required=True, help="results folder (resumed if it holds results)")
     p.add_argument("--format", choices=("markdown", "json"), default="markdown")
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="run nothing: the table, summary and heatmaps of the cells already finished in OUT (a stopped sweep)",
+    )
 
 
 def build_plan(args: argparse.Namespace) -> Plan:
@@ -160,12 +166,16 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
     todo = results.missing(cells)
     stale = sum(c.id in results.records for c in todo)
-    print(
-        f"convoy sweep: {len(cells)} cells, {len(cells) - len(todo)} already done, {len(todo)} to run"
-        + (f" ({stale} done before by other code, settings or weights: run again)" if stale else ""),
-        file=sys.stderr,
-        flush=True,
-    )
+    planned, done = len(cells), len(cells) - len(todo)
+    if args.report:  # only the finished cells of this code and settings; nothing runs
+        line = f"{planned} cells, {done} done, reporting those; {len(todo)} not run"
+        missing = {c.id for c in todo}
+        cells, todo = [c for c in cells if c.id not in missing], []
+    else:
+        line = f"{planned} cells, {done} already done, {len(todo)} to run"
+    if stale:
+        line += f" ({stale} done before by other code, settings or weights{'' if args.report else ': run again'})"
+    print(f"convoy sweep: {line}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     progress = _Progress(len(cells), len(cells) - len(todo))
     runner = {"runner": "serial"}
@@ -182,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
     rows = table(records, names)
     total = {
         **summary(records),
+        "planned": planned,
         "ran": len(todo),
         "wall_s": round(wall, 1),
         **runner,
@@ -191,6 +202,8 @@ def run(args: argparse.Namespace) -> int:
     (args.out / "table.md").write_text(markdown(rows, names) + "\n")
     (args.out / "summary.json").write_text(json.dumps(total, indent=1) + "\n")
     for a, b in axes_pairs(plan):
+        if not any(a in r["factors"] and b in r["factors"] for r in records):
+            continue  # a report before any cell of that block finished
         write_heatmap(
             aggregate(records, a, b),
             args.out / f"heatmap-{a}-{b}.png".replace("/", "_"),

@@ -49,6 +49,14 @@ def test_a_cell_that_raises_is_reported_and_the_others_go_on(tmp_path: Path) -> 
     assert result["summary"]["failed"] == 1 and result["summary"]["held"] == 1
     failed = next(r for r in _records(tmp_path) if r["status"] == "failed")
     assert "/nonexistent/x.pt" in failed["error"] and "WeightsError" in failed["error"]
+    # --report on a grid with one more value: the two finished cells are tabulated, the third not run
+    more = ("sweep", "--serial", "--topology", "topology/demo.toml", "--grid", grid + ",/nonexistent/y.pt")
+    out = run_convoy(*more, "--duration", "2", "--out", str(tmp_path), "--report", "--format", "json", timeout=120)
+    assert out.returncode == 1, out.stderr  # the failed cell is among those reported
+    assert "3 cells, 2 done, reporting those; 1 not run" in out.stderr
+    result = json.loads(out.stdout)
+    assert result["summary"]["cells"] == 2 and result["summary"]["planned"] == 3 and result["summary"]["ran"] == 0
+    assert len(result["cells"]) == 2 and len(_records(tmp_path)) == 2  # nothing ran, nothing appended
 
 
 def test_the_quick_map_on_local_ray_resumes_after_a_kill(tmp_path: Path) -> None:
