@@ -24,11 +24,9 @@ def trace_record(frame: FollowerFrame) -> dict:
     """
     r, truth = frame.result, frame.truth
     det, track = r.detection, r.track
-    on = None
-    if track is not None:
-        best = max(frame.view.truth.items(), key=lambda kv: track.box.iou(kv[1].box), default=None)
-        if best is not None and track.box.iou(best[1].box) >= 0.3:
-            on = best[0]
+    overlaps = {rid: track.box.iou(t.box) for rid, t in frame.view.truth.items()} if track is not None else {}
+    on = max(overlaps, key=overlaps.__getitem__, default=None)
+    on = on if on is not None and overlaps[on] >= 0.3 else None
     return {
         "t": round(frame.t, 4),
         "robot": frame.robot,

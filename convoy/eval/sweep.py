@@ -232,7 +232,7 @@ def following_phantoms(topology, seed: int, frames: int = 8) -> dict[str, list[f
     """Per follower: ``[share fired, top confidence, threshold]`` of its detector on ``frames``
     robot-free views of its water (:func:`convoy.sim.contrast.empty_views`, rendered from ``seed``):
     the share of those frames with a detection at or above the detector's threshold (a robot seen
-    where there is none), the most confident such detection, and the threshold. None for a detector
+    where there is none), the highest confidence of any detection on them, and the threshold. None for a detector
     without a confidence threshold (MDPM, model-free)."""
     sim = topology.simulation
     water = Water.of_type(sim.water, sim.turbidity)
@@ -395,6 +395,7 @@ def table(records: Sequence[dict], factor_names: Sequence[str]) -> list[dict]:
     for r in records:
         w = worst(r)
         status = status_of(r)
+        phantom = phantom_reason(r) if status == "broke" else None
         rows.append(
             {
                 **{n: r["factors"].get(n, "") for n in factor_names},
@@ -402,10 +403,7 @@ def table(records: Sequence[dict], factor_names: Sequence[str]) -> list[dict]:
                 **w,
                 "contrast": min(r["contrast"].values()) if r.get("contrast") else math.nan,
                 "status": status,
-                "why": r.get("error")
-                or "; ".join(
-                    ([phantom_reason(r)] if status == "broke" and phantom_reason(r) else []) + r.get("reasons", [])[:3]
-                ),
+                "why": r.get("error") or "; ".join(([phantom] if phantom else []) + r.get("reasons", [])[:3]),
             }
         )
     return rows
