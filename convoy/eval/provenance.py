@@ -31,13 +31,23 @@ def _digest(path: Path, mtime_ns: int, size: int) -> str:
     return sha256_of_file(path)
 
 
+PACKAGE = Path(__file__).resolve().parent.parent
+
+ABOVE_RUNS = ("shore", "cli")
+"""The sub-packages above every runner of a result in the layer order (README, "Architecture";
+``tests/test_layers.py`` fails on any import of them from below), so no result can depend on them."""
+
+
 @functools.cache
-def code_digest() -> str:
-    """sha256 over every module of the installed convoy package (names and contents)."""
-    root = Path(__file__).resolve().parent.parent
+def code_digest(root: Path = PACKAGE) -> str:
+    """sha256 over the modules of the convoy package at ``root`` that a result can run (names and
+    contents): all but :data:`ABOVE_RUNS`, so a change to the command line or the shore station
+    keeps finished cells and rows, and a change to anything they run does not."""
     h = hashlib.sha256()
     for f in sorted(root.rglob("*.py")):
-        h.update(f.relative_to(root).as_posix().encode() + b"\0" + bytes.fromhex(file_digest(f)))
+        rel = f.relative_to(root)
+        if rel.parts[0] not in ABOVE_RUNS:
+            h.update(rel.as_posix().encode() + b"\0" + bytes.fromhex(file_digest(f)))
     return h.hexdigest()
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from convoy.eval import sweep
+from convoy.eval import provenance, sweep
 from convoy.eval.sweep import (
     Cell,
     Plan,
@@ -224,3 +224,14 @@ def test_phantoms_are_each_followers_detector_on_empty_water_and_explain_a_break
     calm = {**record, "phantom": {"aqua-1": [0.375, 0.2, 0.14], "aqua-2": None}}  # now and then: the threshold's 5%
     assert phantom_reason(calm) is None and table([calm], [])[0]["why"] == "aqua-2 in view 10.0%"
     assert table([{**record, "held": True, "reasons": []}], [])[0]["why"] == ""  # a held cell needs no reason
+
+
+def test_the_code_digest_covers_what_a_cell_runs_and_not_the_command_line(tmp_path: Path) -> None:
+    package = tmp_path / "convoy"
+    shutil.copytree(provenance.PACKAGE, package, ignore=shutil.ignore_patterns("__pycache__", "_shipped"))
+    before = provenance.code_digest(package)
+    (package / "cli" / "sweep.py").write_text((package / "cli" / "sweep.py").read_text() + "\n# a comment\n")
+    (package / "shore" / "station.py").write_text((package / "shore" / "station.py").read_text() + "\n")
+    assert provenance.code_digest.__wrapped__(package) == before
+    (package / "sim" / "water.py").write_text((package / "sim" / "water.py").read_text() + "\n")
+    assert provenance.code_digest.__wrapped__(package) != before
