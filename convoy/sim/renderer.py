@@ -10,7 +10,7 @@ Usable without a :class:`convoy.sim.world.World` (datasets call it directly)::
     cam = CameraPose.looking([0, 0, -6], yaw=0.0, pitch=-0.1)
     shot = r.render(cam, [Target("aqua-1", Pose(x=2.0, z=-6.2, yaw=0.5), BodySettings())], t=1.3, rng=rng)
     shot.image            # H×W×3 uint8 BGR (after JPEG when effects.jpeg), shot.jpeg its bytes
-    shot.truth["aqua-1"]  # TargetTruth(box, visible_fraction, range_m), absent if out of view or too far
+    shot.truth["aqua-1"]  # TargetTruth(box, visible_fraction, range_m, contrast), absent if unseen
     shot.labels           # H×W uint8: 0 = water/floor, i + 1 = targets[i] where it is visible
 
     r.render(cam, [], t, rng)                 # a robot-free background through the same water
@@ -43,9 +43,16 @@ marine-snow particles are cached per block of world cells. Frames match the stra
 formulation to a grey level on a few pixels (``tests/sim`` checks the skipped rows and the cache).
 
 Ground truth for each target: the box of its projection (near-clipped, then clipped to the image),
-the fraction of its silhouette that is in the image and not hidden by a nearer robot, and the range
-from the camera. A target is left out when nothing of it is visible or it is beyond the water's
-visibility (contrast below ``visibility_contrast``).
+the fraction of its silhouette that is in the image and not hidden by a nearer robot, the range
+from the camera, and its contrast against the water. A target is left out when nothing of it is
+visible or when a camera could not tell it from the water: its own contrast (Weber's, over its
+visible pixels, in the channel where it is largest, as :func:`convoy.sim.contrast.contrast_at_range`
+measures it) is below ``visibility_contrast``. The contrast is the scene's: the robot's radiance
+attenuated over each pixel's range against the veiling light it hides, before forward scatter,
+marine snow and the sensor. Robots are drawn up to 1 m beyond the water's visibility range for a
+contrast-1 object (:meth:`Water.visibility_m`); a robot brighter than the water can stand out a
+little beyond it, a dark one fades before it. With backscatter or attenuation turned off the
+contrast is not defined and the range rule stands in (visible up to ``visibility_m``).
 """
 
 from __future__ import annotations
@@ -74,12 +81,14 @@ _LUT_BINS = 2048  # range bins of the water tables
 @dataclass(frozen=True, slots=True)
 class TargetTruth:
     """Ground truth of one robot in one image: the normalised box of its projection clipped to the
-    image, the fraction of its silhouette actually visible (in the image and unoccluded), and the
-    range from the camera's optical centre to the robot's centre, m."""
+    image, the fraction of its silhouette actually visible (in the image and unoccluded), the
+    range from the camera's optical centre to the robot's centre, m, and its Weber contrast against
+    the water (best channel; ``inf`` where the effects leave it undefined)."""
 
     box: Box
     visible_fraction: float
     range_m: float
+    contrast: float
 
 
 @dataclass(frozen=True)
@@ -196,6 +205,7 @@ class Renderer:
         self.floor_depth = floor_depth
         self.seed = seed
         self.visibility_m = water.visibility_m(visibility_contrast)
+        self.visibility_contrast = visibility_contrast
         w, h = camera.width, camera.height
         self.f = camera.focal_px
         self.cx, self.cy = (w - 1) / 2.0, (h - 1) / 2.0
@@ -471,11 +481,15 @@ class Renderer:
         labels[ys, xs] = lab
         truth: dict[str, TargetTruth] = {}
         counts = np.bincount(lab, minlength=len(targets) + 1)
+        contrast = self._contrast(radiance[:, ys, xs], rng_map[ys, xs], vig, lab, counts, cam, gain)
         for ti, ((x0, y0, x1, y1), dist) in boxes.items():
-            if dist > self.visibility_m:
-                continue
             visible = int(counts[ti + 1])
             if visible == 0:
+                continue
+            if contrast is None:
+                if dist > self.visibility_m:
+                    continue
+            elif contrast[ti + 1] < self.visibility_contrast:
                 continue
             inside = x0 >= 0 and y0 >= 0 and x1 <= w and y1 <= h
             overlapped = any(
@@ -489,8 +503,27 @@ class Renderer:
             )
             frac = min(1.0, visible / max(full, 1.0))
             box = Box.from_xyxy(x0 / w, y0 / h, x1 / w, y1 / h).clipped()
-            truth[targets[ti].id] = TargetTruth(box, frac, dist)
+            c = math.inf if contrast is None else float(contrast[ti + 1])
+            truth[targets[ti].id] = TargetTruth(box, frac, dist, c)
         return truth, rows
+
+    def _contrast(self, signal, z, vig, owner, counts, cam: CameraPose, gain) -> np.ndarray | None:
+        """Weber contrast (best channel) per owner id of the robot pixels: ``signal`` (3, n) their
+        radiance before the water, ``z`` (n) their range, ``vig`` (n) the vignette there, ``owner``
+        (n) their target id + 1. Each pixel against the veiling light it hides:
+        ``J·e^(−β^D z) − V·e^(−β^B z)``, relative to ``V`` (what ``_water`` adds). None when
+        attenuation or backscatter is off (no water to stand out from)."""
+        fx, wt = self.effects, self.water
+        if not (fx.attenuation and fx.backscatter):
+            return None
+        veil = (wt.veiling(cam.depth) * gain)[:, None] * vig[None, :]
+        zz = z.astype(np.float64)[None, :]
+        diff = signal * np.exp(-wt.beta_d[:, None] * zz) - veil * np.exp(-wt.beta_b[:, None] * zz)
+        n = np.maximum(counts, 1).astype(np.float64)
+        size = len(counts)
+        rms = np.stack([np.sqrt(np.bincount(owner, diff[c] ** 2, size) / n) for c in range(3)])
+        level = np.stack([np.bincount(owner, veil[c], size) / n for c in range(3)])
+        return np.max(rms / np.maximum(level, 1e-9), axis=0)
 
     def _target_parts(self, cam, tg: Target, ti: int, t: float, gain, r_cw):
         """Visible faces of one robot, grouped by part, projected to pixels, shaded; and its box.

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from convoy.sim.contrast import contrast_at_range
 from convoy.sim.geometry import CameraPose, Pose, rotation
 from convoy.sim.renderer import Renderer, Target, decode_jpeg, encode_jpeg
 from convoy.sim.robot_model import model
@@ -91,13 +92,50 @@ def test_truth_is_clipped_partial_and_absent_out_of_view() -> None:
     assert behind.truth == {} and aside.truth == {}
 
 
-def test_beyond_visibility_there_is_no_truth() -> None:
+def _shot(water: Water, appearance: str, range_m: float, floor: float = 0.02):
+    r = Renderer(CAM, water, background="open", floor_depth=14.0, visibility_contrast=floor)
+    cam = CameraPose.looking([0, 0, -7], 0.0)
+    target = Target("a", Pose(x=range_m, z=-7.0), BodySettings(appearance=appearance))
+    return r.render(cam, [target], 0.2, np.random.default_rng(0)).truth.get("a")
+
+
+@pytest.mark.parametrize(
+    ("water", "appearance", "range_m"),
+    [
+        ("III", "aqua-sensor-pack", 2.0),
+        ("5C", "aqua-grey", 3.0),
+        ("7C", "aqua-red", 2.0),
+        ("9C", "aqua-sensor-pack", 1.9),
+    ],
+)
+def test_the_truths_contrast_is_the_robots_own_against_the_water(water: str, appearance: str, range_m: float) -> None:
+    """The truth's contrast (the scene's, before forward scatter and the camera) is within 25% of the
+    contrast measured on rendered images with and without the robot."""
+    truth = _shot(Water.of_type(water), appearance, range_m)
+    assert truth is not None
+    assert truth.contrast == pytest.approx(contrast_at_range(Water.of_type(water), appearance, range_m), rel=0.25)
+
+
+def test_a_robot_is_in_the_truth_while_its_own_contrast_is_above_the_floor() -> None:
     water = Water.of_type("7C")
-    r = Renderer(CAM, water, background="open")
+    vis = water.visibility_m()  # where a contrast-1 object fades to 2%
+    bright = _shot(water, "aqua-red", vis + 0.5)  # a bright robot stands out beyond it
+    assert bright is not None and bright.contrast >= 0.02 and bright.range_m > vis
+    assert _shot(water, "aqua-grey", vis + 0.9) is None  # a dark one has faded
+    # with a 4% floor the grey robot fades inside that floor's contrast-1 range, the near one does not
+    inside = water.visibility_m(0.04) - 0.2
+    assert _shot(water, "aqua-grey", inside, floor=0.04) is None
+    near = _shot(water, "aqua-grey", 1.0, floor=0.04)
+    assert near is not None and near.contrast >= 0.04
+
+
+def test_without_backscatter_the_visibility_range_stands_in() -> None:
+    water = Water.of_type("7C")
+    r = Renderer(CAM, water, background="open", effects=CLEAN)
     cam = CameraPose.looking([0, 0, -5], 0.0)
     near = r.render(cam, [Target("a", Pose(x=1.5, z=-5.0))], 0.0, np.random.default_rng(0))
     far = r.render(cam, [Target("a", Pose(x=water.visibility_m() + 0.5, z=-5.0))], 0.0, np.random.default_rng(0))
-    assert "a" in near.truth and far.truth == {}
+    assert near.truth["a"].contrast == math.inf and far.truth == {}
 
 
 def test_occlusion_by_a_nearer_robot_lowers_the_visible_fraction() -> None:
