@@ -65,7 +65,12 @@ def main(out: Path) -> None:
     vis = Water.of_type("7C").visibility_m()
     row3 = [
         panel("7C", Target("a", Pose(x=r, z=-7.0), BodySettings(appearance=a)), level, f"{a} at {r:.1f} m")
-        for a, r in (("aqua-red", vis - 0.6), ("aqua-red", vis + 0.5), ("aqua-grey", vis - 0.6), ("aqua-grey", vis + 0.5))
+        for a, r in (
+            ("aqua-red", vis - 0.6),
+            ("aqua-red", vis + 0.5),
+            ("aqua-grey", vis - 0.6),
+            ("aqua-grey", vis + 0.5),
+        )
     ]
     sheet = np.vstack([np.hstack(row) for row in (row1, row2, row3)])
     out.parent.mkdir(parents=True, exist_ok=True)
