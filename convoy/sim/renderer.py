@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -121,6 +121,20 @@ class Foreground:
     image: np.ndarray
     alpha: np.ndarray
     truth: dict[str, TargetTruth]
+
+
+SURFACE_CLEARANCE_M = 0.01
+"""How far below the surface a camera at or above it is rendered from (see :func:`submerged`)."""
+
+
+def submerged(cam: CameraPose) -> CameraPose:
+    """``cam``, moved down to :data:`SURFACE_CLEARANCE_M` below the surface if it is not already
+    deeper: above it every ray up would meet the surface behind the camera (a negative range)."""
+    if float(cam.position[2]) <= -SURFACE_CLEARANCE_M:
+        return cam
+    pos = np.array(cam.position, float)
+    pos[2] = -SURFACE_CLEARANCE_M
+    return replace(cam, position=pos)
 
 
 def encode_jpeg(image: np.ndarray, quality: int = 85) -> bytes:
@@ -244,7 +258,11 @@ class Renderer:
     # -- public ------------------------------------------------------------------------------------
 
     def render(self, cam: CameraPose, targets: Sequence[Target], t: float, rng: np.random.Generator) -> Rendered:
-        """The camera's image of ``targets`` at time ``t`` (s; drives flippers, caustics, snow)."""
+        """The camera's image of ``targets`` at time ``t`` (s; drives flippers, caustics, snow).
+
+        A camera at or above the surface (a body at the surface pitched up lifts its camera out) is
+        rendered from just below it, :data:`SURFACE_CLEARANCE_M`: this renderer has no air."""
+        cam = submerged(cam)
         radiance, rng_map, veil, labels, truth, gain, rows = self._scene(cam, targets, t)
         img = self._water(radiance, rng_map, veil, cam, gain, t, rows=rows)
         img8 = self._sensor(img, cam, rng)
@@ -257,6 +275,7 @@ class Renderer:
     def foreground(self, cam: CameraPose, targets: Sequence[Target], t: float, rng: np.random.Generator) -> Foreground:
         """The robots alone through the water (direct signal + backscatter in front of them), with
         an alpha mask, to paste over any robot-free background with :meth:`composite`."""
+        cam = submerged(cam)
         radiance, rng_map, _, labels, truth, gain, rows = self._scene(cam, targets, t, background=False)
         img = self._water(radiance, rng_map, None, cam, gain, t, snow=False, rows=rows)
         alpha = cv2.GaussianBlur((labels > 0).astype(np.float32), (3, 3), 0.6)

@@ -11,7 +11,7 @@ import pytest
 
 from convoy.sim.contrast import contrast_at_range
 from convoy.sim.geometry import CameraPose, Pose, rotation
-from convoy.sim.renderer import Renderer, Target, decode_jpeg, encode_jpeg
+from convoy.sim.renderer import SURFACE_CLEARANCE_M, Renderer, Target, decode_jpeg, encode_jpeg, submerged
 from convoy.sim.robot_model import model
 from convoy.sim.settings import BodySettings, CameraSettings, EffectSettings, SimulationSettings
 from convoy.sim.water import Water
@@ -313,3 +313,19 @@ def test_a_camera_under_the_floor_renders_a_finite_frame(background: str) -> Non
     with np.errstate(all="raise"):
         out = r.render(CameraPose.looking([0.0, 0.0, -9.0], 0.0, pitch=-0.5), [], 0.0, np.random.default_rng(0))
     assert out.image.dtype == np.uint8 and np.isfinite(out.range_m).all() and (out.range_m > 0).all()
+
+
+def test_a_camera_lifted_out_of_the_water_is_rendered_from_just_below_the_surface() -> None:
+    """A body at the surface pitched up lifts its camera above z = 0; every ray up then met the
+    surface behind the camera: negative ranges, and in turbid water e^(β·66 m) overflowed and the
+    image became NaN (seen in a 9C convoy at 72 s)."""
+    r = Renderer(CAM, Water.of_type("9C"), background="open", seed=3)
+    lifted = CameraPose.looking([0.0, 0.0, 0.02], yaw=0.0, pitch=0.05)
+    just_below = CameraPose.looking([0.0, 0.0, -SURFACE_CLEARANCE_M], yaw=0.0, pitch=0.05)
+    target = [Target("a", Pose(x=1.5, z=-0.3), STILL)]
+    shot = r.render(lifted, target, 0.0, np.random.default_rng(0))
+    ref = r.render(just_below, target, 0.0, np.random.default_rng(0))
+    assert shot.range_m.min() >= 0.0
+    assert np.array_equal(shot.image, ref.image) and shot.truth == ref.truth
+    deep = CameraPose.looking([0.0, 0.0, -3.0], yaw=0.0)
+    assert submerged(deep) is deep
