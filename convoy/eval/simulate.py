@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from convoy.agent.lockstep import FollowerFrame, Lockstep
@@ -16,7 +17,8 @@ def _box(b: Box) -> list[float]:
 def trace_record(frame: FollowerFrame) -> dict:
     """One follower frame as a JSON-able record, for finding out why a follower lost the robot ahead.
 
-    ``truth`` is the robot ahead's true box (None: not in view) and ``range_m`` its true range;
+    ``truth`` is the robot ahead's true box (None: not in view), ``range_m`` its true range and
+    ``contrast`` its contrast against the water (None where the renderer's effects leave it undefined);
     ``detection`` the frame's most confident detection and ``track`` the tracker's box, each
     ``[cx, cy, w, h, confidence]`` (the track adds its staleness, s); ``iou`` the track's IoU with the
     truth; ``on`` the robot whose true box the track overlaps most (IoU ≥ 0.3): the robot ahead, one
@@ -33,6 +35,7 @@ def trace_record(frame: FollowerFrame) -> dict:
         "ahead": frame.ahead,
         "truth": _box(truth.box) if truth is not None else None,
         "range_m": round(truth.range_m, 3) if truth is not None else None,
+        "contrast": round(truth.contrast, 4) if truth is not None and math.isfinite(truth.contrast) else None,
         "distance_m": round(frame.distance_m, 3),
         "mode": r.mode,
         "detections": r.detections,

@@ -6,7 +6,7 @@
     world.step({"aqua-0": Command(forward=0.6)}, dt=0.1)   # commands are held until replaced
     world.pose("aqua-1")                                    # Pose(x, y, z, roll, pitch, yaw, u, v, w, p, q, r)
     view = world.render("aqua-1")                           # View(image, truth, jpeg, stamp)
-    view.ahead("aqua-0")                                    # TargetTruth(box, visible_fraction, range_m) | None
+    view.ahead("aqua-0")                                    # TargetTruth(box, visible_fraction, range_m, contrast) | None
 
 Robots start in a line along +x at ``sim.depth_m``, rank 0 in front at the origin, rank k at
 ``x = −k·spacing_m`` (plus an optional random sideways jitter), all heading +x. :meth:`World.step`

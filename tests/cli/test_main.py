@@ -105,6 +105,7 @@ def test_sim_prints_the_per_follower_figures_as_json(tmp_path) -> None:
     assert [r["t"] for r in records[::2]] == sorted(r["t"] for r in records[::2])
     followed = [r for r in records if r["truth"] is not None and r["track"] is not None]
     assert len(followed) > 80 and all(r["on"] == r["ahead"] and r["iou"] > 0.3 for r in followed)
+    assert all(r["contrast"] >= 0.02 for r in records if r["truth"] is not None)  # the labelling floor
     assert result["detector"] == "oracle" and result["duration_s"] == pytest.approx(3.0)
     reports = [json.loads(line) for line in out.stderr.splitlines() if line.startswith("{")]
     assert [r["t"] for r in reports] == [1, 2]  # the figures so far, each simulated second
