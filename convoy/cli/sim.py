@@ -104,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         "mean_track_s",
         "longest_track_s",
         "mean_distance_m",
+        "min_distance_m",
         "area_error_rms",
     )
     print("  ".join(f"{c:>15}" for c in cols))

@@ -3,7 +3,9 @@
 A *track* is the paper's (§VI): a run of true-positive frames with at most ``max_interrupt_s``
 (3 s) of interruption. :class:`FollowerStats` accumulates, per camera frame, whether the robot
 ahead was in view (ground truth), whether the agent's box was a true positive (IoU ≥ 0.5 with the
-true box), the distance to the robot ahead and the servo's area error; :meth:`FollowerStats.summary`
+true box), the distance to the robot ahead (its mean, and its minimum: the simulation has no
+collisions, so a follower that closes to a body length or less has run into the robot ahead) and the
+servo's area error; :meth:`FollowerStats.summary`
 gives the figures ``convoy sim`` prints (:func:`convoy.eval.simulate.simulate`) and the demo's
 shore recorder joins from the network. Pure: times are passed in.
 """
@@ -29,6 +31,7 @@ class FollowerStats:
     _first_t: float | None = None
     _tracks: list[tuple[float, float]] = field(default_factory=list)  # (start, last true positive)
     _distances: list[float] = field(default_factory=list)
+    _min_distance: float = math.inf
     _area_sq: float = 0.0
     _area_n: int = 0
 
@@ -53,6 +56,7 @@ class FollowerStats:
                 self._tracks.append((t, t))
         if math.isfinite(distance_m):
             self._distances.append(distance_m)
+            self._min_distance = min(self._min_distance, distance_m)
         if area_error is not None and math.isfinite(area_error):
             self._area_sq += area_error * area_error
             self._area_n += 1
@@ -62,7 +66,8 @@ class FollowerStats:
         return [b - a for a, b in self._tracks]
 
     def summary(self) -> dict:
-        """``{"id", "in_view", "max_gap_s", "mean_track_s", "tracks", "mean_distance_m", "area_error_rms"}``."""
+        """``{"id", "in_view", "max_gap_s", "mean_track_s", "tracks", "longest_track_s", "mean_distance_m",
+        "min_distance_m", "area_error_rms"}``."""
         lengths = self.track_lengths()
         return {
             "id": self.id,
@@ -72,6 +77,7 @@ class FollowerStats:
             "tracks": len(lengths),
             "longest_track_s": round(max(lengths), 3) if lengths else 0.0,
             "mean_distance_m": round(sum(self._distances) / len(self._distances), 3) if self._distances else None,
+            "min_distance_m": round(self._min_distance, 3) if self._distances else None,
             "area_error_rms": round(math.sqrt(self._area_sq / self._area_n), 4) if self._area_n else None,
         }
 

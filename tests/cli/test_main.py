@@ -120,6 +120,7 @@ def test_sim_prints_the_per_follower_figures_as_json(tmp_path) -> None:
             "tracks",
             "longest_track_s",
             "mean_distance_m",
+            "min_distance_m",
             "area_error_rms",
         }
         assert f["in_view"] > 0.9  # three seconds in, the robot ahead is in view

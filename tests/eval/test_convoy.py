@@ -41,6 +41,14 @@ def test_in_view_fraction_and_longest_gap() -> None:
     assert set(out) >= {"id", "in_view", "max_gap_s", "mean_track_s", "tracks", "mean_distance_m", "area_error_rms"}
 
 
+def test_the_closest_approach_to_the_robot_ahead_is_reported() -> None:
+    s = FollowerStats("aqua-1")
+    assert s.summary()["min_distance_m"] is None
+    for t, d in enumerate((2.0, 1.1, 0.04, float("nan"), 1.9)):
+        s.add(t / 15, True, 0.9, d, 0.0)
+    assert s.summary()["min_distance_m"] == pytest.approx(0.04)  # ran into it; NaN ranges are skipped
+
+
 def test_time_order_is_enforced() -> None:
     s = FollowerStats("aqua-1")
     s.add(1.0, True, 0.9, 1.0, 0.0)
