@@ -31,7 +31,6 @@ class FollowerStats:
     _first_t: float | None = None
     _tracks: list[tuple[float, float]] = field(default_factory=list)  # (start, last true positive)
     _distances: list[float] = field(default_factory=list)
-    _min_distance: float = math.inf
     _area_sq: float = 0.0
     _area_n: int = 0
 
@@ -56,7 +55,6 @@ class FollowerStats:
                 self._tracks.append((t, t))
         if math.isfinite(distance_m):
             self._distances.append(distance_m)
-            self._min_distance = min(self._min_distance, distance_m)
         if area_error is not None and math.isfinite(area_error):
             self._area_sq += area_error * area_error
             self._area_n += 1
@@ -77,7 +75,7 @@ class FollowerStats:
             "tracks": len(lengths),
             "longest_track_s": round(max(lengths), 3) if lengths else 0.0,
             "mean_distance_m": round(sum(self._distances) / len(self._distances), 3) if self._distances else None,
-            "min_distance_m": round(self._min_distance, 3) if self._distances else None,
+            "min_distance_m": round(min(self._distances), 3) if self._distances else None,
             "area_error_rms": round(math.sqrt(self._area_sq / self._area_n), 4) if self._area_n else None,
         }
 

@@ -536,8 +536,8 @@ class Renderer:
         if not (fx.attenuation and fx.backscatter):
             return None
         veil = (wt.veiling(cam.depth) * gain)[:, None] * vig[None, :]
-        zz = z.astype(np.float64)[None, :]
-        diff = signal * np.exp(-wt.beta_d[:, None] * zz) - veil * np.exp(-wt.beta_b[:, None] * zz)
+        zz = z.astype(np.float64)
+        diff = signal * wt.transmission(zz).T - veil * np.exp(-np.multiply.outer(wt.beta_b, zz))
         n = np.maximum(counts, 1).astype(np.float64)
         size = len(counts)
         rms = np.stack([np.sqrt(np.bincount(owner, diff[c] ** 2, size) / n) for c in range(3)])
