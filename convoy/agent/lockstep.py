@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from convoy.agent.build import build_core
 from convoy.agent.core import AgentCore, StepResult
+from convoy.agent.pool import DeliveredDetector, DetectorRecipe, FramePool
 from convoy.control.servo import AheadState
 from convoy.settings import ConfigError
 from convoy.sim.oracle import OracleDetector
@@ -49,11 +50,12 @@ class FollowerFrame:
 class Lockstep:
     """A world and its robots' cores (``cores`` head first, one per robot of the world, same order)."""
 
-    def __init__(self, world: World, cores: Sequence[AgentCore]) -> None:
+    def __init__(self, world: World, cores: Sequence[AgentCore], pool: FramePool | None = None) -> None:
         if [c.config.id for c in cores] != list(world.ids):
             raise ValueError(f"cores {[c.config.id for c in cores]} do not match the world's robots {list(world.ids)}")
         self.world = world
         self.cores = tuple(cores)
+        self.pool = pool
         self.period = 1.0 / cores[0].config.camera.rate_hz
         self.steps = 0
         for i, core in enumerate(self.cores):
@@ -61,20 +63,28 @@ class Lockstep:
 
     @classmethod
     def from_topology(
-        cls, topology, *, detector: str | None = None, seed: int | None = None, feed_forward: bool | None = None
+        cls,
+        topology,
+        *,
+        detector: str | None = None,
+        seed: int | None = None,
+        feed_forward: bool | None = None,
+        workers: int = 0,
     ) -> Lockstep:
         """The convoy of a topology with a ``[simulation]``, every core built as ``convoy agent`` builds it.
 
         ``detector`` overrides every follower's detector name (``"oracle"``: the true box with noise,
         :class:`~convoy.sim.oracle.OracleDetector`); ``seed`` the simulation's seed; ``feed_forward``
-        every robot's ``servo.feedforward.enabled``.
+        every robot's ``servo.feedforward.enabled``. ``workers`` > 0 renders the followers' frames
+        and runs their detectors in that many processes (:class:`~convoy.agent.pool.FramePool`),
+        with the same figures; :meth:`close` stops them.
         """
         sim = topology.simulation
         if sim is None:
             raise ConfigError(f"{topology.source}: has no [simulation] section")
         seed = sim.seed if seed is None else seed
         world = World(sim, [RobotSpec.of(r) for r in topology.robots], seed=seed)
-        cores = []
+        cores, recipes = [], {}
         for i, (robot, path) in enumerate(zip(topology.robots, topology.robot_files, strict=True)):
             if feed_forward is not None:
                 ff = dataclasses.replace(robot.servo.feedforward, enabled=feed_forward)
@@ -84,10 +94,29 @@ class Lockstep:
                 oracle = OracleDetector(seed * 1000 + i)
             elif detector is not None:
                 robot = dataclasses.replace(robot, detector=dataclasses.replace(robot.detector, name=detector))
+            if i > 0 and workers > 0 and oracle is None:
+                recipes[robot.id] = DetectorRecipe(robot.detector, path.parent)
+                oracle = DeliveredDetector(robot.detector.name)
             cores.append(
                 build_core(robot, path.parent, mission=sim.mission if i == 0 else None, seed=seed, detector=oracle)
             )
-        return cls(world, cores)
+        pool = None
+        if workers > 0:
+            quality = {c.config.id: c.config.camera.jpeg_quality for c in cores}
+            followers = [c.config.id for c in cores[1:]]
+            pool = FramePool(sim, world.robots, world.seed, recipes, quality, workers=workers, followers=followers)
+        return cls(world, cores, pool)
+
+    def close(self) -> None:
+        """Stop the frame pool's workers, if any."""
+        if self.pool is not None:
+            self.pool.close()
+
+    def __enter__(self) -> Lockstep:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     @property
     def time(self) -> float:
@@ -99,6 +128,9 @@ class Lockstep:
         t = self.time
         commands = {}
         frames = []
+        made = None
+        if self.pool is not None:
+            made = self.pool.run([self.world.aim(c.config.id) for c in self.cores[1:]], t)
         for i, core in enumerate(self.cores):
             rid = core.config.id
             if i == 0:
@@ -107,11 +139,16 @@ class Lockstep:
             ahead = self.cores[i - 1].config.id
             c = commands[ahead]
             core.set_context(True, AheadState(forward=c.forward, yaw_rate=c.yaw_rate, vertical=c.vertical, stamp=t))
-            view = self.world.render(rid)
+            if made is None:
+                view = self.world.render(rid)
+                data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, core.config.camera.jpeg_quality)
+            else:
+                view, data, dets = made[i - 1]
+                if isinstance(core.detector, DeliveredDetector) and dets is not None:
+                    core.detector.deliver(t, dets)
             truth = view.ahead(ahead)
             if isinstance(core.detector, OracleDetector):
                 core.detector.truth = truth
-            data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, core.config.camera.jpeg_quality)
             result = core.step_encoded(data, t, t)
             commands[rid] = result.command
             a, b = self.world.pose(rid), self.world.pose(ahead)

@@ -30,6 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="use the robot ahead's state on top of vision (default: as each robot's config says)",
     )
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="render and detect the followers' frames in N processes (same figures; 0: all in this one)",
+    )
     p.add_argument("--format", choices=("json", "table"), default="table")
     p.add_argument(
         "--report-every",
@@ -51,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.duration > 0:
         raise ConfigError(f"--duration must be > 0, got {args.duration}")
+    if args.workers < 0:
+        raise ConfigError(f"--workers must be ≥ 0, got {args.workers}")
     topo = load_topology(args.topology, args.set)
     ff = {"config": None, "on": True, "off": False}[args.feed_forward]
     every = args.report_every
@@ -85,7 +94,14 @@ def run(args: argparse.Namespace) -> int:
                 out.write(json.dumps(trace_record(frame)) + "\n")
 
         result = simulate(
-            topo, args.duration, detector=args.detector, seed=args.seed, feed_forward=ff, progress=progress, trace=trace
+            topo,
+            args.duration,
+            detector=args.detector,
+            seed=args.seed,
+            feed_forward=ff,
+            progress=progress,
+            trace=trace,
+            workers=args.workers,
         )
     result["wall_s"] = round(time.perf_counter() - t0, 2)
     result["realtime_factor"] = round(result["duration_s"] / result["wall_s"], 2)

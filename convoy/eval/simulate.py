@@ -56,15 +56,23 @@ def simulate(
     feed_forward: bool | None = None,
     progress: Callable[[float, Callable[[], list[dict]]], None] | None = None,
     trace: Callable[[FollowerFrame], None] | None = None,
+    workers: int = 0,
 ) -> dict:
     """Run a topology's convoy in lockstep for ``duration_s`` simulated seconds; its figures.
 
     See :meth:`convoy.agent.lockstep.Lockstep.from_topology` for ``detector``, ``seed`` and
     ``feed_forward``. ``progress(t, followers)`` is called once per simulated second; ``followers()``
     gives the per-follower figures so far (what the result's ``followers`` would be if the run ended now).
-    ``trace(frame)`` is called with every follower frame (see :func:`trace_record`).
+    ``trace(frame)`` is called with every follower frame (see :func:`trace_record`). ``workers`` > 0
+    renders and detects the followers' frames in that many processes, with the same figures.
     """
-    run = Lockstep.from_topology(topology, detector=detector, seed=seed, feed_forward=feed_forward)
+    with Lockstep.from_topology(
+        topology, detector=detector, seed=seed, feed_forward=feed_forward, workers=workers
+    ) as run:
+        return _run(topology, run, duration_s, detector, progress, trace)
+
+
+def _run(topology, run: Lockstep, duration_s: float, detector, progress, trace) -> dict:
     stats = {core.config.id: FollowerStats(core.config.id) for core in run.cores[1:]}
     steps = int(round(duration_s / run.period))
     next_progress = 1.0

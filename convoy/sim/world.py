@@ -30,14 +30,14 @@ import numpy as np
 
 from convoy.sim.currents import Current
 from convoy.sim.dynamics import Body, BodyState
-from convoy.sim.geometry import Pose, camera_pose
+from convoy.sim.geometry import CameraPose, Pose, camera_pose
 from convoy.sim.renderer import Renderer, Target, TargetTruth, decode_jpeg, encode_jpeg
 from convoy.sim.settings import BodySettings, CameraSettings, SimulationSettings
 from convoy.sim.water import Water
 from convoy.types import Command
 from convoy.vocab import ROLES
 
-__all__ = ["RobotSpec", "TargetTruth", "View", "World", "decode_jpeg", "encode_jpeg"]
+__all__ = ["RobotSpec", "Shot", "TargetTruth", "View", "World", "decode_jpeg", "encode_jpeg"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,19 @@ class RobotSpec:
             raise ValueError(f"RobotSpec.rank must be ≥ 0, got {self.rank} for {self.id}")
         if self.role not in ROLES:
             raise ValueError(f"RobotSpec.role must be one of {', '.join(ROLES)}, got {self.role!r} for {self.id}")
+
+
+@dataclass(frozen=True)
+class Shot:
+    """A camera frame to render: the robot (id and index in the world), its camera's pose, the other
+    robots as targets, the world time and the camera's frame count (:meth:`World.aim`)."""
+
+    robot: str
+    index: int
+    camera: CameraPose
+    targets: tuple[Target, ...]
+    t: float
+    seq: int
 
 
 @dataclass(frozen=True)
@@ -185,8 +198,9 @@ class World:
                 out.append(Target(r.id, b.pose(), r.body, gait_phase=1.3 * i))
         return out
 
-    def render(self, robot_id: str) -> View:
-        """The robot's camera frame now, with ground truth of the other robots."""
+    def aim(self, robot_id: str) -> Shot:
+        """What the robot's camera frame now needs, everything :meth:`expose` takes (the camera's pose,
+        the robots in the scene, the time, the frame's count); counts the frame."""
         i = self._i(robot_id)
         spec, body = self.robots[i], self._bodies[i]
         pose = body.pose()
@@ -197,6 +211,15 @@ class World:
         )
         seq = self._frames[i]
         self._frames[i] += 1
-        rng = np.random.default_rng([self.seed, 3, i, seq])
-        shot = self.renderer(robot_id).render(cam, self.targets(exclude=robot_id), self._time, rng)
-        return View(shot.image, shot.truth, shot.jpeg, self._time, seq)
+        return Shot(robot_id, i, cam, tuple(self.targets(exclude=robot_id)), self._time, seq)
+
+    def expose(self, shot: Shot) -> View:
+        """The frame of a :meth:`aim`: a pure function of the shot and the world's settings and seed, so
+        a replica of this world (same settings, robots and seed) in another process gives the same bytes."""
+        rng = np.random.default_rng([self.seed, 3, shot.index, shot.seq])
+        out = self.renderer(shot.robot).render(shot.camera, list(shot.targets), shot.t, rng)
+        return View(out.image, out.truth, out.jpeg, shot.t, shot.seq)
+
+    def render(self, robot_id: str) -> View:
+        """The robot's camera frame now, with ground truth of the other robots."""
+        return self.expose(self.aim(robot_id))

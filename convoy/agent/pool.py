@@ -1,0 +1,209 @@
+"""The lockstep's follower frames rendered and detected in worker processes, on every core.
+
+In one camera period of a simulated convoy each follower's camera is rendered and its detector runs
+on the frame; both depend only on the world at the start of the period, not on what another
+follower decides in it, so they can run side by side. The trackers and servos cannot (a follower's
+feed-forward is the command the robot ahead chose in the same period) and stay in the caller's
+process, in rank order. A :class:`FramePool` holds ``workers`` processes; each has a replica of the
+world's renderers (the same settings, robots and seed) and the detectors of the followers dealt to
+it (round robin, always the same ones), and turns :class:`~convoy.sim.world.Shot` requests into
+views, frame bytes and detections::
+
+    pool = FramePool(sim, specs, seed, {"aqua-1": DetectorRecipe(robot.detector, folder)}, workers=2)
+    for (view, data, dets) in pool.run([world.aim("aqua-1")]): ...
+    pool.close()
+
+Frames are pure functions of a shot (:meth:`~convoy.sim.world.World.expose`), the detector of a
+follower sees its frames in the same order as in one process, and it runs on the same decoded
+bytes, so a run with workers gives the same figures as one without (``tests/agent/test_pool.py``).
+A detector's exception comes back and is raised where the core calls its detector, so the core
+counts it as it would in one process. A worker that dies or stops answering is an error naming it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from convoy.perception.detector import create
+from convoy.perception.settings import DetectorSettings
+from convoy.sim.settings import SimulationSettings
+from convoy.sim.world import RobotSpec, Shot, View, World, encode_jpeg
+from convoy.types import Detection
+
+ANSWER_TIMEOUT_S = 300.0
+"""How long one period's frames may take a worker before the pool gives up on it."""
+
+
+@dataclass(frozen=True)
+class DetectorRecipe:
+    """How a worker builds a follower's detector: as :func:`convoy.perception.detector.create` would."""
+
+    settings: DetectorSettings
+    config_dir: Path
+
+
+class DeliveredDetector:
+    """The detector a core holds when its frames are detected in a pool: :meth:`detect` returns (or
+    raises) what the pool's worker computed on that same frame, which :meth:`deliver` hands over."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._pending: tuple[float, list[Detection] | BaseException] | None = None
+
+    def deliver(self, stamp: float, outcome: list[Detection] | BaseException) -> None:
+        self._pending = (stamp, outcome)
+
+    def detect(self, image: Any, stamp: float) -> list[Detection]:
+        if self._pending is None or self._pending[0] != stamp:
+            raise RuntimeError(f"no detections delivered for the frame at t={stamp}")
+        _, outcome = self._pending
+        self._pending = None
+        if isinstance(outcome, BaseException):
+            raise outcome
+        return outcome
+
+
+def _detect(detector: Any, data: bytes, stamp: float) -> list[Detection] | BaseException | None:
+    """What the core's detector would return on these frame bytes (``None``: the core would not call
+    it, the bytes do not decode)."""
+    import cv2
+
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR) if data else None
+    if image is None or image.ndim != 3 or image.shape[2] != 3:
+        return None
+    try:
+        return detector.detect(image, stamp)
+    except Exception as exc:  # handed to the core, which counts it as a detector error
+        return exc
+
+
+def _serve(conn, sim: SimulationSettings, robots: Sequence[RobotSpec], seed: int, recipes, quality) -> None:
+    """A worker: build its detectors, then answer each list of shots with (view, bytes, detections)."""
+    try:
+        world = World(sim, robots, seed=seed)
+        detectors = {rid: create(r.settings, r.config_dir) for rid, r in recipes.items()}
+    except Exception as exc:  # raised again in the caller, as if it had built them itself
+        conn.send(("error", exc))
+        return
+    conn.send(("ready", None))
+    while True:
+        try:
+            job = conn.recv()
+        except EOFError:
+            return
+        if job is None:
+            return
+        shots, stamp = job
+        out = []
+        for shot in shots:
+            view = world.expose(shot)
+            data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, quality[shot.robot])
+            dets = _detect(detectors[shot.robot], data, stamp) if shot.robot in detectors else None
+            out.append((view, data, dets))
+        conn.send(("frames", out))
+
+
+class FramePool:
+    """``workers`` processes rendering (and, for the robots in ``recipes``, detecting) follower frames.
+
+    ``sim``, ``robots`` and ``seed`` are the world's, ``recipes`` maps a follower's id to its
+    detector's recipe (a follower without one is only rendered: the oracle's truth is the caller's),
+    ``quality`` a robot's JPEG quality where the renderer's JPEG effect is off.
+    """
+
+    def __init__(
+        self,
+        sim: SimulationSettings,
+        robots: Sequence[RobotSpec],
+        seed: int,
+        recipes: Mapping[str, DetectorRecipe],
+        quality: Mapping[str, int],
+        *,
+        workers: int,
+        followers: Sequence[str],
+    ) -> None:
+        if workers < 1:
+            raise ValueError(f"a frame pool needs at least one worker, got {workers}")
+        workers = min(workers, max(1, len(followers)))
+        self._deal = {rid: k % workers for k, rid in enumerate(followers)}
+        ctx = mp.get_context("spawn")  # no fork: the caller may hold threads (ONNX Runtime, torch)
+        self._conns, self._procs = [], []
+        try:
+            for w in range(workers):
+                mine = {rid: r for rid, r in recipes.items() if self._deal.get(rid) == w}
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(
+                    target=_serve,
+                    args=(child, sim, tuple(robots), seed, mine, dict(quality)),
+                    name=f"convoy-frames-{w}",
+                    daemon=True,
+                )
+                proc.start()
+                child.close()
+                self._conns.append(parent)
+                self._procs.append(proc)
+            for w in range(workers):
+                kind, err = self._answer(w)
+                if kind != "ready":
+                    raise err
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def workers(self) -> int:
+        return len(self._procs)
+
+    def _answer(self, w: int):
+        conn, proc = self._conns[w], self._procs[w]
+        if not conn.poll(ANSWER_TIMEOUT_S):
+            raise RuntimeError(f"frame worker {w} (pid {proc.pid}) gave no answer in {ANSWER_TIMEOUT_S:.0f} s")
+        try:
+            return conn.recv()
+        except EOFError:
+            proc.join(1.0)
+            raise RuntimeError(f"frame worker {w} (pid {proc.pid}) died (exit code {proc.exitcode})") from None
+
+    def run(
+        self, shots: Sequence[Shot], stamp: float
+    ) -> list[tuple[View, bytes, list[Detection] | BaseException | None]]:
+        """Each shot's view, frame bytes and detections (``None``: not detected here), in order; the
+        detectors are given ``stamp`` as the frame's time (the caller's clock, as its cores are)."""
+        lots: list[list[int]] = [[] for _ in self._procs]
+        for k, shot in enumerate(shots):
+            lots[self._deal[shot.robot]].append(k)
+        for w, lot in enumerate(lots):
+            if lot:
+                self._conns[w].send(([shots[k] for k in lot], stamp))
+        out: list[Any] = [None] * len(shots)
+        for w, lot in enumerate(lots):
+            if not lot:
+                continue
+            kind, frames = self._answer(w)
+            if kind != "frames":
+                raise RuntimeError(f"frame worker {w}: {frames}")
+            for k, frame in zip(lot, frames, strict=True):
+                out[k] = frame
+        return out
+
+    def close(self) -> None:
+        """Stop the workers (idempotent)."""
+        for conn in self._conns:
+            try:
+                conn.send(None)
+            except (OSError, ValueError):
+                pass
+        for proc in self._procs:
+            proc.join(5.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
+        for conn in self._conns:
+            conn.close()
+        self._conns, self._procs = [], []
