@@ -160,15 +160,19 @@ class FramePool:
     def workers(self) -> int:
         return len(self._procs)
 
+    def _died(self, w: int) -> RuntimeError:
+        proc = self._procs[w]
+        proc.join(1.0)
+        return RuntimeError(f"frame worker {w} (pid {proc.pid}) died (exit code {proc.exitcode})")
+
     def _answer(self, w: int):
         conn, proc = self._conns[w], self._procs[w]
-        if not conn.poll(ANSWER_TIMEOUT_S):
-            raise RuntimeError(f"frame worker {w} (pid {proc.pid}) gave no answer in {ANSWER_TIMEOUT_S:.0f} s")
         try:
+            if not conn.poll(ANSWER_TIMEOUT_S):
+                raise RuntimeError(f"frame worker {w} (pid {proc.pid}) gave no answer in {ANSWER_TIMEOUT_S:.0f} s")
             return conn.recv()
-        except EOFError:
-            proc.join(1.0)
-            raise RuntimeError(f"frame worker {w} (pid {proc.pid}) died (exit code {proc.exitcode})") from None
+        except (EOFError, OSError):
+            raise self._died(w) from None
 
     def run(
         self, shots: Sequence[Shot], stamp: float
@@ -180,7 +184,10 @@ class FramePool:
             lots[self._deal[shot.robot]].append(k)
         for w, lot in enumerate(lots):
             if lot:
-                self._conns[w].send(([shots[k] for k in lot], stamp))
+                try:
+                    self._conns[w].send(([shots[k] for k in lot], stamp))
+                except OSError:
+                    raise self._died(w) from None
         out: list[Any] = [None] * len(shots)
         for w, lot in enumerate(lots):
             if not lot:

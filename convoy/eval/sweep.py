@@ -35,10 +35,16 @@ from convoy.perception.detector import NetworkDetector
 from convoy.perception.detector import create as create_detector
 from convoy.settings import ConfigError
 from convoy.sim.contrast import contrast_at_range, empty_views
+from convoy.sim.robot_model import LENGTH_M
 from convoy.sim.water import Water
 
 TARGETS = {"in_view": 0.95, "max_gap_s": 3.0, "mean_track_s": 120.0}
 """The convoy's targets per follower: in view ≥ 95%, no gap over 3 s, mean track ≥ 120 s."""
+
+CONTACT_M = LENGTH_M
+"""Centres closer than a shell's length (0.65 m): the follower has run into the robot ahead. The
+simulation has no collisions, so a follower that closes in on a robot it draws too small would
+otherwise swim through it and still count as following; a cell with contact does not hold."""
 
 
 @dataclass(frozen=True)
@@ -194,7 +200,9 @@ def load_plan(path: Path) -> Plan:
 def held(result: dict, duration_s: float) -> tuple[bool, list[str]]:
     """Whether every follower met the targets, and the reasons it did not (one per failure).
 
-    The mean-track target is 120 s, or 80% of the run for runs shorter than 150 s.
+    The mean-track target is 120 s, or 80% of the run for runs shorter than 150 s. A follower whose
+    centre came closer than :data:`CONTACT_M` to the robot ahead's does not hold either (results
+    from before ``min_distance_m`` was recorded are judged by the three targets alone).
     """
     min_track = min(TARGETS["mean_track_s"], 0.8 * duration_s)
     reasons = []
@@ -205,6 +213,9 @@ def held(result: dict, duration_s: float) -> tuple[bool, list[str]]:
             reasons.append(f"{f['id']} gap {f['max_gap_s']:.1f} s")
         if f["mean_track_s"] < min_track:
             reasons.append(f"{f['id']} mean track {f['mean_track_s']:.0f} s")
+        closest = f.get("min_distance_m")
+        if closest is not None and closest < CONTACT_M:
+            reasons.append(f"{f['id']} ran into the robot ahead ({closest:.2f} m)")
     return not reasons, reasons
 
 

@@ -61,6 +61,7 @@ def test_light_commands_do_not_import_heavy_libraries(command: str, allowed: tup
         (("sim", "--topology", "topology/demo.toml", "--set", "simulation.water=X"), "simulation.water must be one of"),
         (("sim", "--topology", "topology/demo.toml", "--report-every", "0.5"), "--report-every must be ≥ 1"),
         (("sim", "--topology", "topology/demo.toml", "--trace", "no/such/dir/t.jsonl"), "--trace: cannot write"),
+        (("sim", "--topology", "topology/demo.toml", "--workers", "-1"), "--workers must be ≥ 0, got -1"),
         (("world", "--topology", "topology/demo.toml", "--rate", "0"), "--rate must be > 0, got 0.0"),
         (
             ("agent", "--config", "robots/aqua-1.toml", "--set", "servo.desired_area=3"),

@@ -146,6 +146,15 @@ def test_held_applies_every_target_per_follower() -> None:
     assert not _record(cell, track=119.0)["held"]
 
 
+def test_a_follower_that_runs_into_the_robot_ahead_does_not_hold() -> None:
+    fine = {"id": "a", "in_view": 1.0, "max_gap_s": 0.0, "mean_track_s": 300.0}
+    assert held({"followers": [dict(fine, min_distance_m=0.66)]}, 300.0) == (True, [])
+    ok, why = held({"followers": [dict(fine, min_distance_m=0.357)]}, 300.0)
+    assert not ok and why == ["a ran into the robot ahead (0.36 m)"]
+    assert held({"followers": [dict(fine, min_distance_m=None)]}, 300.0)[0]  # older results: three targets
+    assert held({"followers": [fine]}, 300.0)[0]
+
+
 def test_aggregate_takes_the_worst_over_other_factors_and_seeds() -> None:
     grid = Plan(DEMO, ((parse_grid("a=1,2"), parse_grid("b=x,y")),), seeds=2)
     records = []
