@@ -7,7 +7,7 @@ import importlib
 import json
 import sys
 
-TARGETS = ("transport", "render", "detect", "agent", "tracker", "accuracy")
+TARGETS = ("transport", "render", "detect", "agent", "tracker", "accuracy", "reach")
 """Modules of :mod:`convoy.bench`, one per target."""
 
 
