@@ -5,7 +5,8 @@ The same :class:`~convoy.agent.core.AgentCore` as the networked convoy, built by
 leader's core ticks its mission, each follower's camera is rendered, its core steps on the JPEG
 bytes (with the robot ahead's command as feed-forward state), and the commands go back into the
 world. Deterministic for a given seed. ``convoy sim`` (:mod:`convoy.eval.simulate`), the convoy-view
-data generator and the closed-loop tests all step this one harness::
+data generator and the closed-loop tests all step this one harness (with ``workers``, the frames are
+rendered and detected in other processes, :mod:`convoy.agent.pool`, and the figures are the same)::
 
     run = Lockstep.from_topology(topology)
     while run.time < 60.0:
@@ -89,16 +90,16 @@ class Lockstep:
             if feed_forward is not None:
                 ff = dataclasses.replace(robot.servo.feedforward, enabled=feed_forward)
                 robot = dataclasses.replace(robot, servo=dataclasses.replace(robot.servo, feedforward=ff))
-            oracle = None
+            given = None  # a detector other than the configured one: the oracle, or the pool's
             if i > 0 and detector == "oracle":
-                oracle = OracleDetector(seed * 1000 + i)
+                given = OracleDetector(seed * 1000 + i)
             elif detector is not None:
                 robot = dataclasses.replace(robot, detector=dataclasses.replace(robot.detector, name=detector))
-            if i > 0 and workers > 0 and oracle is None:
+            if i > 0 and workers > 0 and given is None:
                 recipes[robot.id] = DetectorRecipe(robot.detector, path.parent)
-                oracle = DeliveredDetector(robot.detector.name)
+                given = DeliveredDetector(robot.detector.name)
             cores.append(
-                build_core(robot, path.parent, mission=sim.mission if i == 0 else None, seed=seed, detector=oracle)
+                build_core(robot, path.parent, mission=sim.mission if i == 0 else None, seed=seed, detector=given)
             )
         pool = None
         if workers > 0:
