@@ -11,7 +11,7 @@ from convoy.data.convoy_views import generate_convoy_views
 from convoy.data.generate import CONDITIONS, conditions_named, generate
 from convoy.data.reader import detect_format, read_dataset
 from convoy.data.sample import DatasetError
-from convoy.settings import usage_errors
+from convoy.settings import UsageError, usage_errors
 from convoy.sim.settings import APPEARANCES
 
 
@@ -43,6 +43,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=APPEARANCES,
         help="draw only these robot appearances (repeatable; default: the conditions' table)",
     )
+    g.add_argument(
+        "--range-m",
+        default=None,
+        metavar="MIN,MAX",
+        help="third-person: the robot's range from the camera, m (default 0.8,8; 0.4,1.2 for close views)",
+    )
     g.add_argument("--sequence-length", type=int, default=150, help="first-person frames per sequence")
     g.add_argument("--sequence-seconds", type=float, default=40.0, help="convoy: simulated seconds per convoy")
     g.add_argument("--every", type=int, default=4, help="convoy: keep every N-th camera frame of each follower")
@@ -72,6 +78,15 @@ def run(args: argparse.Namespace) -> int:
         )
         return 0
 
+    overrides: dict = {"appearances": tuple(args.appearance)} if args.appearance else {}
+    if args.range_m is not None:
+        if args.kind != "third-person":
+            raise UsageError(f"--range-m is for --kind third-person, got --kind {args.kind}")
+        try:
+            lo, hi = (float(v) for v in args.range_m.split(","))
+        except ValueError:
+            raise UsageError(f"--range-m must be MIN,MAX in metres, got {args.range_m!r}") from None
+        overrides["range_m"] = (lo, hi)
     if args.kind == "convoy":
         with usage_errors(ValueError):
             m = generate_convoy_views(
@@ -87,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
     table = args.conditions or ("test" if args.kind == "first-person" else "train")  # generate()'s own default
-    cond = conditions_named(table, **({"appearances": tuple(args.appearance)} if args.appearance else {}))
+    with usage_errors(ValueError):
+        cond = conditions_named(table, **overrides)
     command = (
         "convoy dataset generate "
         + " ".join(
@@ -98,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
                 ("seed", args.seed),
                 ("out", args.out),
                 ("conditions", args.conditions),
+                ("range_m", args.range_m),
                 ("sequence_length", args.sequence_length),
             )
             if v is not None

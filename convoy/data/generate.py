@@ -3,8 +3,8 @@
 Three kinds, after the paper's data (§III):
 
 - ``third-person``: a diver's-eye view (hand-held camera of varied field of view) with the robot
-  near the centre of the image at 0.8–8 m (log-uniform, so mostly near), any heading; ~10%
-  robot-free frames.
+  near the centre of the image at 0.8–8 m (log-uniform, so mostly near; ``Conditions.range_m``,
+  ``--range-m``), any heading; ~10% robot-free frames.
 - ``overlay``: the robot rendered alone (:meth:`Renderer.foreground`) and pasted over a robot-free
   view at a random scale (range 0.6–8 m) and place anywhere in the image, the paper's 48,000-image
   augmentation (range 0.5–12 m, log-uniform); ~10% robot-free frames.
@@ -67,6 +67,14 @@ class Conditions:
     water_continuum: bool = False
     """Draw water from the continuum along the Jerlov series (:meth:`Water.continuum`), avoiding
     ``water_types``' neighbourhoods, instead of drawing one of ``water_types``."""
+    range_m: tuple[float, float] = (0.8, 8.0)
+    """The third-person robot's range from the camera, m (log-uniform, capped by the water's
+    visibility); ``(0.4, 1.2)`` gives close views, a robot as wide as the image or wider."""
+
+    def __post_init__(self) -> None:
+        lo, hi = self.range_m
+        if not (0 < lo <= hi and math.isfinite(hi)):
+            raise ValueError(f"range_m must be two ranges 0 < MIN ≤ MAX (m), got {self.range_m}")
 
 
 TRAIN = Conditions(
@@ -169,7 +177,8 @@ def _third_person(
         rng_m = float(np.exp(rng.uniform(math.log(0.5), math.log(max(0.6, min(12.0, reach))))))
         az, el = float(rng.uniform(-0.55, 0.55) * hfov), float(rng.uniform(-0.55, 0.55) * vfov)
     else:
-        rng_m = float(np.exp(rng.uniform(math.log(0.8), math.log(max(0.9, min(8.0, reach))))))
+        lo, hi = cond.range_m
+        rng_m = float(np.exp(rng.uniform(math.log(lo), math.log(max(1.125 * lo, min(hi, reach))))))
         az, el = float(rng.normal(0, 0.1) * hfov), float(rng.normal(0, 0.1) * vfov)
     targets = []
     if not negative:

@@ -116,3 +116,36 @@ def test_train_wide_conditions_draw_continuum_water_away_from_the_test_types(tmp
     assert m["conditions"]["water_continuum"] is True
     with pytest.raises(ValueError, match="draw from the continuum"):
         generate_convoy_views(4, 0, tmp_path / "cv", conditions="train-wide")
+
+
+def test_close_third_person_views_draw_the_robot_near_and_wide(tmp_path):
+    from convoy.cli.main import main
+
+    out = tmp_path / "close"
+    argv = ["dataset", "generate", "--kind", "third-person", "--range-m", "0.4,1.2", "--count", "24", "--seed", "5"]
+    assert main([*argv, "--out", str(out)]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["conditions"]["range_m"] == [0.4, 1.2] and "--range-m 0.4,1.2" in manifest["command"]
+    close = [b.w for s in read_dataset(out) for b in s.boxes]
+    generate("third-person", 24, 5, tmp_path / "usual")
+    usual = [b.w for s in read_dataset(tmp_path / "usual") for b in s.boxes]
+    assert len(close) >= 12 and len(usual) >= 12
+    assert sorted(close)[len(close) // 2] > 0.4 > sorted(usual)[len(usual) // 2]  # median widths
+    assert max(close) > 0.9  # robots as wide as the image
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--kind", "third-person", "--range-m", "far"], "--range-m must be MIN,MAX in metres"),
+        (["--kind", "third-person", "--range-m", "1.2,0.4"], "range_m must be two ranges 0 < MIN ≤ MAX"),
+        (["--kind", "overlay", "--range-m", "0.4,1.2"], "--range-m is for --kind third-person"),
+        (["--kind", "convoy", "--range-m", "0.4,1.2"], "--range-m is for --kind third-person"),
+    ],
+)
+def test_cli_bad_range_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
+    from convoy.cli.main import main
+
+    rc = main(["dataset", "generate", *extra, "--count", "2", "--seed", "0", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
