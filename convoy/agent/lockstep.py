@@ -131,7 +131,7 @@ class Lockstep:
         frames = []
         made = None
         if self.pool is not None:
-            made = self.pool.run([self.world.aim(c.config.id) for c in self.cores[1:]], t)
+            made = self.pool.run([self.world.aim(c.config.id) for c in self.cores[1:]], t)  # frames as made
         for i, core in enumerate(self.cores):
             rid = core.config.id
             if i == 0:
@@ -144,7 +144,7 @@ class Lockstep:
                 view = self.world.render(rid)
                 data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, core.config.camera.jpeg_quality)
             else:
-                view, data, dets = made[i - 1]
+                view, data, dets = next(made)
                 if isinstance(core.detector, DeliveredDetector) and dets is not None:
                     core.detector.deliver(t, dets)
             truth = view.ahead(ahead)

@@ -9,8 +9,9 @@ world's renderers (the same settings, robots and seed) and the detectors of the 
 it (round robin, always the same ones), and turns :class:`~convoy.sim.world.Shot` requests into
 views, frame bytes and detections::
 
-    pool = FramePool(sim, specs, seed, {"aqua-1": DetectorRecipe(robot.detector, folder)}, workers=2)
-    for (view, data, dets) in pool.run([world.aim("aqua-1")]): ...
+    pool = FramePool(sim, world.robots, world.seed, {"aqua-1": DetectorRecipe(robot.detector, folder)},
+                     {"aqua-1": 90}, workers=2, followers=["aqua-1"])
+    for view, data, dets in pool.run([world.aim("aqua-1")], t): ...   # each as soon as it is made
     pool.close()
 
 Frames are pure functions of a shot (:meth:`~convoy.sim.world.World.expose`), the detector of a
@@ -23,7 +24,7 @@ counts it as it would in one process. A worker that dies or stops answering is a
 from __future__ import annotations
 
 import multiprocessing as mp
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -100,13 +101,11 @@ def _serve(conn, sim: SimulationSettings, robots: Sequence[RobotSpec], seed: int
         if job is None:
             return
         shots, stamp = job
-        out = []
-        for shot in shots:
+        for shot in shots:  # each frame goes back as soon as it is made: the caller steps it meanwhile
             view = world.expose(shot)
             data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, quality[shot.robot])
             dets = _detect(detectors[shot.robot], data, stamp) if shot.robot in detectors else None
-            out.append((view, data, dets))
-        conn.send(("frames", out))
+            conn.send(("frame", (view, data, dets)))
 
 
 class FramePool:
@@ -134,6 +133,7 @@ class FramePool:
         self._deal = {rid: k % workers for k, rid in enumerate(followers)}
         ctx = mp.get_context("spawn")  # no fork: the caller may hold threads (ONNX Runtime, torch)
         self._conns, self._procs = [], []
+        self._owed: dict[int, int] = {}  # frames a worker still has to send for the last call
         try:
             for w in range(workers):
                 mine = {rid: r for rid, r in recipes.items() if self._deal.get(rid) == w}
@@ -176,28 +176,36 @@ class FramePool:
 
     def run(
         self, shots: Sequence[Shot], stamp: float
-    ) -> list[tuple[View, bytes, list[Detection] | BaseException | None]]:
-        """Each shot's view, frame bytes and detections (``None``: not detected here), in order; the
-        detectors are given ``stamp`` as the frame's time (the caller's clock, as its cores are)."""
-        lots: list[list[int]] = [[] for _ in self._procs]
-        for k, shot in enumerate(shots):
-            lots[self._deal[shot.robot]].append(k)
-        for w, lot in enumerate(lots):
+    ) -> Iterator[tuple[View, bytes, list[Detection] | BaseException | None]]:
+        """Each shot's view, frame bytes and detections (``None``: not detected here), in the shots'
+        order, each as soon as its worker has made it (so the caller can step the first follower
+        while the others render); the detectors are given ``stamp`` as the frame's time (the
+        caller's clock, as its cores are). Frames of an earlier call not taken are dropped first."""
+        self._drain()
+        deal = [self._deal[shot.robot] for shot in shots]
+        for w in range(len(self._procs)):
+            lot = [shot for shot, d in zip(shots, deal, strict=True) if d == w]
             if lot:
                 try:
-                    self._conns[w].send(([shots[k] for k in lot], stamp))
+                    self._conns[w].send((lot, stamp))
                 except OSError:
                     raise self._died(w) from None
-        out: list[Any] = [None] * len(shots)
-        for w, lot in enumerate(lots):
-            if not lot:
-                continue
-            kind, frames = self._answer(w)
-            if kind != "frames":
-                raise RuntimeError(f"frame worker {w}: {frames}")
-            for k, frame in zip(lot, frames, strict=True):
-                out[k] = frame
-        return out
+                self._owed[w] = len(lot)
+        return self._frames(deal)
+
+    def _frames(self, deal: list[int]) -> Iterator[Any]:
+        for w in deal:  # a worker sends its frames in the order of its lot, which is the shots' order
+            kind, frame = self._answer(w)
+            self._owed[w] -= 1
+            if kind != "frame":
+                raise RuntimeError(f"frame worker {w}: {frame}")
+            yield frame
+
+    def _drain(self) -> None:
+        for w, n in self._owed.items():
+            for _ in range(n):
+                self._answer(w)
+        self._owed = {}
 
     def close(self) -> None:
         """Stop the workers (idempotent)."""
