@@ -47,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--range-m",
         default=None,
         metavar="MIN,MAX",
-        help="third-person: the robot's range from the camera, m (default 0.8,8; 0.4,1.2 for close views)",
+        help="third-person: the robot's range from the camera, m (default 0.8,8; 0.6,1.2 for close views)",
     )
     g.add_argument("--sequence-length", type=int, default=150, help="first-person frames per sequence")
     g.add_argument("--sequence-seconds", type=float, default=40.0, help="convoy: simulated seconds per convoy")

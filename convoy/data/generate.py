@@ -69,7 +69,9 @@ class Conditions:
     ``water_types``' neighbourhoods, instead of drawing one of ``water_types``."""
     range_m: tuple[float, float] = (0.8, 8.0)
     """The third-person robot's range from the camera, m (log-uniform, capped by the water's
-    visibility); ``(0.4, 1.2)`` gives close views, a robot as wide as the image or wider."""
+    visibility); ``(0.6, 1.2)`` gives close views, robots up to the image's width. Closer, the
+    robot can fill the image with under ``min_visible_fraction`` of it in view, and such a frame
+    is labelled robot-free."""
 
     def __post_init__(self) -> None:
         lo, hi = self.range_m
