@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from convoy.data.convoy_views import generate_convoy_views
-from convoy.data.generate import CONDITIONS, conditions_named, generate
+from convoy.data.generate import CONDITIONS, HEADINGS, conditions_named, generate
 from convoy.data.reader import detect_format, read_dataset
 from convoy.data.sample import DatasetError
 from convoy.settings import UsageError, usage_errors
@@ -49,6 +49,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="MIN,MAX",
         help="third-person: the robot's range from the camera, m (default 0.8,8; 0.6,1.2 for close views)",
     )
+    g.add_argument(
+        "--heading",
+        choices=HEADINGS,
+        default=None,
+        help="third-person: the robot's heading (default any; behind: facing away, as a follower sees it)",
+    )
     g.add_argument("--sequence-length", type=int, default=150, help="first-person frames per sequence")
     g.add_argument("--sequence-seconds", type=float, default=40.0, help="convoy: simulated seconds per convoy")
     g.add_argument("--every", type=int, default=4, help="convoy: keep every N-th camera frame of each follower")
@@ -87,6 +93,10 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             raise UsageError(f"--range-m must be MIN,MAX in metres, got {args.range_m!r}") from None
         overrides["range_m"] = (lo, hi)
+    if args.heading is not None:
+        if args.kind != "third-person":
+            raise UsageError(f"--heading is for --kind third-person, got --kind {args.kind}")
+        overrides["heading"] = args.heading
     if args.kind == "convoy":
         with usage_errors(ValueError):
             m = generate_convoy_views(
@@ -115,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
                 ("out", args.out),
                 ("conditions", args.conditions),
                 ("range_m", args.range_m),
+                ("heading", args.heading),
                 ("sequence_length", args.sequence_length),
             )
             if v is not None

@@ -50,6 +50,10 @@ GENERATOR_VERSION = 1
 KINDS = ("third-person", "overlay", "first-person")
 
 
+HEADINGS = ("any", "behind")
+"""The third-person robot's headings (:attr:`Conditions.heading`)."""
+
+
 @dataclass(frozen=True)
 class Conditions:
     """The ranges a dataset's scenes are drawn from."""
@@ -73,7 +77,13 @@ class Conditions:
     robot can fill the image with under ``min_visible_fraction`` of it in view, and such a frame
     is labelled robot-free."""
 
+    heading: str = "any"
+    """The third-person robot's heading: ``"any"``, or ``"behind"``: facing away from the camera
+    within ±0.5 rad, as a follower sees the robot ahead."""
+
     def __post_init__(self) -> None:
+        if self.heading not in HEADINGS:
+            raise ValueError(f"heading must be one of {', '.join(HEADINGS)}, got {self.heading!r}")
         lo, hi = self.range_m
         if not (0 < lo <= hi and math.isfinite(hi)):
             raise ValueError(f"range_m must be two ranges 0 < MIN ≤ MAX (m), got {self.range_m}")
@@ -185,16 +195,10 @@ def _third_person(
     targets = []
     if not negative:
         pos = cam.position + rotation(0.0, 0.0, yaw) @ (rotation(0.0, pitch, 0.0) @ _direction(az, el)) * rng_m
-        targets = [
-            _target(
-                scene,
-                pos,
-                float(rng.uniform(-math.pi, math.pi)),
-                float(rng.normal(0, 0.2)),
-                float(rng.normal(0, 0.2)),
-                rng,
-            )
-        ]
+        heading = float(rng.uniform(-math.pi, math.pi))
+        if cond.heading == "behind":  # the same draw, so the default sets stay as they were
+            heading = yaw + 0.5 * heading / math.pi
+        targets = [_target(scene, pos, heading, float(rng.normal(0, 0.2)), float(rng.normal(0, 0.2)), rng)]
     if overlay:
         bg_cam, _, _ = _view(scene, rng)
         background = r.render(bg_cam, [], t, rng).image

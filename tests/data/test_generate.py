@@ -141,6 +141,7 @@ def test_close_third_person_views_draw_the_robot_near_and_wide(tmp_path):
         (["--kind", "third-person", "--range-m", "1.2,0.4"], "range_m must be two ranges 0 < MIN ≤ MAX"),
         (["--kind", "overlay", "--range-m", "0.4,1.2"], "--range-m is for --kind third-person"),
         (["--kind", "convoy", "--range-m", "0.4,1.2"], "--range-m is for --kind third-person"),
+        (["--kind", "overlay", "--heading", "behind"], "--heading is for --kind third-person"),
     ],
 )
 def test_cli_bad_range_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
@@ -149,3 +150,33 @@ def test_cli_bad_range_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
     rc = main(["dataset", "generate", *extra, "--count", "2", "--seed", "0", "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err
     assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_behind_views_face_the_robot_away_from_the_camera(tmp_path, monkeypatch):
+    import math
+
+    import convoy.data.generate as gen
+
+    seen: list[tuple[float, float]] = []
+    view, target = gen._view, gen._target
+
+    def spy_view(scene, rng):
+        cam, yaw, pitch = view(scene, rng)
+        seen.append((yaw, math.nan))
+        return cam, yaw, pitch
+
+    def spy_target(scene, pos, yaw, pitch, roll, rng):
+        seen[-1] = (seen[-1][0], yaw)
+        return target(scene, pos, yaw, pitch, roll, rng)
+
+    monkeypatch.setattr(gen, "_view", spy_view)
+    monkeypatch.setattr(gen, "_target", spy_target)
+    for heading, bound in (("behind", 0.5), ("any", math.pi)):
+        seen.clear()
+        generate("third-person", 40, 6, tmp_path / heading, conditions_named("train", heading=heading))
+        offsets = [math.remainder(robot - cam, 2 * math.pi) for cam, robot in seen if not math.isnan(robot)]
+        assert len(offsets) >= 30 and max(abs(o) for o in offsets) <= bound
+        if heading == "any":
+            assert max(abs(o) for o in offsets) > 1.5  # some robots face the camera
+    with pytest.raises(ValueError, match="heading must be one of any, behind"):
+        conditions_named("train", heading="sideways")
