@@ -60,7 +60,7 @@ def test_line5_convoy_of_one_appearance_holds_for_600_s(appearance):
 
 @pytest.mark.slow
 def test_line10_convoy_holds_for_an_hour():
-    """Ten robots for 3600 s (about 1.7 h here with two frame workers): in view ≥ 95%, no gap > 3 s."""
+    """Ten robots for 3600 s (1.8 h of wall time here with two frame workers): in view ≥ 95%, no gap > 3 s."""
     s = simulate(load_topology(TOPOLOGY / "line-10.toml"), 3600.0, workers=WORKERS)
     assert [f["id"] for f in s["followers"]] == [f"aqua-{k}" for k in range(1, 10)]
     for f in s["followers"]:
