@@ -28,7 +28,7 @@ from convoy.control.servo import AheadState
 from convoy.settings import ConfigError
 from convoy.sim.oracle import OracleDetector
 from convoy.sim.renderer import TargetTruth
-from convoy.sim.world import RobotSpec, View, World, encode_jpeg
+from convoy.sim.world import RobotSpec, View, World
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,7 @@ class Lockstep:
             core.set_context(True, AheadState(forward=c.forward, yaw_rate=c.yaw_rate, vertical=c.vertical, stamp=t))
             if made is None:
                 view = self.world.render(rid)
-                data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, core.config.camera.jpeg_quality)
+                data = view.encoded(core.config.camera.jpeg_quality)
             else:
                 view, data, dets = next(made)
                 if isinstance(core.detector, DeliveredDetector) and dets is not None:

@@ -34,7 +34,7 @@ import numpy as np
 from convoy.perception.detector import create
 from convoy.perception.settings import DetectorSettings
 from convoy.sim.settings import SimulationSettings
-from convoy.sim.world import RobotSpec, Shot, View, World, encode_jpeg
+from convoy.sim.world import RobotSpec, Shot, View, World
 from convoy.types import Detection
 
 ANSWER_TIMEOUT_S = 300.0
@@ -103,7 +103,7 @@ def _serve(conn, sim: SimulationSettings, robots: Sequence[RobotSpec], seed: int
         shots, stamp = job
         for shot in shots:  # each frame goes back as soon as it is made: the caller steps it meanwhile
             view = world.expose(shot)
-            data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, quality[shot.robot])
+            data = view.encoded(quality[shot.robot])
             dets = _detect(detectors[shot.robot], data, stamp) if shot.robot in detectors else None
             conn.send(("frame", (view, data, dets)))
 
@@ -155,10 +155,6 @@ class FramePool:
         except BaseException:
             self.close()
             raise
-
-    @property
-    def workers(self) -> int:
-        return len(self._procs)
 
     def _died(self, w: int) -> RuntimeError:
         proc = self._procs[w]

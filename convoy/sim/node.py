@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from convoy.sim.settings import SimulationSettings
-from convoy.sim.world import RobotSpec, World, encode_jpeg
+from convoy.sim.world import RobotSpec, World
 from convoy.transport import NetworkOptions, open_session
 from convoy.types import Command
 from convoy.wire import BodyPose, CameraFrame, CommandMsg, TruthBox, WireError, WorldTruth, decode, encode, keys
@@ -122,7 +122,7 @@ class WorldNode:
                         next_frame[r.id] += 1.0 / r.camera.rate_hz
                         view = self.world.render(r.id)
                         observers.append(r.id)
-                        data = view.jpeg if view.jpeg is not None else encode_jpeg(view.image, r.camera.jpeg_quality)
+                        data = view.encoded(r.camera.jpeg_quality)
                         frame = CameraFrame(
                             sender=SENDER,
                             seq=self._next(r.id),

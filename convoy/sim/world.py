@@ -89,6 +89,11 @@ class View:
     stamp: float
     seq: int
 
+    def encoded(self, jpeg_quality: int) -> bytes:
+        """The frame as the camera sends it: the renderer's JPEG, or the image encoded at
+        ``jpeg_quality`` where the JPEG effect is off."""
+        return self.jpeg if self.jpeg is not None else encode_jpeg(self.image, jpeg_quality)
+
     def ahead(self, robot_ahead_id: str) -> TargetTruth | None:
         """Ground truth of the given robot (normally the one ranked just ahead), or ``None``."""
         return self.truth.get(robot_ahead_id)
