@@ -85,6 +85,12 @@ class TrackerSettings:
         "its area takes the track over when it repeats the frame after: in a line of robots the one directly ahead "
         "is the nearest, so the largest; 0 = off",
     )
+    farther_waits: bool = setting(
+        False,
+        doc="a confident detection outside the gate with at most 1/nearer_ratio of the last observed box's area does "
+        "not restart the track, which coasts instead: in a line of robots it is the one beyond the leader "
+        "(off by default: a diver is one target; on in the shipped robot files)",
+    )
     motion: str = setting(
         "imm",
         choices=("single", "imm"),

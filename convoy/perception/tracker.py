@@ -24,7 +24,13 @@ live there, so either can change alone). It follows ``notes/tracking.md``:
   or at once when it repeats the one rejected the frame before (``confirm_reacquire``);
 * the robot directly ahead is the nearest: a confident detection apart from the one continuing the
   track and ``nearer_ratio`` times its area or more takes the track over when it repeats the next
-  frame (a track that slid onto the robot beyond the leader is handed back);
+  frame (a track that slid onto the robot beyond the leader is handed back); the other way round,
+  with ``farther_waits`` (on in the shipped robot files, off by default: a diver is one target), a
+  confident detection outside the gate with at most 1/``nearer_ratio`` of the last observed box's
+  area never restarts the track: the track coasts on the leader instead. A leader missed for a
+  frame does not hand the follower to the robot beyond, whose box held at the desired size puts
+  the follower where the leader is. The gate is not narrowed, so a box inside it (a part of the
+  leader, or the robot beyond once the coasting gate has grown over it) still updates the track;
 * on re-acquisition after a gap it replays a straight path of virtual observations through the gap
   (OC-SORT's observation-centric re-update), so the state is not left wrong by the coasting;
 * the reported box has an edge on the image border where the estimate puts it within
@@ -347,6 +353,14 @@ class KalmanBoxTracker(BoxTracker):
         ]
         return max(found, key=lambda d: d.box.w * d.box.h, default=None)
 
+    def _farther(self, det: Detection) -> bool:
+        """Whether ``det`` is ``nearer_ratio`` times smaller than the last observed box (``farther_waits``)."""
+        s = self.settings
+        if not s.farther_waits or s.nearer_ratio <= 0 or self._last_z is None:
+            return False
+        last = self._box_of(self._last_z)
+        return det.box.w * det.box.h * s.nearer_ratio <= last.w * last.h
+
     @staticmethod
     def _box_of(z: np.ndarray) -> Box:
         return Box(float(z[0]), float(z[1]), math.exp(float(z[2])), math.exp(float(z[3])))
@@ -393,7 +407,7 @@ class KalmanBoxTracker(BoxTracker):
                 self._accept(det, t)
                 self._candidate = nearer
             else:
-                confident = [d for d in detections if d.confidence >= s.init_confidence]
+                confident = [d for d in detections if d.confidence >= s.init_confidence and not self._farther(d)]
                 best = max(confident, key=lambda d: d.confidence) if confident else None
                 if best is not None and (t - self._last_det_t >= s.reacquire_after_s or self._confirmed(best)):
                     self._start(best, t)

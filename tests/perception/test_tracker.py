@@ -267,6 +267,43 @@ def test_a_track_on_the_robot_beyond_is_handed_to_the_nearer_one_when_it_repeats
     assert out.box.cx == pytest.approx(0.76, abs=0.01) and out.track_id != first_id
 
 
+def test_a_missed_leader_does_not_hand_the_track_to_the_robot_beyond() -> None:
+    """The leader (big) is missed; the robot beyond (a quarter of its area, off to one side) stays in view.
+
+    The rule stops the restart: the track coasts on the leader. It does not narrow the gate, which
+    widens while the track coasts and here takes the robot beyond after 1.4 s (within drop_after_s).
+    """
+    beyond = det(0.1, w=0.2, h=0.1)
+    tr = KalmanBoxTracker(TrackerSettings(farther_waits=True), focal=FOCAL)
+    for k in range(15):
+        tr.update([det(0.7, w=0.4, h=0.2), beyond], k / 15)
+    first_id = tr.predict(14 / 15).track_id
+    for k in range(15, 30):  # a second without the leader
+        out = tr.update([beyond], k / 15)
+        assert out.track_id == first_id and out.box.cx > 0.5 and out.stale_s > 0  # coasting on the leader
+    # Off, the robot beyond takes the track at the first frame without the leader.
+    tr = KalmanBoxTracker(TrackerSettings(), focal=FOCAL)
+    for k in range(15):
+        tr.update([det(0.7, w=0.4, h=0.2), beyond], k / 15)
+    assert tr.update([beyond], 1.0).box.cx == pytest.approx(0.1, abs=0.01)
+
+
+@pytest.mark.parametrize(
+    ("settings", "other"),
+    [
+        (TrackerSettings(), det(0.3, w=0.2, h=0.1)),  # the rule off (the default, e.g. for a diver)
+        (TrackerSettings(farther_waits=True), det(0.3, w=0.36, h=0.18)),  # the same size: the leader jumped
+    ],
+)
+def test_a_confident_box_of_the_leader_s_size_restarts_the_track_at_once(settings, other: Detection) -> None:
+    tr = KalmanBoxTracker(settings, focal=FOCAL)
+    for k in range(15):
+        tr.update([det(0.6, w=0.4, h=0.2)], k / 15)
+    first_id = tr.predict(14 / 15).track_id
+    out = tr.update([other], 15 / 15)
+    assert out.track_id != first_id and out.box.cx == pytest.approx(0.3, abs=0.01) and out.stale_s == 0
+
+
 @pytest.mark.parametrize(
     ("settings", "other"),
     [
