@@ -13,7 +13,11 @@ Every axis saturates, integrates only while that does not push further into satu
 within ``integral_limit``), ignores errors inside its dead zone, and is rate limited. While the box
 is only predicted (``track.stale_s`` > 0) the commands are scaled down from ``coast_full_s`` to
 zero at ``stop_after_s`` (``coast_decay``); from ``stop_after_s`` without a box every command is
-zero, as in the paper. With ``search.enabled`` the robot instead turns towards the side where it
+zero, as in the paper. While the box centre is more than ``align_full`` off the image centre (in
+either axis) the area loop's forward push is scaled down, to none at ``align_zero``, and its integral
+does not grow: swimming on towards a robot well above, below or beside the line of sight closes the
+range by passing under, over or by it, so the servo brings it back towards the axis first. With
+``search.enabled`` the robot instead turns towards the side where it
 last saw the box for at most ``search.duration_s``, then stops. With ``feedforward.enabled`` the
 robot ahead's own forward speed and yaw rate (:class:`AheadState`) are added while vision holds the
 track. ``command`` never returns NaN and never exceeds the limits.
@@ -182,6 +186,14 @@ class VisualServo:
         self._last_cmd = cmd
         return ServoOutput(cmd, ServoErrors(), "searching")
 
+    def _aligned(self, ex: float, ey: float) -> float:
+        """How far the area loop may push forward with the box centre off by ``(ex, ey)``: 0 … 1."""
+        s = self.settings
+        off = max(abs(ex), abs(ey))
+        if s.align_full <= 0 or off <= s.align_full:
+            return 1.0
+        return _clamp((s.align_zero - off) / (s.align_zero - s.align_full), 0.0, 1.0)
+
     @staticmethod
     def _slew(prev: float, target: float, rate: float, dt: float) -> float:
         if rate <= 0:
@@ -207,6 +219,7 @@ class VisualServo:
             span = s.stop_after_s - s.coast_full_s
             scale = _clamp(1.0 - (track.stale_s - s.coast_full_s) / span, 0.0, 1.0) if span > 0 else 0.0
         fresh = track.stale_s <= 0.0
+        aligned = self._aligned(ex, ey)
 
         ff = s.feedforward
         use_ff = ff.enabled and ahead is not None and ahead.usable(now, ff.max_age_s)
@@ -225,14 +238,14 @@ class VisualServo:
             # With feed-forward the area loop trims the robot ahead's speed: it may slow down below
             # it when too close, never reverse.
             self.forward.lo = -s.forward.max_output
-            fwd_u, fwd_sat = self.forward.step(ea, dt, allow_integral=fresh)
-            forward = ff_fwd + fwd_u
+            fwd_u, fwd_sat = self.forward.step(ea, dt, allow_integral=fresh and aligned >= 1.0)
+            forward = ff_fwd + (aligned * fwd_u if fwd_u > 0 else fwd_u)
         else:
             # The paper: no forward motion while the box is larger than desired. The PID's floor is
             # 0, so its integral winds down only until the output reaches zero (anti-windup).
             self.forward.lo = 0.0
-            fwd_u, fwd_sat = self.forward.step(ea, dt, allow_integral=fresh)
-            forward = fwd_u if ea > 0 else 0.0
+            fwd_u, fwd_sat = self.forward.step(ea, dt, allow_integral=fresh and aligned >= 1.0)
+            forward = aligned * fwd_u if ea > 0 else 0.0
 
         yaw *= scale
         vertical *= scale

@@ -5,8 +5,8 @@ the vertical error drives the vertical speed (depth), the area error drives the 
 which is zero when the box is larger than desired; commands at 10 Hz; every command zero after 2 s
 without a box. The extras mature controllers have (saturation, anti-windup, dead zones, rate limits,
 log-area error, staged loss handling, bounded search, feed-forward) are settings here; with
-``search.enabled = false``, ``coast_decay = false``, ``feedforward.enabled = false`` and
-``area_error = "linear"`` the servo is the paper's.
+``search.enabled = false``, ``coast_decay = false``, ``align_full = 0``, ``feedforward.enabled = false``
+and ``area_error = "linear"`` the servo is the paper's.
 
 Errors are in image fractions: ``ex = cx − ½`` (image widths, + right), ``ey = cy − ½`` (image
 heights, + down); the area error is ``(A* − A)/A*`` (linear) or ``½·ln(A*/A)`` (log: the relative
@@ -72,6 +72,16 @@ class ServoSettings:
         True, doc="scale commands down from coast_full_s to stop_after_s while the box is only predicted"
     )
     coast_full_s: float = setting(0.5, ge=0, le=60, doc="full gains while the box is at most this stale")
+    align_full: float = setting(
+        0.2,
+        ge=0,
+        le=1,
+        doc="the area loop drives the robot forward at full gain only while the box centre is within this of the "
+        "image centre in both axes (image fractions); beyond, its push falls to none at align_zero; 0 = off",
+    )
+    align_zero: float = setting(
+        0.4, ge=0, le=1, doc="no forward push from the area loop with the box centre this far off centre"
+    )
     yaw: PIDSettings = setting(
         PIDSettings(kp=1.6, ki=0.2, kd=0.15, integral_limit=0.2, dead_zone=0.01, max_output=0.8, rate_limit=3.0),
         doc="ex (image widths) → yaw rate (rad/s); the sign makes the robot turn towards the box",
@@ -88,6 +98,8 @@ class ServoSettings:
     feedforward: FeedForwardSettings = setting(FeedForwardSettings())
 
     def __post_init__(self) -> None:
+        if self.align_full and self.align_zero <= self.align_full:
+            raise ValueError(f"servo.align_zero must be > servo.align_full ({self.align_full}), got {self.align_zero}")
         if self.coast_full_s > self.stop_after_s:
             raise ValueError(
                 f"servo.coast_full_s must be ≤ servo.stop_after_s ({self.stop_after_s}), got {self.coast_full_s}"

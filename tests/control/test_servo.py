@@ -20,7 +20,7 @@ def track(cx: float = 0.5, cy: float = 0.5, area: float = 0.06, stale: float = 0
     return Track(Box(cx, cy, side, side), (0.0, 0.0, 0.0, 0.0), stale, 0.01, tid, 0.9)
 
 
-PAPER = ServoSettings(coast_decay=False, area_error="linear")
+PAPER = ServoSettings(coast_decay=False, area_error="linear", align_full=0.0)
 
 
 @pytest.mark.parametrize(
@@ -138,11 +138,38 @@ def test_feed_forward_adds_the_speed_of_the_robot_ahead() -> None:
     assert VisualServo(s).command(track(area=0.06), 0.0, old).command == base
 
 
+def settled_forward(s: ServoSettings, cx: float = 0.5, cy: float = 0.5, n: int = 30) -> float:
+    servo = VisualServo(s)
+    for k in range(n):
+        out = servo.command(track(cx, cy, area=0.02), k * 0.1)
+    return out.command.forward
+
+
+def test_forward_push_falls_off_with_the_robot_ahead_far_off_the_line_of_sight() -> None:
+    s = replace(ServoSettings(), forward=replace(ServoSettings().forward, ki=0.0))  # P only: exact halves
+    centred = settled_forward(s)
+    assert centred > 0.5
+    assert settled_forward(s, cy=0.5 - 0.2) == pytest.approx(centred)  # within align_full: full push
+    assert settled_forward(s, cy=0.5 - 0.3) == pytest.approx(0.5 * centred)  # half-way to align_zero
+    assert settled_forward(s, cx=0.5 + 0.3) == pytest.approx(0.5 * centred)  # the same beside it
+    assert settled_forward(s, cy=0.5 + 0.4) == 0.0
+    # It still climbs towards the box, and the integral does not wind up meanwhile.
+    servo = VisualServo(ServoSettings())
+    for k in range(30):
+        out = servo.command(track(0.5, 0.1, area=0.02), k * 0.1)
+    assert out.command.vertical > 0 and out.command.forward == 0.0 and servo.forward.integral == 0.0
+    # Off (the paper): no gate.
+    off = replace(s, align_full=0.0)
+    assert settled_forward(off, cy=0.1) == pytest.approx(settled_forward(off))
+
+
 def test_settings_validation_names_the_key() -> None:
     with pytest.raises(ConfigError, match=r"robots/aqua-2.toml: servo.yaw.kp must be ≥ 0, got -3"):
         build(ServoSettings, {"yaw": {"kp": -3}}, source="robots/aqua-2.toml", prefix="servo")
     with pytest.raises(ConfigError, match="coast_full_s must be ≤"):
         build(ServoSettings, {"coast_full_s": 5.0}, source="x.toml", prefix="servo")
+    with pytest.raises(ConfigError, match=r"servo.align_zero must be > servo.align_full \(0.2\), got 0.1"):
+        build(ServoSettings, {"align_zero": 0.1}, source="x.toml", prefix="servo")
 
 
 def test_non_finite_time_is_rejected() -> None:
@@ -185,6 +212,7 @@ servo_st = st.builds(
     desired_area=st.floats(0.001, 1.0),
     area_error=st.sampled_from(("linear", "log")),
     coast_decay=st.booleans(),
+    align_full=st.sampled_from((0.0, 0.2)),
     search=st.builds(SearchSettings, enabled=st.booleans()),
     feedforward=st.builds(FeedForwardSettings, enabled=st.booleans(), ramp_s=st.floats(0, 5)),
 )
