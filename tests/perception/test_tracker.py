@@ -271,7 +271,8 @@ def test_a_missed_leader_does_not_hand_the_track_to_the_robot_beyond() -> None:
     """The leader (big) is missed; the robot beyond (a quarter of its area, off to one side) stays in view.
 
     The rule stops the restart: the track coasts on the leader. It does not narrow the gate, which
-    widens while the track coasts and here takes the robot beyond after 1.4 s (within drop_after_s).
+    widens while the track coasts and here takes the robot beyond about 1.5 s after the leader was
+    last seen (within drop_after_s).
     """
     beyond = det(0.1, w=0.2, h=0.1)
     tr = KalmanBoxTracker(TrackerSettings(farther_waits=True), focal=FOCAL)
