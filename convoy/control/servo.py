@@ -220,6 +220,7 @@ class VisualServo:
             scale = _clamp(1.0 - (track.stale_s - s.coast_full_s) / span, 0.0, 1.0) if span > 0 else 0.0
         fresh = track.stale_s <= 0.0
         aligned = self._aligned(ex, ey)
+        integrate_forward = fresh and aligned >= 1.0
 
         ff = s.feedforward
         use_ff = ff.enabled and ahead is not None and ahead.usable(now, ff.max_age_s)
@@ -238,13 +239,13 @@ class VisualServo:
             # With feed-forward the area loop trims the robot ahead's speed: it may slow down below
             # it when too close, never reverse.
             self.forward.lo = -s.forward.max_output
-            fwd_u, fwd_sat = self.forward.step(ea, dt, allow_integral=fresh and aligned >= 1.0)
+            fwd_u, fwd_sat = self.forward.step(ea, dt, allow_integral=integrate_forward)
             forward = ff_fwd + (aligned * fwd_u if fwd_u > 0 else fwd_u)
         else:
             # The paper: no forward motion while the box is larger than desired. The PID's floor is
             # 0, so its integral winds down only until the output reaches zero (anti-windup).
             self.forward.lo = 0.0
-            fwd_u, fwd_sat = self.forward.step(ea, dt, allow_integral=fresh and aligned >= 1.0)
+            fwd_u, fwd_sat = self.forward.step(ea, dt, allow_integral=integrate_forward)
             forward = aligned * fwd_u if ea > 0 else 0.0
 
         yaw *= scale

@@ -353,13 +353,13 @@ class KalmanBoxTracker(BoxTracker):
         ]
         return max(found, key=lambda d: d.box.w * d.box.h, default=None)
 
-    def _farther(self, det: Detection) -> bool:
-        """Whether ``det`` is ``nearer_ratio`` times smaller than the last observed box (``farther_waits``)."""
+    def _farther_area(self) -> float:
+        """With ``farther_waits``, a box of at most this area is a robot farther off than the last
+        observed one (1/``nearer_ratio`` of its area); -1 where the rule is off."""
         s = self.settings
         if not s.farther_waits or s.nearer_ratio <= 0 or self._last_z is None:
-            return False
-        last = self._box_of(self._last_z)
-        return det.box.w * det.box.h * s.nearer_ratio <= last.w * last.h
+            return -1.0
+        return self._box_of(self._last_z).area / s.nearer_ratio
 
     @staticmethod
     def _box_of(z: np.ndarray) -> Box:
@@ -407,7 +407,8 @@ class KalmanBoxTracker(BoxTracker):
                 self._accept(det, t)
                 self._candidate = nearer
             else:
-                confident = [d for d in detections if d.confidence >= s.init_confidence and not self._farther(d)]
+                farther = self._farther_area()
+                confident = [d for d in detections if d.confidence >= s.init_confidence and d.box.area > farther]
                 best = max(confident, key=lambda d: d.confidence) if confident else None
                 if best is not None and (t - self._last_det_t >= s.reacquire_after_s or self._confirmed(best)):
                     self._start(best, t)
