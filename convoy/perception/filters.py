@@ -66,6 +66,7 @@ _M_INV = np.linalg.inv(_M)
 H = np.hstack([_M, _M, np.zeros((4, 4))])
 """Measurement matrix: the state is ``[L (4), D (4), V (4)]`` and ``z = M (L + D)``."""
 _IDX = [np.array([i, 4 + i, 8 + i]) for i in range(4)]  # (L, D, V) of coordinate i in the state
+_BLOCK = [np.ix_(i, i) for i in _IDX]  # coordinate i's 3×3 block of F and Q
 
 
 @dataclass(frozen=True)
@@ -95,11 +96,13 @@ class Dynamics:
         a[2, 2] = -1.0 / self.vel_tau_s
         return a
 
+    def densities(self) -> tuple[float, float, float]:
+        """Spectral densities of the independent noises driving ``L``, ``D`` and ``V``."""
+        return self.level_std**2, 2.0 * self.dev_std**2 / self.dev_tau_s, 2.0 * self.vel_std**2 / self.vel_tau_s
+
     def diffusion(self) -> np.ndarray:
-        """Spectral density of the noise driving ``(L, D, V)``."""
-        return np.diag(
-            [self.level_std**2, 2.0 * self.dev_std**2 / self.dev_tau_s, 2.0 * self.vel_std**2 / self.vel_tau_s]
-        )
+        """Spectral density of the noise driving ``(L, D, V)`` (the diagonal of :meth:`densities`)."""
+        return np.diag(self.densities())
 
     def stationary(self) -> tuple[float, float]:
         """Variances of ``D`` and ``V`` in their steady state (the initial uncertainty of a new track)."""
@@ -108,7 +111,43 @@ class Dynamics:
 
 @functools.lru_cache(maxsize=1024)
 def discretise(dyn: Dynamics, reverting: bool, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(F, Q)`` of one coordinate over ``dt`` (unit scale), by Van Loan's matrix exponential."""
+    """``(F, Q)`` of one coordinate over ``dt`` (unit scale): the exact discretisation, in closed form.
+
+    The deviation is independent of the level and velocity, so ``F`` and ``Q`` are sums of
+    exponentials (the integrals of Van Loan's method, done by hand). Camera stamps jitter, so nearly
+    every step is a new ``dt``; the closed form costs a few microseconds where ``expm`` of the 6×6
+    Van Loan matrix cost a tenth of a millisecond per coordinate. Where the level's pull and the
+    velocity's decay are within 1 % of each other the closed form divides by their small difference,
+    and :func:`van_loan` is used. (At small ``dt`` the level's own noise dominates ``Q``, so the
+    cancellation in the velocity's terms stays far below it: ``tests/perception/test_filters.py``
+    checks both against each other from 0.1 ms to 5 s.)
+    """
+    a = 1.0 / dyn.revert_tau_s if reverting else 0.0  # the level's pull back
+    b = 1.0 / dyn.vel_tau_s
+    d = 1.0 / dyn.dev_tau_s
+    if abs(a - b) < 0.01 * b:
+        return van_loan(dyn, reverting, dt)
+    s_level, s_dev, s_vel = dyn.densities()
+
+    def e(c: float) -> float:  # ∫₀ᵈᵗ e^(−c s) ds
+        return dt if c == 0.0 else -math.expm1(-c * dt) / c
+
+    g = (math.expm1(-b * dt) - math.expm1(-a * dt)) / (a - b)  # the velocity's push on the level
+    e_aa, e_ab, e_bb = e(2 * a), e(a + b), e(2 * b)
+    q_lv = s_vel * (e_bb - e_ab) / (a - b)
+    f = np.array([[math.exp(-a * dt), 0.0, g], [0.0, math.exp(-d * dt), 0.0], [0.0, 0.0, math.exp(-b * dt)]])
+    q = np.array(
+        [
+            [s_level * e_aa + s_vel * (e_bb - 2 * e_ab + e_aa) / (a - b) ** 2, 0.0, q_lv],
+            [0.0, s_dev * e(2 * d), 0.0],
+            [q_lv, 0.0, s_vel * e_bb],
+        ]
+    )
+    return f, q
+
+
+def van_loan(dyn: Dynamics, reverting: bool, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, Q)`` of one coordinate over ``dt`` by Van Loan's matrix exponential (the reference)."""
     a = dyn.drift(reverting)
     m = np.zeros((6, 6))
     m[:3, :3] = -a
@@ -215,9 +254,8 @@ def _assembled(model: MotionModel, dt: float, reverting: bool) -> tuple[np.ndarr
     for i, dyn in enumerate(model.dynamics()):
         revert = reverting and i < 3
         f, q = discretise(dyn, revert, dt)
-        ix = np.ix_(_IDX[i], _IDX[i])
-        F[ix] = f
-        Qs[min(i, 2)][ix] = q
+        F[_BLOCK[i]] = f
+        Qs[min(i, 2)][_BLOCK[i]] = q
         if revert:
             pull[i] = 1.0 - f[0, 0]
     for m in (F, *Qs, pull):
@@ -242,6 +280,34 @@ def set_point_of(cx: float, cy: float, area: float) -> np.ndarray:
     return np.array([cx, cy, 0.5 * math.log(area)])
 
 
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@functools.cache
+def _kalman_filter() -> type:
+    """:class:`filterpy.kalman.KalmanFilter` with the innovation's log-likelihood (which the IMM
+    weighs its models by) from ``slogdet`` and ``solve`` of ``S`` instead of
+    ``scipy.stats.multivariate_normal`` (an eigendecomposition and argument checks): the same number
+    (``tests/perception/test_filters.py``) in about a seventh of the time (23 µs against 155 µs on
+    this project's 2-core machine). A ``S`` that is not
+    positive definite falls back to filterpy's own."""
+    from filterpy.kalman import KalmanFilter
+
+    class Filter(KalmanFilter):
+        @property
+        def log_likelihood(self) -> float:
+            if self._log_likelihood is None:
+                y = np.ravel(self.y)
+                sign, log_det = np.linalg.slogdet(self.S)
+                if not sign > 0:
+                    return KalmanFilter.log_likelihood.fget(self)
+                d2 = float(y @ np.linalg.solve(self.S, y))
+                self._log_likelihood = -0.5 * (d2 + log_det + len(y) * _LOG_2PI)
+            return self._log_likelihood
+
+    return Filter
+
+
 class BoxFilter:
     """One target's Kalman filter (:class:`filterpy.kalman.KalmanFilter`, 12 states, 4 measurements).
 
@@ -254,9 +320,7 @@ class BoxFilter:
     def __init__(self, model: MotionModel, z: np.ndarray, set_point: np.ndarray | None = None) -> None:
         self.model = model
         self.set_point = None if set_point is None else np.asarray(set_point, float)
-        from filterpy.kalman import KalmanFilter
-
-        self.kf = KalmanFilter(dim_x=12, dim_z=4)
+        self.kf = _kalman_filter()(dim_x=12, dim_z=4)
         self.kf.H = H.copy()
         self.kf.B = np.eye(12)
         x, P = model.initial(np.asarray(z, float))
@@ -357,9 +421,9 @@ class ImmBoxFilter(BoxFilter):
         super().__init__(model, z, set_point)
         self.models = (model, model.with_level_factor(jump_factor))
         self.rates = (jump_rate_hz, settle_rate_hz)
-        from filterpy.kalman import IMMEstimator, KalmanFilter
+        from filterpy.kalman import IMMEstimator
 
-        second = KalmanFilter(dim_x=12, dim_z=4)
+        second = _kalman_filter()(dim_x=12, dim_z=4)
         second.H = H.copy()
         second.B = np.eye(12)
         second.x, second.P = self.kf.x.copy(), self.kf.P.copy()
