@@ -115,8 +115,8 @@ def discretise(dyn: Dynamics, reverting: bool, dt: float) -> tuple[np.ndarray, n
 
     The deviation is independent of the level and velocity, so ``F`` and ``Q`` are sums of
     exponentials (the integrals of Van Loan's method, done by hand). Camera stamps jitter, so nearly
-    every step is a new ``dt``; the closed form costs a few microseconds where ``expm`` of the 6×6
-    Van Loan matrix cost a tenth of a millisecond per coordinate. Where the level's pull and the
+    every step is a new ``dt``; the closed form costs about 11 µs where ``expm`` of the 6×6 Van Loan
+    matrix cost 0.11 ms per coordinate (timeit, this project's 2-core machine). Where the level's pull and the
     velocity's decay are within 1 % of each other the closed form divides by their small difference,
     and :func:`van_loan` is used. (At small ``dt`` the level's own noise dominates ``Q``, so the
     cancellation in the velocity's terms stays far below it: ``tests/perception/test_filters.py``
@@ -289,8 +289,8 @@ def _kalman_filter() -> type:
     weighs its models by) from ``slogdet`` and ``solve`` of ``S`` instead of
     ``scipy.stats.multivariate_normal`` (an eigendecomposition and argument checks): the same number
     (``tests/perception/test_filters.py``) in about a seventh of the time (23 µs against 155 µs on
-    this project's 2-core machine). A ``S`` that is not
-    positive definite falls back to filterpy's own."""
+    this project's 2-core machine). An ``S`` that is not positive definite falls back to
+    filterpy's own."""
     from filterpy.kalman import KalmanFilter
 
     class Filter(KalmanFilter):
