@@ -20,7 +20,8 @@ def trace_record(frame: FollowerFrame) -> dict:
     ``truth`` is the robot ahead's true box (None: not in view), ``range_m`` its true range and
     ``contrast`` its contrast against the water (None where the renderer's effects leave it undefined);
     ``detection`` the frame's most confident detection and ``track`` the tracker's box, each
-    ``[cx, cy, w, h, confidence]`` (the track adds its staleness, s); ``iou`` the track's IoU with the
+    ``[cx, cy, w, h, confidence]`` (the track adds its staleness, s); ``track_id`` the tracker's id for
+    the track (a new one at each restart); ``iou`` the track's IoU with the
     truth; ``on`` the robot whose true box the track overlaps most (IoU ≥ 0.3): the robot ahead, one
     beyond it, or None when the track sits on open water; ``command`` forward, yaw rate, vertical.
     """
@@ -41,6 +42,7 @@ def trace_record(frame: FollowerFrame) -> dict:
         "detections": r.detections,
         "detection": _box(det.box) + [round(det.confidence, 3)] if det is not None else None,
         "track": _box(track.box) + [round(track.confidence, 3), round(track.stale_s, 3)] if track is not None else None,
+        "track_id": track.track_id if track is not None else None,
         "iou": round(track.box.iou(truth.box), 3) if track is not None and truth is not None else None,
         "on": on,
         "command": [round(r.command.forward, 4), round(r.command.yaw_rate, 4), round(r.command.vertical, 4)],

@@ -81,7 +81,7 @@ class TrackerSettings:
     nearer_ratio: float = setting(
         1.5,
         ge=0,
-        doc="a confident detection apart from the one continuing the track (IoU < 0.3) with at least this many times "
+        doc="a confident detection apart from the one continuing the track (IoU < 0.5) with at least this many times "
         "its area takes the track over when it repeats the frame after: in a line of robots the one directly ahead "
         "is the nearest, so the largest; 0 = off",
     )

@@ -31,6 +31,9 @@ live there, so either can change alone). It follows ``notes/tracking.md``:
   frame does not hand the follower to the robot beyond, whose box held at the desired size puts
   the follower where the leader is. The gate is not narrowed, so a box inside it (a part of the
   leader, or the robot beyond once the coasting gate has grown over it) still updates the track;
+* "apart" above means not the same box by the paper's measure (IoU < 0.5): a box the detector draws
+  across the robot beyond and the near half of the leader overlaps the leader's own box, yet is
+  not it;
 * on re-acquisition after a gap it replays a straight path of virtual observations through the gap
   (OC-SORT's observation-centric re-update), so the state is not left wrong by the coasting;
 * the reported box has an edge on the image border where the estimate puts it within
@@ -339,7 +342,7 @@ class KalmanBoxTracker(BoxTracker):
         return best_low[1] if best_low is not None else None
 
     def _nearer(self, detections: Sequence[Detection], det: Detection) -> Detection | None:
-        """The largest confident detection apart from ``det`` (IoU < 0.3) with at least
+        """The largest confident detection apart from ``det`` (IoU < 0.5) with at least
         ``nearer_ratio`` times its area, or None: in a line of robots the one directly ahead is the
         nearest, so a track that slid onto the robot beyond it is handed back."""
         s = self.settings
@@ -349,7 +352,7 @@ class KalmanBoxTracker(BoxTracker):
         found = [
             d
             for d in detections
-            if d.confidence >= s.init_confidence and d.box.w * d.box.h >= least and d.box.iou(det.box) < 0.3
+            if d.confidence >= s.init_confidence and d.box.w * d.box.h >= least and d.box.iou(det.box) < 0.5
         ]
         return max(found, key=lambda d: d.box.w * d.box.h, default=None)
 

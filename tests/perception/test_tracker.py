@@ -305,6 +305,23 @@ def test_a_confident_box_of_the_leader_s_size_restarts_the_track_at_once(setting
     assert out.track_id != first_id and out.box.cx == pytest.approx(0.3, abs=0.01) and out.stale_s == 0
 
 
+def test_a_track_on_a_box_across_two_robots_is_handed_to_the_nearer_one() -> None:
+    """The detector draws one box over the robot beyond and the near half of the leader, and the
+    leader's own box beside it, overlapping it (IoU about 0.35: not the same box). The leader's box,
+    1.8 times the area, takes the track when it repeats."""
+    merged = det(0.43, w=0.34, h=0.13)
+    leader = det(0.6, w=0.46, h=0.17, conf=0.8)
+    assert 0.3 < merged.box.iou(leader.box) < 0.5
+    tr = KalmanBoxTracker(TrackerSettings(farther_waits=True), focal=FOCAL)
+    for k in range(10):
+        tr.update([merged], k / 15)
+    first_id = tr.predict(9 / 15).track_id
+    out = tr.update([merged, leader], 10 / 15)
+    assert out.box.cx == pytest.approx(0.43, abs=0.01) and out.track_id == first_id  # one frame: not yet
+    out = tr.update([merged, leader], 11 / 15)
+    assert out.box.cx == pytest.approx(0.6, abs=0.01) and out.track_id != first_id
+
+
 @pytest.mark.parametrize(
     ("settings", "other"),
     [
