@@ -14,8 +14,31 @@ import subprocess
 import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
+
+
+@contextmanager
+def _sigint_reaches_children() -> Iterator[None]:
+    """Let children started inside this block take SIGINT, the first stop signal, even where this
+    process ignores it.
+
+    A process started in the background by a non-interactive shell (``convoy launch … &``, a CI
+    job) ignores SIGINT, and a child inherits an ignored signal across exec: every stop would wait
+    ``grace`` s and be forced with SIGTERM. A handled signal is reset to its default at exec, so
+    for the spawn SIGINT is handled here (by doing nothing, as ignoring it did).
+    """
+    if (
+        signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
+        or threading.current_thread() is not threading.main_thread()
+    ):
+        yield
+        return
+    signal.signal(signal.SIGINT, lambda *_: None)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class Supervisor:
@@ -46,7 +69,8 @@ class Supervisor:
         self.forced.discard(name)
         # The child keeps its own copy of the log file; ours is closed at once.
         with (
-            open(log, "wb") if log is not None else nullcontext(subprocess.PIPE if pipe else subprocess.DEVNULL) as out
+            open(log, "wb") if log is not None else nullcontext(subprocess.PIPE if pipe else subprocess.DEVNULL) as out,
+            _sigint_reaches_children(),
         ):
             self.procs[name] = subprocess.Popen(
                 list(argv),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -40,6 +41,23 @@ def test_stop_escalates_only_as_far_as_needed(tmp_path: Path, ignore: tuple[str,
         wait_ready(tmp_path / "c.log")
         assert sup.stop_all() == {"c": code}
         assert ("c" in sup.forced) is forced
+
+
+def test_a_supervisor_that_ignores_sigint_still_stops_its_children_with_it(tmp_path: Path) -> None:
+    """Started in the background by a non-interactive shell, a process ignores SIGINT, and its
+    children would inherit that: each stop would be forced. They take SIGINT all the same."""
+    script = (
+        "import signal, sys\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "from convoy.process import Supervisor\n"
+        "with Supervisor(grace=5.0) as sup:\n"
+        "    proc = sup.start('c', sys.argv[1:], pipe=True)\n"
+        "    assert proc.stdout.readline() == b'ready\\n'\n"
+        "    print(sup.stop_all(), sorted(sup.forced))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script, *child()], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "{'c': 0} []"
 
 
 def test_a_death_is_reported_once_with_its_code_and_env_reaches_the_child(tmp_path: Path) -> None:

@@ -347,8 +347,9 @@ class Results:
     """The sweep's results file: one JSON line per finished cell, appended and flushed as it finishes.
 
     Reading skips a torn last line (a sweep killed while writing), so a restart re-runs that cell. A
-    cell counts as done only when its record carries the fingerprint it has now (:func:`fingerprint`):
-    a sweep restarted after the code, the settings or the weights changed runs those cells again.
+    cell counts as done only when it finished (a failed cell runs again) and its record carries the
+    fingerprint it has now (:func:`fingerprint`): a sweep restarted after the code, the settings or
+    the weights changed runs those cells again. The last record of a cell is the one that counts.
     """
 
     def __init__(self, path: Path, fingerprints: dict[str, str] | None = None) -> None:
@@ -367,13 +368,17 @@ class Results:
             os.fsync(fh.fileno())
 
     def missing(self, cells: Iterable[Cell]) -> list[Cell]:
-        """The cells with no record, or with a record of another fingerprint than the one given."""
+        """The cells with no record, a failed one (it may have been the machine's failure: a Ray node
+        that died), or one of another fingerprint than the one given."""
         fp = self.fingerprints
-        return [
-            c
-            for c in cells
-            if c.id not in self.records or (c.id in fp and self.records[c.id].get("fingerprint") != fp[c.id])
-        ]
+
+        def done(c: Cell) -> bool:
+            rec = self.records.get(c.id)
+            if rec is None or rec.get("status") != "ok":
+                return False
+            return c.id not in fp or rec.get("fingerprint") == fp[c.id]
+
+        return [c for c in cells if not done(c)]
 
 
 def status_of(record: dict) -> str:

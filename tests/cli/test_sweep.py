@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -17,6 +18,58 @@ import pytest
 from tests.conftest import ROOT, convoy_argv, free_port, run_convoy, wait_until
 
 RAY = shutil.which("ray", path=str(Path(sys.executable).parent)) or shutil.which("ray")
+
+
+def _processes() -> dict[int, tuple[int, str]]:
+    """Every process on this (Linux) machine: pid -> (parent pid, command line)."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        found[int(entry.name)] = (parent, cmd)
+    return found
+
+
+def _cluster_pids(temp: str) -> set[int]:
+    """The processes of the Ray cluster whose ``--temp-dir`` is ``temp``, and their children (the
+    agents and workers rename themselves, so only their parents name the directory)."""
+    procs = _processes()
+    mine, pid = set(), os.getpid()
+    while pid > 1 and pid in procs:  # never this test or its ancestors
+        mine.add(pid)
+        pid = procs[pid][0]
+    pids = {pid for pid, (_, cmd) in procs.items() if temp in cmd} - mine
+    while more := {pid for pid, (parent, _) in procs.items() if parent in pids} - pids - mine:
+        pids |= more
+    return pids
+
+
+def _stop_ray_cluster(temp: str, grace_s: float = 15.0) -> None:
+    """Stop the cluster this test started, and only it: ``ray stop`` would kill every Ray process
+    on the machine, a sweep the user is running beside the tests included."""
+    pids = _cluster_pids(temp)
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in pids:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.kill(pid, sig)
+        deadline = time.monotonic() + grace_s
+        while time.monotonic() < deadline and (pids := pids & _live(pids)):
+            time.sleep(0.2)
+
+
+def _live(pids: set[int]) -> set[int]:
+    """Those of ``pids`` still running (not gone, not zombies)."""
+    live = set()
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            if "\nState:\tZ" not in Path(f"/proc/{pid}/status").read_text():
+                live.add(pid)
+    return live
 
 
 def _records(out: Path) -> list[dict]:
@@ -86,6 +139,7 @@ def test_the_quick_map_on_local_ray_resumes_after_a_kill(tmp_path: Path) -> None
 
 
 @pytest.mark.skipif(RAY is None, reason="the ray CLI is not installed")
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="finds the cluster's processes in /proc")
 def test_a_two_cell_sweep_on_a_ray_cluster_started_with_ray_start(tmp_path: Path) -> None:
     port = free_port()
     temp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")  # Ray's socket paths must stay under 107 bytes
@@ -125,5 +179,7 @@ def test_a_two_cell_sweep_on_a_ray_cluster_started_with_ray_start(tmp_path: Path
         assert result["summary"]["address"] == f"127.0.0.1:{port}" and result["summary"]["ran"] == 2
         assert {r["status"] for r in result["cells"]} == {"held"}
     finally:
-        subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120, env=env)
+        _stop_ray_cluster(temp)
+        left = _live(_cluster_pids(temp))
         shutil.rmtree(temp, ignore_errors=True)
+    assert not left, f"the cluster's processes outlived the stop: {sorted(left)}"

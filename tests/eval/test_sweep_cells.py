@@ -108,6 +108,19 @@ def test_the_results_file_resumes_and_drops_a_torn_last_line(tmp_path: Path) -> 
     assert path.read_text().count("\n") == 2 and path.read_text().endswith("\n")
 
 
+def test_a_failed_cell_runs_again_on_restart_and_its_new_record_counts(tmp_path: Path) -> None:
+    """A cell whose Ray node died is recorded as failed; the same command runs it again."""
+    cells = Plan(DEMO, ((parse_grid("simulation.water=IB,5C"),),)).cells()
+    path = tmp_path / "cells.jsonl"
+    res = Results(path)
+    res.add(_record(cells[0]))
+    res.add({**cells[1].describe(), "status": "failed", "error": "NodeDiedError: the node is dead", "wall_s": 0.0})
+    assert [c.id for c in Results(path).missing(cells)] == [cells[1].id]
+    res.add(_record(cells[1]))
+    again = Results(path)
+    assert again.missing(cells) == [] and again.records[cells[1].id]["status"] == "ok"
+
+
 def test_a_result_of_other_code_settings_or_weights_is_run_again(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
