@@ -166,14 +166,19 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
     todo = results.missing(cells)
-    stale = sum(c.id in results.records for c in todo)
-    planned, done = len(cells), len(cells) - len(todo)
-    if args.report:  # only the finished cells of this code and settings; nothing runs
-        line = f"{planned} cells, {done} done, reporting those; {len(todo)} not run"
-        missing = {c.id for c in todo}
-        cells, todo = [c for c in cells if c.id not in missing], []
+    fps = results.fingerprints
+    current = {c.id for c in cells if c.id in results.records and results.records[c.id].get("fingerprint") == fps[c.id]}
+    retried = sum(c.id in current for c in todo)  # failed with this code and settings
+    stale = sum(c.id in results.records and c.id not in current for c in todo)
+    planned = len(cells)
+    if args.report:  # only the cells that ran with this code and settings, failed ones included; nothing runs
+        cells = [c for c in cells if c.id in current]
+        todo = []
+        line = f"{planned} cells, {len(cells)} done, reporting those; {planned - len(cells)} not run"
     else:
-        line = f"{planned} cells, {done} already done, {len(todo)} to run"
+        line = f"{planned} cells, {planned - len(todo)} already done, {len(todo)} to run"
+        if retried:
+            line += f" ({retried} failed before: run again)"
     if stale:
         line += f" ({stale} done before by other code, settings or weights{'' if args.report else ': run again'})"
     print(f"convoy sweep: {line}", file=sys.stderr, flush=True)

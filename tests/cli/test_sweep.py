@@ -110,6 +110,11 @@ def test_a_cell_that_raises_is_reported_and_the_others_go_on(tmp_path: Path) -> 
     result = json.loads(out.stdout)
     assert result["summary"]["cells"] == 2 and result["summary"]["planned"] == 3 and result["summary"]["ran"] == 0
     assert len(result["cells"]) == 2 and len(_records(tmp_path)) == 2  # nothing ran, nothing appended
+    # The first command again: the failed cell runs again (and fails again), the held one does not.
+    out = run_convoy(*args, "--out", str(tmp_path), "--format", "json", timeout=180)
+    assert out.returncode == 1, out.stderr
+    assert "2 cells, 1 already done, 1 to run (1 failed before: run again)" in out.stderr
+    assert json.loads(out.stdout)["summary"]["ran"] == 1 and len(_records(tmp_path)) == 3
 
 
 def test_the_quick_map_on_local_ray_resumes_after_a_kill(tmp_path: Path) -> None:
