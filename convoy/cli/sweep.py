@@ -3,9 +3,8 @@
 Every cell of the grid (``--grid KEY=V1,V2`` per factor, any key ``--set`` takes, times ``--seeds``
 seeds) runs the same agent code as ``convoy sim``. Results are appended to ``OUT/cells.jsonl`` as
 cells finish, so the same command after an interruption runs only the cells that are missing or
-failed. At
-the end: a table (markdown or JSON) on stdout, ``OUT/table.md``, ``OUT/summary.json`` and one
-heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``). ``--report`` runs nothing and writes
+failed. At the end: a table (markdown or JSON) on stdout, ``OUT/table.md``, ``OUT/summary.json``
+and one heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``). ``--report`` runs nothing and writes
 those of the cells already finished (a sweep stopped before its end).
 """
 
