@@ -4,8 +4,8 @@ Every cell of the grid (``--grid KEY=V1,V2`` per factor, any key ``--set`` takes
 seeds) runs the same agent code as ``convoy sim``. Results are appended to ``OUT/cells.jsonl`` as
 cells finish, so the same command after an interruption runs only the cells that are missing or
 failed. At the end: a table (markdown or JSON) on stdout, ``OUT/table.md``, ``OUT/summary.json``
-and one heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``). ``--report`` runs nothing and writes
-those of the cells already finished (a sweep stopped before its end).
+and one heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``). ``--report`` runs nothing and
+writes those of the cells already finished (a sweep stopped before its end).
 """
 
 from __future__ import annotations
@@ -165,13 +165,11 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
     todo = results.missing(cells)
-    fps = results.fingerprints
-    current = {c.id for c in cells if c.id in results.records and results.records[c.id].get("fingerprint") == fps[c.id]}
-    retried = sum(c.id in current for c in todo)  # failed with this code and settings
-    stale = sum(c.id in results.records and c.id not in current for c in todo)
+    retried = sum(results.current(c) for c in todo)  # failed with this code and settings
+    stale = sum(c.id in results.records and not results.current(c) for c in todo)
     planned = len(cells)
     if args.report:  # only the cells that ran with this code and settings, failed ones included; nothing runs
-        cells = [c for c in cells if c.id in current]
+        cells = [c for c in cells if results.current(c)]
         todo = []
         line = f"{planned} cells, {len(cells)} done, reporting those; {planned - len(cells)} not run"
     else:

@@ -367,18 +367,17 @@ class Results:
             fh.flush()
             os.fsync(fh.fileno())
 
+    def current(self, cell: Cell) -> bool:
+        """Whether ``cell`` has a record made with the fingerprint it has now (ok or failed)."""
+        rec = self.records.get(cell.id)
+        return rec is not None and (
+            cell.id not in self.fingerprints or rec.get("fingerprint") == self.fingerprints[cell.id]
+        )
+
     def missing(self, cells: Iterable[Cell]) -> list[Cell]:
-        """The cells with no record, a failed one (it may have been the machine's failure: a Ray node
-        that died), or one of another fingerprint than the one given."""
-        fp = self.fingerprints
-
-        def done(c: Cell) -> bool:
-            rec = self.records.get(c.id)
-            if rec is None or rec.get("status") != "ok":
-                return False
-            return c.id not in fp or rec.get("fingerprint") == fp[c.id]
-
-        return [c for c in cells if not done(c)]
+        """The cells with no current record (:meth:`current`), or a failed one (it may have been the
+        machine's failure: a Ray node that died)."""
+        return [c for c in cells if not (self.current(c) and self.records[c.id].get("status") == "ok")]
 
 
 def status_of(record: dict) -> str:
