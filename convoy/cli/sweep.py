@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from convoy.eval.sweep import (
+    SEED,
     Plan,
     Results,
     aggregate,
@@ -205,13 +206,15 @@ def run(args: argparse.Namespace) -> int:
     (args.out / "table.md").write_text(markdown(rows, names) + "\n")
     (args.out / "summary.json").write_text(json.dumps(total, indent=1) + "\n")
     for a, b in axes_pairs(plan):
-        if not any(a in r["factors"] and b in r["factors"] for r in records):
+        agg = aggregate(records, a, b)
+        if not agg["a_values"]:
             continue  # a report before any cell of that block finished
+        over = "the other factors" if SEED in (a, b) else "the other factors and seeds"
         write_heatmap(
-            aggregate(records, a, b),
+            agg,
             args.out / f"heatmap-{a}-{b}.png".replace("/", "_"),
             plan.duration_s,
-            f"{plan.topology.stem}, {plan.duration_s:.0f} s, worst over the other factors and seeds",
+            f"{plan.topology.stem}, {plan.duration_s:.0f} s, worst over {over}",
         )
     if args.format == "json":
         print(json.dumps({"summary": total, "cells": rows}))

@@ -477,19 +477,31 @@ METRICS = {
 }
 
 
+SEED = "seed"
+"""The axis :func:`axes_pairs` pairs with the one factor of a block that has no other: each cell's seed."""
+
+
+def _axis_value(record: dict, name: str) -> str | None:
+    if name == SEED:
+        return str(record["seed"])
+    return record["factors"].get(name)
+
+
 def aggregate(records: Sequence[dict], a: str, b: str) -> dict[str, Any]:
-    """Over factors ``a`` × ``b``: each metric per (a value, b value), taken worst over the other
-    factors and seeds (``held``: the fraction of cells held). Cells lacking either factor are left out."""
+    """Over factors ``a`` × ``b`` (either may be :data:`SEED`): each metric per (a value, b value),
+    taken worst over the other factors and seeds (``held``: the fraction of cells held). Cells
+    lacking either factor are left out."""
     cells: dict[tuple[str, str], list[dict]] = {}
     a_vals: list[str] = []
     b_vals: list[str] = []
     for r in records:
-        fa, fb = r["factors"].get(a), r["factors"].get(b)
+        fa, fb = _axis_value(r, a), _axis_value(r, b)
         if fa is None or fb is None:
             continue
         a_vals += [fa] if fa not in a_vals else []
         b_vals += [fb] if fb not in b_vals else []
         cells.setdefault((fa, fb), []).append(r)
+    a_vals, b_vals = (sorted(v, key=int) if n == SEED else v for n, v in ((a, a_vals), (b, b_vals)))
     grids: dict[str, list[list[float]]] = {}
     for metric, (_, how) in METRICS.items():
         grid = []
@@ -509,23 +521,27 @@ def aggregate(records: Sequence[dict], a: str, b: str) -> dict[str, Any]:
 
 
 def write_heatmap(agg: dict, path: Path, duration_s: float, title: str = "") -> None:
-    """The four metrics of :func:`aggregate` as one PNG of four heatmaps (green where the targets hold)."""
+    """The four metrics of :func:`aggregate` as one PNG of four heatmaps: green where the targets hold,
+    yellow on a target, red beyond it (for cells held the target is 95%)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import TwoSlopeNorm
 
     fig, axes = plt.subplots(1, 4, figsize=(4.2 * 4, 0.5 * len(agg["a_values"]) + 2.4), squeeze=False)
+    track = min(TARGETS["mean_track_s"], 0.8 * duration_s)
+    # (worst, target, best): the colour turns from red to green at the target, yellow on it.
     ranges = {
-        "in_view": (2 * TARGETS["in_view"] - 1, 1.0, "RdYlGn"),
-        "max_gap_s": (0.0, 4 * TARGETS["max_gap_s"], "RdYlGn_r"),
-        "mean_track_s": (0.0, 1.25 * min(TARGETS["mean_track_s"], 0.8 * duration_s), "RdYlGn"),
-        "held": (0.0, 1.0, "RdYlGn"),
+        "in_view": (0.5, TARGETS["in_view"], 1.0, "RdYlGn"),
+        "max_gap_s": (0.0, TARGETS["max_gap_s"], 4 * TARGETS["max_gap_s"], "RdYlGn_r"),
+        "mean_track_s": (0.0, track, max(duration_s, 1.25 * track), "RdYlGn"),
+        "held": (0.0, 0.95, 1.0, "RdYlGn"),
     }
     for ax, (metric, (label, _)) in zip(axes[0], METRICS.items(), strict=True):
         data = np.array(agg["grids"][metric], dtype=float)
-        lo, hi, cmap = ranges[metric]
-        ax.imshow(np.ma.masked_invalid(data), cmap=cmap, vmin=lo, vmax=hi, aspect="auto")
+        lo, mid, hi, cmap = ranges[metric]
+        ax.imshow(np.ma.masked_invalid(data), cmap=cmap, norm=TwoSlopeNorm(mid, lo, hi), aspect="auto")
         ax.set_xticks(range(len(agg["b_values"])), agg["b_values"], rotation=45, ha="right", fontsize=8)
         ax.set_yticks(range(len(agg["a_values"])), agg["a_values"], fontsize=8)
         ax.set_xlabel(agg["b"], fontsize=8)
@@ -545,9 +561,11 @@ def write_heatmap(agg: dict, path: Path, duration_s: float, title: str = "") -> 
 
 
 def axes_pairs(plan: Plan) -> list[tuple[str, str]]:
-    """Every pair of factors that share a block and have more than one value there."""
+    """Every pair of factors that share a block and have more than one value there; a block with
+    only one such factor pairs it with :data:`SEED`, so its cells are drawn one by one too."""
     pairs: list[tuple[str, str]] = []
     for block in plan.blocks:
         names = [f.name for f in block if len(f.values) > 1]
-        pairs += [p for p in itertools.combinations(names, 2) if p not in pairs]
+        found = list(itertools.combinations(names, 2)) if len(names) > 1 else [(n, SEED) for n in names]
+        pairs += [p for p in found if p not in pairs]
     return pairs

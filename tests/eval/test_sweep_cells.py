@@ -11,10 +11,12 @@ import pytest
 
 from convoy.eval import provenance, sweep
 from convoy.eval.sweep import (
+    SEED,
     Cell,
     Plan,
     Results,
     aggregate,
+    axes_pairs,
     fingerprint,
     held,
     load_plan,
@@ -181,6 +183,20 @@ def test_aggregate_takes_the_worst_over_other_factors_and_seeds() -> None:
     assert agg["grids"]["held"][1][1] == 0.5 and agg["grids"]["held"][0][0] == 0.5  # the failed cell counts as not held
     rows = table([failed], ["a", "b"])
     assert rows[0]["status"] == "failed" and rows[0]["why"] == "boom" and math.isnan(rows[0]["in_view"])
+
+
+def test_a_factor_alone_in_its_block_is_drawn_against_the_seed() -> None:
+    """A block of one factor (the standard map's water and appearance blocks) gets a heatmap of its
+    values by seed, so a cell that broke shows in a picture, not only in the table."""
+    plan = Plan(DEMO, ((parse_grid("w=I,9C"),), (parse_grid("a=1,2"), parse_grid("b=x,y"))), seeds=2)
+    assert axes_pairs(plan) == [("w", SEED), ("a", "b")]
+    records = [
+        _record(c, in_view=0.3 if (dict(c.factors).get("w"), c.seed) == ("9C", 1001) else 1.0) for c in plan.cells()
+    ]
+    agg = aggregate(records[::-1], "w", SEED)  # seeds in order whatever order the cells finished in
+    assert agg["a_values"] == ["9C", "I"] and agg["b_values"] == ["1000", "1001"]
+    assert agg["grids"]["in_view"] == [[1.0, 0.3], [1.0, 1.0]]
+    assert agg["grids"]["held"] == [[1.0, 0.0], [1.0, 1.0]]
 
 
 def test_contrast_at_range_falls_with_turbidity_and_range() -> None:
