@@ -57,6 +57,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run nothing: the table, summary and heatmaps of the cells already finished in OUT (a stopped sweep)",
     )
+    p.add_argument(
+        "--any-code",
+        action="store_true",
+        help="with --report: also the cells finished by other code, settings or weights (an archived map); counted",
+    )
 
 
 def build_plan(args: argparse.Namespace) -> Plan:
@@ -169,15 +174,21 @@ def run(args: argparse.Namespace) -> int:
     retried = sum(results.current(c) for c in todo)  # failed with this code and settings
     stale = sum(c.id in results.records and not results.current(c) for c in todo)
     planned = len(cells)
+    if args.any_code and not args.report:
+        raise UsageError("--any-code goes with --report (a sweep runs again what other code made)")
+    other = 0
     if args.report:  # only the cells that ran with this code and settings, failed ones included; nothing runs
-        cells = [c for c in cells if results.current(c)]
+        other = stale if args.any_code else 0
+        cells = [c for c in cells if results.current(c) or (args.any_code and c.id in results.records)]
         todo = []
         line = f"{planned} cells, {len(cells)} done, reporting those; {planned - len(cells)} not run"
     else:
         line = f"{planned} cells, {planned - len(todo)} already done, {len(todo)} to run"
         if retried:
             line += f" ({retried} failed before: run again)"
-    if stale:
+    if other:
+        line += f" ({other} of them made by other code, settings or weights)"
+    elif stale:
         line += f" ({stale} done before by other code, settings or weights{'' if args.report else ': run again'})"
     print(f"convoy sweep: {line}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
@@ -202,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
         **runner,
         "duration_s": plan.duration_s,
         "topology": str(plan.topology),
+        **({"other_code": other} if args.any_code else {}),
     }
     (args.out / "table.md").write_text(markdown(rows, names) + "\n")
     (args.out / "summary.json").write_text(json.dumps(total, indent=1) + "\n")

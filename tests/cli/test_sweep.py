@@ -117,6 +117,27 @@ def test_a_cell_that_raises_is_reported_and_the_others_go_on(tmp_path: Path) -> 
     assert json.loads(out.stdout)["summary"]["ran"] == 1 and len(_records(tmp_path)) == 3
 
 
+def test_report_any_code_tabulates_an_archived_map_and_counts_what_other_code_made(tmp_path: Path) -> None:
+    args = ("sweep", "--serial", "--topology", "topology/demo.toml", "--grid", "simulation.water=IB", "--duration", "2")
+    out = run_convoy(*args, "--out", str(tmp_path), "--format", "json", timeout=180)
+    assert out.returncode == 0, out.stderr
+    # As if the code had changed since: the record's fingerprint is no longer the cell's.
+    (record,) = _records(tmp_path)
+    (tmp_path / "cells.jsonl").write_text(json.dumps({**record, "fingerprint": "0" * 16}) + "\n")
+    out = run_convoy(*args, "--out", str(tmp_path), "--report", "--format", "json", timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "1 cells, 0 done, reporting those; 1 not run (1 done before by other code" in out.stderr
+    assert json.loads(out.stdout)["summary"]["cells"] == 0
+    out = run_convoy(*args, "--out", str(tmp_path), "--report", "--any-code", "--format", "json", timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "1 cells, 1 done, reporting those; 0 not run (1 of them made by other code" in out.stderr
+    summary = json.loads(out.stdout)["summary"]
+    assert summary["cells"] == 1 and summary["held"] == 1 and summary["other_code"] == 1 and summary["ran"] == 0
+    assert len(_records(tmp_path)) == 1  # nothing ran
+    out = run_convoy(*args, "--out", str(tmp_path), "--any-code")
+    assert out.returncode == 2 and "--any-code goes with --report" in out.stderr, out.stderr
+
+
 def test_the_quick_map_on_local_ray_resumes_after_a_kill(tmp_path: Path) -> None:
     """The quick variant of the robustness map: killed after its first cell, the same command runs
     only the cells that are missing, then the table, summary and heatmap are written. Every cell
