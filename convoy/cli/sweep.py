@@ -4,8 +4,9 @@ Every cell of the grid (``--grid KEY=V1,V2`` per factor, any key ``--set`` takes
 seeds) runs the same agent code as ``convoy sim``. Results are appended to ``OUT/cells.jsonl`` as
 cells finish, so the same command after an interruption runs only the cells that are missing or
 failed. At the end: a table (markdown or JSON) on stdout, ``OUT/table.md``, ``OUT/summary.json``
-and one heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``). ``--report`` runs nothing and
-writes those of the cells already finished (a sweep stopped before its end).
+and one heatmap PNG per pair of grid axes (``OUT/heatmap-A-B.png``; a factor alone in its block
+against the seed). ``--report`` runs nothing and writes those of the cells already finished (a
+sweep stopped before its end); with ``--any-code``, also of those another code made (counted).
 """
 
 from __future__ import annotations
@@ -176,9 +177,7 @@ def run(args: argparse.Namespace) -> int:
     planned = len(cells)
     if args.any_code and not args.report:
         raise UsageError("--any-code goes with --report (a sweep runs again what other code made)")
-    other = 0
-    if args.report:  # only the cells that ran with this code and settings, failed ones included; nothing runs
-        other = stale if args.any_code else 0
+    if args.report:  # the cells that ran with this code and settings (any code: every record), failed ones too
         cells = [c for c in cells if results.current(c) or (args.any_code and c.id in results.records)]
         todo = []
         line = f"{planned} cells, {len(cells)} done, reporting those; {planned - len(cells)} not run"
@@ -186,8 +185,8 @@ def run(args: argparse.Namespace) -> int:
         line = f"{planned} cells, {planned - len(todo)} already done, {len(todo)} to run"
         if retried:
             line += f" ({retried} failed before: run again)"
-    if other:
-        line += f" ({other} of them made by other code, settings or weights)"
+    if stale and args.any_code:
+        line += f" ({stale} of them made by other code, settings or weights)"
     elif stale:
         line += f" ({stale} done before by other code, settings or weights{'' if args.report else ': run again'})"
     print(f"convoy sweep: {line}", file=sys.stderr, flush=True)
@@ -213,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
         **runner,
         "duration_s": plan.duration_s,
         "topology": str(plan.topology),
-        **({"other_code": other} if args.any_code else {}),
+        **({"other_code": stale} if args.any_code else {}),
     }
     (args.out / "table.md").write_text(markdown(rows, names) + "\n")
     (args.out / "summary.json").write_text(json.dumps(total, indent=1) + "\n")
