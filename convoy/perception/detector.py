@@ -263,6 +263,11 @@ class TinyYOLOv2Detector(RegionDetector):
     """TinyYOLOv2 (paper Table I): 416×416, 13×13×30, about 15.8 M parameters."""
 
 
+@DETECTORS.register("wide_yolo")
+class WideYOLODetector(RegionDetector):
+    """WideYOLO (ours, :mod:`convoy.perception.models.wide_yolo`): 256×256, 8×8×30, about 228 k parameters."""
+
+
 def _vgg(name: str) -> type[VGGDetector]:
     doc = f"The paper's {name} (224×224, one box)."
     cls = type(f"{name.upper()}Detector", (VGGDetector,), {"__doc__": doc, "__module__": __name__})

@@ -86,6 +86,7 @@ DETECTORS = Registry(
     {
         "reduced_yolo": _NETWORKS,
         "tiny_yolov2": _NETWORKS,
+        "wide_yolo": _NETWORKS,
         "vgg16a": _NETWORKS,
         "vgg16b": _NETWORKS,
         "vgg16c": _NETWORKS,

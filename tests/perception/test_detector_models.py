@@ -68,10 +68,29 @@ def test_tiny_yolov2_is_table_i():
     assert conv_sides == [416, 208, 104, 52, 26, 13, 13, 13, 13]
 
 
+def test_wide_yolo_is_its_docstring():
+    m = spec("wide_yolo").build()
+    assert _layers(m) == [
+        ("conv", 16, 3, 2),
+        ("pool", 2, 2),
+        ("conv", 24, 3, 1),
+        ("pool", 2, 2),
+        ("conv", 48, 3, 1),
+        ("pool", 2, 2),
+        ("conv", 96, 3, 1),
+        ("pool", 2, 2),
+        ("conv", 192, 3, 1),
+        ("conv", 30, 1, 1),
+    ]
+    assert _sizes(m, 256) == [128, 64, 64, 32, 32, 16, 16, 8, 8, 8]
+    assert 220_000 < sum(p.numel() for p in m.parameters()) < 235_000
+
+
 @pytest.mark.parametrize(
     "name, shape, fc_width, convs",
     [
         ("reduced_yolo", (30, 6, 6), None, 10),
+        ("wide_yolo", (30, 8, 8), None, 6),
         ("tiny_yolov2", (30, 13, 13), None, 9),
         ("vgg16a", (5,), 128, 13),
         ("vgg16b", (5,), 128, 13),
@@ -116,7 +135,7 @@ def test_reduced_yolo_feature_length_is_1080():
 
 
 def test_registry_covers_every_model():
-    assert set(MODELS) == {"reduced_yolo", "tiny_yolov2", "vgg16a", "vgg16b", "vgg16c", "vgg15", "vgg8"}
+    assert set(MODELS) == {"reduced_yolo", "wide_yolo", "tiny_yolov2", "vgg16a", "vgg16b", "vgg16c", "vgg15", "vgg8"}
     with pytest.raises(KeyError, match="known: reduced_yolo"):
         spec("yolo9000")
 

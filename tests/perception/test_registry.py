@@ -22,9 +22,10 @@ def test_every_detector_name_resolves_to_a_factory_in_its_module(name):
         assert issubclass(factory, Detector) and factory.name == name
 
 
-def test_the_papers_detectors_and_baselines_are_registered():
+def test_the_papers_detectors_baselines_and_ours_are_registered():
     assert set(DETECTORS) == {
         "reduced_yolo",
+        "wide_yolo",
         "tiny_yolov2",
         "vgg16a",
         "vgg16b",

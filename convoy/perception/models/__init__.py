@@ -1,4 +1,4 @@
-"""The paper's detector networks (PyTorch): ReducedYOLO, TinyYOLOv2 and the VGG16 variants.
+"""The detector networks (PyTorch): the paper's ReducedYOLO, TinyYOLOv2 and VGG16 variants, and our WideYOLO.
 
 Each network is described by a :class:`ModelSpec` in :data:`MODELS`: how to build it, its input
 size, and which head it has (``"region"``: a YOLOv2 grid of 5 anchors × (4 box, objectness, 1 class)
@@ -41,6 +41,7 @@ MODELS: dict[str, ModelSpec] = {
     "reduced_yolo": ModelSpec(
         "reduced_yolo", "convoy.perception.models.reduced_yolo:ReducedYOLO", (416, 416), "region", 6
     ),
+    "wide_yolo": ModelSpec("wide_yolo", "convoy.perception.models.wide_yolo:WideYOLO", (256, 256), "region", 8),
     "tiny_yolov2": ModelSpec("tiny_yolov2", "convoy.perception.models.tiny_yolo:TinyYOLOv2", (416, 416), "region", 13),
     **{n: ModelSpec(n, "convoy.perception.models.vgg:build", (224, 224), "vgg", 0, (n,)) for n in _VGG},
 }
