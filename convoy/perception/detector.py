@@ -6,7 +6,8 @@ A :class:`Detector` turns one camera image into boxes with confidences::
     for d in det.detect(frame.image, frame.stamp):               # strongest first
         d.box.cx, d.box.cy, d.box.w, d.box.h, d.confidence       # normalised to the input image
 
-Built in: ``reduced_yolo`` and ``tiny_yolov2`` (YOLOv2 region heads, paper Tables I/II) and the VGG16
+Built in: ``reduced_yolo`` and ``tiny_yolov2`` (YOLOv2 region heads, paper Tables I/II), our
+``wide_yolo`` (the same head at 256×256, :mod:`convoy.perception.models.wide_yolo`) and the VGG16
 variants ``vgg16a``, ``vgg16b``, ``vgg16c``, ``vgg15``, ``vgg8`` (§IV-A-1); the others (``rrolo``,
 ``mdpm``, ``model_free``) live in their own modules, and every name is in
 :data:`convoy.perception.registry.DETECTORS` (a new detector: one module plus its line there).
