@@ -17,6 +17,8 @@ decoding as ReducedYOLO (an 8×8 grid). About 228 k parameters and 54 M multiply
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import torch
 from torch import nn
 
@@ -33,7 +35,7 @@ class WideYOLO(nn.Module):
     def __init__(self) -> None:
         super().__init__()
         layers: list[nn.Module] = [conv_bn_leaky(3, WIDTHS[0], 3, 2)]
-        for c_in, c_out in zip(WIDTHS, WIDTHS[1:], strict=False):
+        for c_in, c_out in pairwise(WIDTHS):
             layers += [nn.MaxPool2d(2, 2), conv_bn_leaky(c_in, c_out, 3)]
         self.features = nn.Sequential(*layers)
         self.head = head(WIDTHS[-1])
