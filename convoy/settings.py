@@ -74,7 +74,7 @@ def _describe(value: Any) -> str:
     return repr(value) if not isinstance(value, Mapping) else "a table"
 
 
-def _coerce(value: Any, tp: Any, where: str, source: str) -> Any:
+def _coerce(value: Any, tp: Any, where: str, source: str, base: Any = None) -> Any:
     """Check ``value`` against the type annotation ``tp``; return it in the dataclass's form."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
@@ -86,7 +86,7 @@ def _coerce(value: Any, tp: Any, where: str, source: str) -> Any:
             if arg is type(None):
                 continue
             try:
-                return _coerce(value, arg, where, source)
+                return _coerce(value, arg, where, source, base=base)
             except ConfigError as exc:
                 errors.append(exc)
         raise errors[0] if errors else ConfigError(f"{source}: {where} must not be empty")
@@ -111,7 +111,7 @@ def _coerce(value: Any, tp: Any, where: str, source: str) -> Any:
             return value
         if not isinstance(value, Mapping):
             raise ConfigError(f"{source}: {where} must be a table, got {_describe(value)}")
-        return build(tp, value, source=source, prefix=where)
+        return build(tp, value, source=source, prefix=where, base=base if isinstance(base, tp) else None)
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{source}: {where} must be true or false, got {_describe(value)}")
@@ -159,10 +159,15 @@ def _check_range(value: Any, meta: Mapping[str, Any], where: str, source: str) -
                 raise ConfigError(f"{source}: {where} must be {word} {bound}, got {value!r}")
 
 
-def build(cls: type[T], table: Mapping[str, Any], *, source: str = "<config>", prefix: str = "") -> T:
+def build(
+    cls: type[T], table: Mapping[str, Any], *, source: str = "<config>", prefix: str = "", base: T | None = None
+) -> T:
     """Make the settings dataclass ``cls`` from a TOML table, validating every key.
 
-    ``source`` names the file in messages; ``prefix`` is the dotted path of ``table`` in it.
+    ``source`` names the file in messages; ``prefix`` is the dotted path of ``table`` in it. A key
+    the table leaves out keeps its value in ``base`` (default: the field's default), also inside a
+    sub-table: ``[servo.forward]`` with only ``kp`` keeps the servo's own forward ``ki`` and limits,
+    not the bare ``PIDSettings`` defaults.
     """
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
@@ -176,11 +181,18 @@ def build(cls: type[T], table: Mapping[str, Any], *, source: str = "<config>", p
     kwargs = {}
     for name, f in fields.items():
         where = f"{prefix}.{name}" if prefix else name
+        if base is not None:
+            default = getattr(base, name)
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = f.default
         if name not in table:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            if default is dataclasses.MISSING:
                 raise ConfigError(f"{source}: missing key {where}")
+            kwargs[name] = default
             continue
-        value = _coerce(table[name], hints[name], where, source)
+        value = _coerce(table[name], hints[name], where, source, base=default)
         _check_range(value, f.metadata, where, source)
         kwargs[name] = value
     try:

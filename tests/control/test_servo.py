@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from convoy.control.servo import PID, AheadState, VisualServo
 from convoy.control.settings import FeedForwardSettings, PIDSettings, SearchSettings, ServoSettings
+from convoy.config import load_robot
 from convoy.settings import ConfigError, build
 from convoy.types import Box, Track
 
@@ -170,6 +171,23 @@ def test_settings_validation_names_the_key() -> None:
         build(ServoSettings, {"coast_full_s": 5.0}, source="x.toml", prefix="servo")
     with pytest.raises(ConfigError, match=r"servo.align_zero must be > servo.align_full \(0.2\), got 0.1"):
         build(ServoSettings, {"align_zero": 0.1}, source="x.toml", prefix="servo")
+
+
+def test_a_partial_gain_table_keeps_the_servos_own_defaults(tmp_path) -> None:
+    """``[servo.forward]`` with only ``kp`` changes kp, not the servo's ki, integral limit or slew.
+
+    (Until 2026-12-21 a partial table fell back to the bare ``PIDSettings`` defaults: ki 0, no rate
+    limit, so ``--set robots.servo.forward.kp=2.5`` silently removed the integral.)
+    """
+    own = ServoSettings().forward
+    s = build(ServoSettings, {"forward": {"kp": 2.5}}, source="x.toml", prefix="servo")
+    assert s.forward == replace(own, kp=2.5) and s.forward.ki == 0.4 and s.forward.rate_limit == 1.0
+    assert s.yaw == ServoSettings().yaw
+    robot = tmp_path / "aqua-1.toml"
+    robot.write_text('id = "aqua-1"\nrank = 1\nrole = "follower"\n[servo.yaw]\nki = 0.5\n')
+    cfg = load_robot(robot, ["servo.forward.kp=3.0"])
+    assert cfg.servo.forward == replace(own, kp=3.0)
+    assert cfg.servo.yaw == replace(ServoSettings().yaw, ki=0.5)
 
 
 def test_non_finite_time_is_rejected() -> None:
