@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from convoy.config import load_robot
 from convoy.control.servo import PID, AheadState, VisualServo
 from convoy.control.settings import FeedForwardSettings, PIDSettings, SearchSettings, ServoSettings
-from convoy.config import load_robot
 from convoy.settings import ConfigError, build
 from convoy.types import Box, Track
 
