@@ -91,8 +91,10 @@ class ServoSettings:
         doc="ey (image heights) → vertical speed (m/s, + up)",
     )
     forward: PIDSettings = setting(
-        PIDSettings(kp=1.5, ki=0.4, kd=0.0, integral_limit=0.6, dead_zone=0.0, max_output=1.0, rate_limit=1.0),
-        doc="area error → forward speed (m/s); never negative (no reversing)",
+        PIDSettings(kp=2.5, ki=0.4, kd=0.0, integral_limit=0.6, dead_zone=0.0, max_output=1.0, rate_limit=1.0),
+        doc="area error → forward speed (m/s); never negative (no reversing). kp 2.5 (was 1.5): with 1.5 a follower "
+        "lagged to about 2.5 m while the robot ahead sped up from rest to 0.6 m/s, beyond sight in 7C and 9C water; "
+        "chosen on validation seeds 7000/7001 (docs/sweeps/servo-kp.md)",
     )
     search: SearchSettings = setting(SearchSettings())
     feedforward: FeedForwardSettings = setting(FeedForwardSettings())
