@@ -2,7 +2,8 @@
 
 Good first-person scores are not enough: a candidate that scored well offline once split the
 convoy at 128 s in ``convoy sim --topology topology/line-5.toml`` (see the model card). These run
-the same agent cores as ``convoy agent`` in lockstep with the repository's ReducedYOLO.
+the same agent cores as ``convoy agent`` in lockstep with the robots' own detector (WideYOLO since
+badf944, ``robots/aqua-*.toml``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from convoy.eval.simulate import simulate
 from convoy.perception.detector import REPO_WEIGHTS
 from convoy.sim.settings import APPEARANCES, BodySettings
 
-pytestmark = pytest.mark.skipif(not (REPO_WEIGHTS / "reduced_yolo.pt").is_file(), reason="no shipped ReducedYOLO")
+pytestmark = pytest.mark.skipif(not (REPO_WEIGHTS / "wide_yolo.pt").is_file(), reason="no shipped WideYOLO")
 
 TOPOLOGY = Path(__file__).resolve().parents[2] / "topology"
 LINE5 = TOPOLOGY / "line-5.toml"
