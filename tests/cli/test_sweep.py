@@ -94,7 +94,7 @@ def test_a_bad_grid_key_or_value_is_one_line_and_exit_2(tmp_path: Path, grid: st
 
 
 def test_a_cell_that_raises_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
-    grid = "robots.detector.weights=weights/reduced_yolo.pt,/nonexistent/x.pt"
+    grid = "robots.detector.weights=weights/wide_yolo.pt,/nonexistent/x.pt"  # the robots' detector, and none
     args = ("sweep", "--serial", "--topology", "topology/demo.toml", "--grid", grid, "--duration", "2")
     out = run_convoy(*args, "--out", str(tmp_path), "--format", "json", timeout=180)
     assert out.returncode == 1, out.stderr

@@ -142,7 +142,7 @@ def test_a_result_of_other_code_settings_or_weights_is_run_again(
     robot.write_text(robot.read_text().replace("drop_after_s = 2.0", "drop_after_s = 1.5"))
     after_robot = [fingerprint(topo, c) for c in cells]
     assert all(a != b for a, b in zip(before, after_robot, strict=True))
-    weights = tmp_path / "robots" / "weights" / "reduced_yolo.pt"
+    weights = tmp_path / "robots" / "weights" / "wide_yolo.pt"  # the robots' detector
     weights.write_bytes(weights.read_bytes() + b"\0")
     assert fingerprint(topo, cells[0]) not in (before[0], after_robot[0])
     again = Results(tmp_path / "cells.jsonl", {c.id: fingerprint(topo, c) for c in cells})
@@ -249,7 +249,7 @@ def test_phantoms_are_each_followers_detector_on_empty_water_and_explain_a_break
     assert list(phantoms) == [r.id for r in topo.robots[1:]]
     for share, top, threshold in phantoms.values():
         assert share in {k / 8 for k in range(9)} and 0.0 <= top <= 1.0  # eight robot-free frames
-        assert threshold == pytest.approx(0.14, abs=0.01)  # the shipped weights' stored floor
+        assert threshold == pytest.approx(0.211, abs=0.01)  # the robots' WideYOLO weights' stored floor
         assert (share > 0) == (top >= threshold)
     other = following_phantoms(load_topology(DEMO, ["robots.detector.name=mdpm"]), seed=3)
     assert set(other.values()) == {None}  # no confidence threshold to compare with
