@@ -25,6 +25,7 @@ from typing import Any
 from convoy import types
 from convoy.agent.core import AgentCore, StepResult
 from convoy.agent.perception_worker import PerceptionWorker
+from convoy.agent.stall import StallWatch
 from convoy.config import RobotConfig
 from convoy.control.servo import AheadState
 from convoy.membership import Member, Roster
@@ -40,6 +41,10 @@ STATE_PERIOD_S = 0.1
 ALIVE_QUEUE = 4096  # liveliness events waiting to be read (drop-oldest beyond: a token flood)
 AHEAD_QUEUE = 1024  # states of the robot ahead waiting to be read (10 Hz normally: 100 s of them)
 TICK_WAIT_S = 0.02  # longest the 10 Hz tick waits for the perception step in progress
+STALL_FRACTION = 0.75
+"""A process that stood still this fraction of the link lease re-opens its sessions
+(:mod:`convoy.agent.stall`): Zenoh's keep-alives go every quarter lease, so after a freeze this long its
+peers may have closed their links to it."""
 
 
 @dataclass
@@ -107,6 +112,7 @@ class AgentNode:
         self._camera = camera  # a LocalCamera (video file or device) instead of the camera key
         self._pipeline: AgentCore | None = None
         self._pipeline_error: str | None = None
+        self._loader: threading.Thread | None = None
         self._wall = wall_clock
         self._mono = mono_clock
         self.stop = threading.Event()
@@ -118,6 +124,7 @@ class AgentNode:
         self.command = types.Command.zero()
         self._seq: dict[str, int] = {}
         self.relinks = 0
+        self.reopens = 0  # sessions re-opened after the process stood still (see STALL_FRACTION)
         self.links = 0
         self.target_visible = False
         self.queue_dropped = 0
@@ -160,6 +167,7 @@ class AgentNode:
             invalid_rx=self.counters.invalid_total,
             health={
                 "relinks": float(self.relinks),
+                "reopens": float(self.reopens),
                 "links": float(self.links),
                 "perception_ready": float(self._pipeline is not None),
                 "perception_failed": float(self._pipeline_error is not None),
@@ -180,6 +188,33 @@ class AgentNode:
         return contextlib.nullcontext(fleet_session) if self.body is None else open_session(self.body)
 
     def run(self) -> int:
+        """Run until ``stop`` is set. After the process stood still for most of a link lease (SIGSTOP, a
+        paused VM) the node closes and re-opens its sessions, so that every peer hears it afresh."""
+        limit = STALL_FRACTION * self.network.lease_ms / 1000.0
+        watch = StallWatch(self._mono, limit, on_stall=self.wake.set, name=f"{self.robot.id}-stall").start()
+        try:
+            while (stall := self._run_sessions(watch)) is not None:
+                self._after_stall(stall)
+        finally:
+            watch.close()
+        return 0
+
+    def _after_stall(self, stall: float) -> None:
+        self.reopens += 1
+        log.warning(
+            "%s: the process stood still %.2f s (link lease %.2f s): re-opening the sessions",
+            self.robot.id,
+            stall,
+            self.network.lease_ms / 1000.0,
+        )
+        # A fresh view: the new liveliness subscriber hears who is alive now, and the robot ahead is
+        # subscribed to again on the new session.
+        self.roster = Roster(self.network.debounce_s)
+        self.predecessor = None
+        self.ahead = None
+
+    def _run_sessions(self, watch: StallWatch) -> float | None:
+        """One life of the fleet and body sessions; None when ``stop`` ends it, else the stall (s) that did."""
         import zenoh
 
         fleet, me = self.fleet, self.robot.id
@@ -209,8 +244,9 @@ class AgentNode:
             pred_sub = pred_in = None
             if self._camera is not None:
                 self._camera.notify = wake.set
-            if self._factory is not None:
-                threading.Thread(target=self._load_pipeline, name=f"{me}-perception", daemon=True).start()
+            if self._factory is not None and self._loader is None:  # once, after this robot has joined
+                self._loader = threading.Thread(target=self._load_pipeline, name=f"{me}-perception", daemon=True)
+                self._loader.start()
             worker = PerceptionWorker(f"{me}-frames", self._perceive, lambda exc: self.counters.bad("camera", exc))
             next_state = next_links = self._mono()
             try:
@@ -220,6 +256,8 @@ class AgentNode:
                     wake.wait(max(0.0, due - self._mono()))
                     wake.clear()
                     now = self._mono()
+                    if (stall := watch.take()) is not None:  # also a freeze while these sessions opened
+                        return stall
                     if self._drain_liveliness(alive_in) | self.roster.expire(now):
                         pred_sub, pred_in = self._relink(session, pred_sub, pred_in)
                     if pred_in is not None:
@@ -263,7 +301,7 @@ class AgentNode:
                 for entity in (pred_sub, camera_sub, tele_pub, cmd_pub, state_pub, alive_sub):
                     if entity is not None:
                         entity.undeclare()
-        return 0
+        return None
 
     def _start_camera(self) -> None:
         """Start the local camera once there is a pipeline to see its frames (or none will come)."""

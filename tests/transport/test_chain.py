@@ -11,6 +11,7 @@ import pytest
 
 from convoy.shore.station import ShoreStation
 from convoy.transport import NetworkOptions
+from convoy.wire import State
 from tests.conftest import ROOT, Processes, shore_once, wait_until
 
 pytestmark = pytest.mark.zenoh
@@ -48,15 +49,23 @@ def pred_of(snap: dict, robot: str) -> str | None:
 
 
 def freeze_aqua_2_and_thaw(station, proc, full: list[str]) -> tuple[float, float]:
-    """SIGSTOP aqua-2: aqua-3 re-links to aqua-1 within 2.5 s; SIGCONT: the chain ``full`` is whole within 2 s."""
+    """SIGSTOP aqua-2: aqua-3 re-links to aqua-1 within 2.5 s; SIGCONT: aqua-2 re-opens its sessions and
+    the chain ``full`` is whole, with a state of aqua-2's newer than the freeze, within 2 s."""
+
+    def aqua_2() -> State:
+        return station.monitor.robots["aqua-2"].state
+
+    reopens = aqua_2().health["reopens"]
     proc.send_signal(signal.SIGSTOP)
     try:
         t_stop, _ = wait_for(station, lambda s: pred_of(s, "aqua-3") == "aqua-1", 6.0)
     finally:
         proc.send_signal(signal.SIGCONT)
+        thawed = time.time()  # the shore keeps aqua-2's last state: wait for one sent after the thaw
     assert t_stop <= 2.5, f"SIGSTOP: aqua-3 re-linked after {t_stop:.2f} s"
-    t_cont, _ = wait_for(station, lambda s: s["chain"] == full, 5.0)
+    t_cont, _ = wait_for(station, lambda s: s["chain"] == full and aqua_2().t > thawed, 5.0)
     assert t_cont <= 2.0, f"SIGCONT: chain whole again after {t_cont:.2f} s"
+    assert aqua_2().health["reopens"] == reopens + 1, aqua_2().health  # the freeze was noticed at once
     return t_stop, t_cont
 
 
@@ -88,9 +97,9 @@ def test_relink_after_kill_freeze_and_restart(procs: Processes, fleet: str) -> N
         wait_for(station, lambda s: s["chain"] == FULL, 10.0)
 
         procs.procs["aqua-2"].kill()
-        t_kill, snap = wait_for(station, lambda s: pred_of(s, "aqua-3") == "aqua-1", 5.0)
-        assert t_kill <= 2.0, f"SIGKILL: aqua-3 re-linked after {t_kill:.2f} s"
-        assert snap["chain"] == ["aqua-0", "aqua-1", "aqua-3", "aqua-4"]
+        # The shore may hear aqua-3's re-link before aqua-2's token goes: wait for the whole new chain.
+        t_kill, _ = wait_for(station, lambda s: s["chain"] == ["aqua-0", "aqua-1", "aqua-3", "aqua-4"], 5.0)
+        assert t_kill <= 2.0, f"SIGKILL: aqua-3 re-linked and aqua-2 gone after {t_kill:.2f} s"
 
         start_agent(procs, fleet, "aqua-2")
         t_back, _ = wait_for(station, lambda s: s["chain"] == FULL, 5.0)
@@ -149,3 +158,39 @@ def test_two_fleets_never_see_each_other(procs: Processes, fleet: str) -> None:
         assert procs.stop(robot + "-b") == 0
     wait_until(lambda: shore_once(other, "--wait", "0.5")["robots"] == [], 5.0, "fleet B gone from its shore")
     assert shore_once(fleet, "--expect", "3", "--timeout", "5")["chain"] == ROBOTS[:3]
+
+
+@pytest.mark.slow
+def test_a_robot_frozen_again_and_again_is_seen_again_by_the_shore_every_time(procs: Processes, fleet: str) -> None:
+    """A peer frozen past the link lease must come back for every peer, the shore included.
+
+    Zenoh 1.x can keep a thawed peer's old face state (declarations, key-expression ids) towards a peer
+    that already closed the link: the shore then drops its samples as "unknown scope" and never hears
+    its liveliness token again. The agent re-opens its session after such a stall.
+    """
+    robots = ROBOTS[:3]
+    for robot in robots:
+        start_agent(procs, fleet, robot)
+    with ShoreStation(NetworkOptions(fleet=fleet)) as station:
+        wait_for(station, lambda s: s["chain"] == robots, 10.0)
+
+        def aqua_2() -> State:
+            return station.monitor.robots["aqua-2"].state
+
+        took = []
+        for freezes in range(1, 21):
+            proc = procs.procs["aqua-2"]
+            proc.send_signal(signal.SIGSTOP)
+            try:
+                wait_for(station, lambda s: pred_of(s, "aqua-2") == "absent", 6.0)
+            finally:
+                proc.send_signal(signal.SIGCONT)
+                thawed = time.time()
+            # Back means a state sent after the thaw, not only its token (the shore keeps the last state).
+            t_back, _ = wait_for(station, lambda s, thawed=thawed: s["chain"] == robots and aqua_2().t > thawed, 5.0)
+            took.append(round(t_back, 2))
+            # One re-open per freeze: each was longer than the lease (the shore needs lease + debounce).
+            assert aqua_2().health["reopens"] == freezes, (freezes, aqua_2().health)
+        assert max(took) <= 2.0, took
+    for robot in robots:
+        assert procs.stop(robot) == 0, procs.log(robot)
