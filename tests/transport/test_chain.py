@@ -191,6 +191,7 @@ def test_a_robot_frozen_again_and_again_is_seen_again_by_the_shore_every_time(pr
             took.append(round(t_back, 2))
             # One re-open per freeze: each was longer than the lease (the shore needs lease + debounce).
             assert aqua_2().health["reopens"] == freezes, (freezes, aqua_2().health)
+        print(f"20 freezes: the shore heard aqua-2 again {min(took):.2f}–{max(took):.2f} s after each thaw")
         assert max(took) <= 2.0, took
     for robot in robots:
         assert procs.stop(robot) == 0, procs.log(robot)
