@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import random
+import signal
 import time
+from collections.abc import Callable
 
 import msgpack
 import pytest
@@ -18,10 +20,11 @@ from tests.transport.test_chain import ROBOTS, start_agent, wait_for
 pytestmark = pytest.mark.zenoh
 
 
-def test_mesh_neighbours_only_and_shore_on_the_head_sees_all(procs: Processes, fleet: str) -> None:
-    # Router-to-router links (the shore is a client and not counted): the ends have one neighbour,
-    # the middle robots two, and nobody has a link to a robot that is not its neighbour.
-    expected = {"aqua-0": 1, "aqua-1": 2, "aqua-2": 2, "aqua-3": 2, "aqua-4": 1}
+def start_mesh(
+    procs: Processes, fleet: str, check: Callable[[ShoreStation], None] = lambda station: None
+) -> tuple[int, dict]:
+    """Five agents as Zenoh routers, each listening on its own port and connected to the one ahead;
+    ``check`` runs with a shore (a client of the head) once the chain is whole. (base port, snapshot)."""
 
     def exited() -> list[str]:
         return [r for r in ROBOTS if procs.procs[r].poll() is not None]
@@ -35,25 +38,63 @@ def test_mesh_neighbours_only_and_shore_on_the_head_sees_all(procs: Processes, f
             if i:
                 net += ["--connect", f"tcp/127.0.0.1:{base + i - 1}"]
             start_agent(procs, fleet, robot, *net)
-        shore = NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{base}",))
-        with ShoreStation(shore) as station:
+        with ShoreStation(mesh_shore(fleet, base)) as station:
             _, snap = wait_for(station, lambda s: s["chain"] == ROBOTS or exited(), 15.0)
             if exited():
                 assert all("Address already in use" in procs.log(r) for r in exited()), procs.log(exited()[0])
                 procs.close()
                 continue
+            check(station)
+        return base, snap
+    raise AssertionError("three blocks of ports were taken by other processes before the agents bound them")
 
-            def links() -> dict[str, float]:
-                return {r: v.state.health["links"] for r, v in station.monitor.robots.items() if v.state is not None}
 
-            wait_for(station, lambda s: links() == expected, 5.0)  # links are sampled once a second
-        break
-    else:
-        raise AssertionError("three blocks of ports were taken by other processes before the agents bound them")
+def mesh_shore(fleet: str, base: int) -> NetworkOptions:
+    return NetworkOptions(fleet=fleet, mode="client", connect=(f"tcp/127.0.0.1:{base}",))
+
+
+def test_mesh_neighbours_only_and_shore_on_the_head_sees_all(procs: Processes, fleet: str) -> None:
+    # Router-to-router links (the shore is a client and not counted): the ends have one neighbour,
+    # the middle robots two, and nobody has a link to a robot that is not its neighbour.
+    expected = {"aqua-0": 1, "aqua-1": 2, "aqua-2": 2, "aqua-3": 2, "aqua-4": 1}
+
+    def links_as_expected(station: ShoreStation) -> None:
+        def links() -> dict[str, float]:
+            return {r: v.state.health["links"] for r, v in station.monitor.robots.items() if v.state is not None}
+
+        wait_for(station, lambda s: links() == expected, 5.0)  # links are sampled once a second
+
+    base, snap = start_mesh(procs, fleet, links_as_expected)
     assert [r["id"] for r in snap["robots"]] == ROBOTS
     # The CLI shore, linked to aqua-0 only, sees the whole chain too.
     out = shore_once(fleet, "--mode", "client", "--connect", f"tcp/127.0.0.1:{base}", "--expect", "5", "--timeout", "8")
     assert out["chain"] == ROBOTS
+    for robot in ROBOTS:
+        assert procs.stop(robot) == 0, procs.log(robot)
+
+
+def test_a_frozen_mesh_robot_re_opens_on_its_own_port_and_the_chain_heals(procs: Processes, fleet: str) -> None:
+    """aqua-2 relays for aqua-3 and aqua-4 (the shore hears them through it). Frozen past the lease it
+    re-opens its sessions on its fixed listen port; the chain and the shore's view come back whole."""
+    base, _ = start_mesh(procs, fleet)
+    with ShoreStation(mesh_shore(fleet, base)) as station:
+        wait_for(station, lambda s: s["chain"] == ROBOTS, 10.0)
+        procs.procs["aqua-2"].send_signal(signal.SIGSTOP)
+        try:
+            wait_for(station, lambda s: "aqua-2" not in [r["id"] for r in s["robots"]], 6.0)
+        finally:
+            procs.procs["aqua-2"].send_signal(signal.SIGCONT)
+            thawed = time.time()
+
+        def fresh(s: dict) -> bool:
+            views = station.monitor.robots
+            return s["chain"] == ROBOTS and all(views[r].state.t > thawed for r in ROBOTS[2:])
+
+        t_back, _ = wait_for(station, fresh, 10.0)
+        assert station.monitor.robots["aqua-2"].state.health["reopens"] == 1
+    assert "Address already in use" not in procs.log("aqua-2"), procs.log("aqua-2")
+    print(f"mesh: aqua-2 and the robots behind it heard again {t_back:.2f} s after the thaw")
+    assert t_back <= 3.0
     for robot in ROBOTS:
         assert procs.stop(robot) == 0, procs.log(robot)
 
