@@ -9,7 +9,9 @@ kind, and dropped; any exception from one sample is counted the same way and the
 The liveliness token is declared before the detector is loaded, so a robot joins the chain at once
 and its perception warms up in the background. Frames are decoded and detected on a worker thread
 (:mod:`convoy.agent.perception_worker`) so that state and commands keep their 10 Hz whatever a
-frame costs; every queue is bounded (drop-oldest, counted).
+frame costs; every queue is bounded (drop-oldest, counted). After the whole process stood still
+for most of a link lease (SIGSTOP, a paused VM) the node closes and re-opens its sessions
+(:mod:`convoy.agent.stall` says why), so that every peer hears it afresh.
 """
 
 from __future__ import annotations
