@@ -53,13 +53,11 @@ class StallWatch:
         self._on_stall = on_stall
         self._lock = threading.Lock()
         self._stall: float | None = None
-        self._last: float | None = None
-        self._cpu_last = 0.0
+        self._last, self._cpu_last = clock(), cpu_clock()
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> StallWatch:
-        self._tick()
         self._thread.start()
         return self
 
@@ -78,9 +76,7 @@ class StallWatch:
     def _tick(self) -> None:
         with self._lock:
             now, cpu = self._clock(), self._cpu_clock()
-            stall = None
-            if self._last is not None:
-                stall = frozen_for(now - self._last, cpu - self._cpu_last, self.period_s, self.limit_s)
+            stall = frozen_for(now - self._last, cpu - self._cpu_last, self.period_s, self.limit_s)
             self._last, self._cpu_last = now, cpu
             if stall is not None:
                 self._stall = max(self._stall or 0.0, stall)

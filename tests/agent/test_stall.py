@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from convoy.agent.stall import StallWatch, frozen_for
@@ -28,7 +30,7 @@ def test_take_reports_a_freeze_once_even_before_the_watchs_thread_wakes() -> Non
     clocks = Clocks()
     woken = []
     watch = StallWatch(lambda: clocks.wall, 0.75, cpu_clock=lambda: clocks.cpu, on_stall=lambda: woken.append(1))
-    watch._tick()  # as start() does, without the thread: the clocks here are the test's
+    # Not started: no thread, the test's clocks and take() alone.
     clocks.advance(0.04, 0.01)
     assert watch.take() is None
     clocks.advance(2.0, 0.002)  # SIGSTOP for two seconds
@@ -45,8 +47,6 @@ def test_the_watch_needs_a_period_below_its_limit() -> None:
 
 
 def test_a_running_process_is_never_taken_for_frozen() -> None:
-    import time
-
     watch = StallWatch(time.monotonic, 0.3, period_s=0.02).start()
     try:
         time.sleep(0.5)

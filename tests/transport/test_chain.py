@@ -48,6 +48,18 @@ def pred_of(snap: dict, robot: str) -> str | None:
     return "absent"
 
 
+def freeze(station: ShoreStation, proc, until: Callable[[dict], bool], timeout: float) -> tuple[float, float]:
+    """SIGSTOP ``proc`` until the shore's snapshot satisfies ``until``, then SIGCONT (always).
+    (Seconds the condition took, wall time of the thaw: a state of the robot's sent later is new.)"""
+    proc.send_signal(signal.SIGSTOP)
+    try:
+        took, _ = wait_for(station, until, timeout)
+    finally:
+        proc.send_signal(signal.SIGCONT)
+        thawed = time.time()
+    return took, thawed
+
+
 def freeze_aqua_2_and_thaw(station, proc, full: list[str]) -> tuple[float, float]:
     """SIGSTOP aqua-2: aqua-3 re-links to aqua-1 within 2.5 s; SIGCONT: aqua-2 re-opens its sessions and
     the chain ``full`` is whole, with a state of aqua-2's newer than the freeze, within 2 s."""
@@ -56,13 +68,9 @@ def freeze_aqua_2_and_thaw(station, proc, full: list[str]) -> tuple[float, float
         return station.monitor.robots["aqua-2"].state
 
     reopens = aqua_2().health["reopens"]
-    proc.send_signal(signal.SIGSTOP)
-    try:
-        t_stop, _ = wait_for(station, lambda s: pred_of(s, "aqua-3") == "aqua-1", 6.0)
-    finally:
-        proc.send_signal(signal.SIGCONT)
-        thawed = time.time()  # the shore keeps aqua-2's last state: wait for one sent after the thaw
+    t_stop, thawed = freeze(station, proc, lambda s: pred_of(s, "aqua-3") == "aqua-1", 6.0)
     assert t_stop <= 2.5, f"SIGSTOP: aqua-3 re-linked after {t_stop:.2f} s"
+    # The shore keeps aqua-2's last state: wait for one sent after the thaw.
     t_cont, _ = wait_for(station, lambda s: s["chain"] == full and aqua_2().t > thawed, 5.0)
     assert t_cont <= 2.0, f"SIGCONT: chain whole again after {t_cont:.2f} s"
     assert aqua_2().health["reopens"] == reopens + 1, aqua_2().health  # the freeze was noticed at once
@@ -179,13 +187,7 @@ def test_a_robot_frozen_again_and_again_is_seen_again_by_the_shore_every_time(pr
 
         took = []
         for freezes in range(1, 21):
-            proc = procs.procs["aqua-2"]
-            proc.send_signal(signal.SIGSTOP)
-            try:
-                wait_for(station, lambda s: pred_of(s, "aqua-2") == "absent", 6.0)
-            finally:
-                proc.send_signal(signal.SIGCONT)
-                thawed = time.time()
+            _, thawed = freeze(station, procs.procs["aqua-2"], lambda s: pred_of(s, "aqua-2") == "absent", 6.0)
             # Back means a state sent after the thaw, not only its token (the shore keeps the last state).
             t_back, _ = wait_for(station, lambda s, thawed=thawed: s["chain"] == robots and aqua_2().t > thawed, 5.0)
             took.append(round(t_back, 2))

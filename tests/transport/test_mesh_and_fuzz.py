@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import random
-import signal
 import time
 from collections.abc import Callable
 
@@ -15,7 +14,7 @@ from convoy.transport import NetworkOptions, open_session
 from convoy.wire import State, encode, keys
 from tests.conftest import ROOT, Processes, free_port_block, shore_once, wait_until
 from tests.transport.hostile import with_nested_field
-from tests.transport.test_chain import ROBOTS, start_agent, wait_for
+from tests.transport.test_chain import ROBOTS, freeze, pred_of, start_agent, wait_for
 
 pytestmark = pytest.mark.zenoh
 
@@ -79,12 +78,7 @@ def test_a_frozen_mesh_robot_re_opens_on_its_own_port_and_the_chain_heals(procs:
     base, _ = start_mesh(procs, fleet)
     with ShoreStation(mesh_shore(fleet, base)) as station:
         wait_for(station, lambda s: s["chain"] == ROBOTS, 10.0)
-        procs.procs["aqua-2"].send_signal(signal.SIGSTOP)
-        try:
-            wait_for(station, lambda s: "aqua-2" not in [r["id"] for r in s["robots"]], 6.0)
-        finally:
-            procs.procs["aqua-2"].send_signal(signal.SIGCONT)
-            thawed = time.time()
+        _, thawed = freeze(station, procs.procs["aqua-2"], lambda s: pred_of(s, "aqua-2") == "absent", 6.0)
 
         def fresh(s: dict) -> bool:
             views = station.monitor.robots
