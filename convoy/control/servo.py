@@ -65,6 +65,15 @@ def _clamp(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 
 
+def _slew(prev: float, target: float, axis: PIDSettings, dt: float, lo: float | None = None) -> float:
+    """``target`` moved from ``prev`` by at most ``axis.rate_limit``·``dt`` (0: unlimited), then kept
+    within ``lo`` (default −max_output) … ``axis.max_output``."""
+    if axis.rate_limit > 0:
+        step = axis.rate_limit * dt
+        target = _clamp(target, prev - step, prev + step)
+    return _clamp(target, -axis.max_output if lo is None else lo, axis.max_output)
+
+
 def _dead(e: float, dz: float) -> float:
     if dz <= 0:
         return e
@@ -74,10 +83,10 @@ def _dead(e: float, dz: float) -> float:
 class PID:
     """One PID axis (see :class:`~convoy.control.settings.PIDSettings`); outputs within ±max_output."""
 
-    def __init__(self, s: PIDSettings, lo: float | None = None, hi: float | None = None) -> None:
+    def __init__(self, s: PIDSettings) -> None:
         self.s = s
-        self.lo = -s.max_output if lo is None else lo
-        self.hi = s.max_output if hi is None else hi
+        self.lo = -s.max_output
+        self.hi = s.max_output
         self.reset()
 
     def reset(self) -> None:
@@ -85,7 +94,6 @@ class PID:
         self.integral = 0.0  # in output units (ki·∫e)
         self.derivative = 0.0
         self.last_error: float | None = None
-        self.output = 0.0
 
     def step(self, error: float, dt: float, *, allow_integral: bool = True) -> tuple[float, bool]:
         """The output for ``error`` after ``dt`` seconds, and whether it saturated."""
@@ -120,14 +128,18 @@ class VisualServo:
 
     def reset(self) -> None:
         """Zero command, forget the integrals and the last box."""
-        for pid in (self.yaw, self.vertical, self.forward):
-            pid.reset()
+        self._drop_track()
         self._last_now: float | None = None
         self._last_box_t: float | None = None
         self._last_ex = 0.0
         self._last_cmd = Command.zero()
-        self._track_id = None
         self._track_start: float | None = None
+
+    def _drop_track(self) -> None:
+        """Forget the track and every axis's integral and derivative."""
+        for pid in (self.yaw, self.vertical, self.forward):
+            pid.reset()
+        self._track_id = None
 
     # -- errors ---------------------------------------------------------------------------------
     def errors(self, track: Track) -> ServoErrors:
@@ -163,25 +175,17 @@ class VisualServo:
         return self._stop()
 
     def _stop(self) -> ServoOutput:
-        for pid in (self.yaw, self.vertical, self.forward):
-            pid.reset()
-        self._track_id = None
+        self._drop_track()
         self._last_cmd = Command.zero()
         return ServoOutput(Command.zero(), ServoErrors(), "stopped")
 
     def _search(self, dt: float) -> ServoOutput:
         s = self.settings
-        self.vertical.reset()
-        self.forward.reset()
-        self.yaw.reset()
-        self._track_id = None
+        self._drop_track()
         # Turn towards the side the box was last on (box right of centre → turn right, negative).
         target_yaw = -math.copysign(s.search.yaw_rate, self._last_ex if self._last_ex != 0 else 1.0)
-        yaw = self._slew(self._last_cmd.yaw_rate, target_yaw, s.yaw.rate_limit, dt)
-        yaw = _clamp(yaw, -s.yaw.max_output, s.yaw.max_output)
-        fwd = _clamp(
-            self._slew(self._last_cmd.forward, s.search.forward, s.forward.rate_limit, dt), 0.0, s.forward.max_output
-        )
+        yaw = _slew(self._last_cmd.yaw_rate, target_yaw, s.yaw, dt)
+        fwd = _slew(self._last_cmd.forward, s.search.forward, s.forward, dt, lo=0.0)
         cmd = Command(yaw_rate=yaw, forward=fwd)
         self._last_cmd = cmd
         return ServoOutput(cmd, ServoErrors(), "searching")
@@ -193,13 +197,6 @@ class VisualServo:
         if s.align_full <= 0 or off <= s.align_full:
             return 1.0
         return _clamp((s.align_zero - off) / (s.align_zero - s.align_full), 0.0, 1.0)
-
-    @staticmethod
-    def _slew(prev: float, target: float, rate: float, dt: float) -> float:
-        if rate <= 0:
-            return target
-        step = rate * dt
-        return _clamp(target, prev - step, prev + step)
 
     def _follow(self, track: Track, now: float, dt: float, ahead: AheadState | None) -> ServoOutput:
         s = self.settings
@@ -251,17 +248,9 @@ class VisualServo:
         yaw *= scale
         vertical *= scale
         forward *= scale
-        yaw = _clamp(
-            self._slew(self._last_cmd.yaw_rate, yaw, s.yaw.rate_limit, dt), -s.yaw.max_output, s.yaw.max_output
-        )
-        vertical = _clamp(
-            self._slew(self._last_cmd.vertical, vertical, s.vertical.rate_limit, dt),
-            -s.vertical.max_output,
-            s.vertical.max_output,
-        )
-        forward = _clamp(
-            self._slew(self._last_cmd.forward, forward, s.forward.rate_limit, dt), 0.0, s.forward.max_output
-        )
+        yaw = _slew(self._last_cmd.yaw_rate, yaw, s.yaw, dt)
+        vertical = _slew(self._last_cmd.vertical, vertical, s.vertical, dt)
+        forward = _slew(self._last_cmd.forward, forward, s.forward, dt, lo=0.0)
         if ea <= 0 and not use_ff:
             forward = 0.0  # at once, not slewed: the paper's rule
         cmd = Command(yaw_rate=yaw, forward=forward, vertical=vertical)

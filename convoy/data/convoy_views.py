@@ -105,9 +105,8 @@ def generate_convoy_views(
                     (out / "images" / f"{stem}.jpg").write_bytes(frame.view.jpeg)
                     (out / "labels" / f"{stem}.txt").write_text(format_label(boxes))
                     stats["images"] += 1
-                    stats["boxes"][str(len(boxes))] = stats["boxes"].get(str(len(boxes)), 0) + 1
-                    stats["water"][sim.water] = stats["water"].get(sim.water, 0) + 1
-                    stats["background"][sim.background] = stats["background"].get(sim.background, 0) + 1
+                    for key, val in (("boxes", str(len(boxes))), ("water", sim.water), ("background", sim.background)):
+                        stats[key][val] = stats[key].get(val, 0) + 1
                     if progress is not None:
                         progress(stats["images"], count)
         seq += 1

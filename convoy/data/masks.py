@@ -50,14 +50,9 @@ def read_masks(root: Path) -> list[Sample]:
             raise DatasetError(f"{mask_path}: not a readable mask image")
         ys, xs = np.nonzero(mask > 127)
         h, w = mask.shape
-        boxes = (
-            ()
-            if xs.size == 0
-            else (
-                Box.from_xyxy(
-                    float(xs.min()) / w, float(ys.min()) / h, float(xs.max() + 1) / w, float(ys.max() + 1) / h
-                ),
-            )
-        )
+        boxes: tuple[Box, ...] = ()
+        if xs.size:
+            x0, y0, x1, y1 = float(xs.min()) / w, float(ys.min()) / h, float(xs.max() + 1) / w, float(ys.max() + 1) / h
+            boxes = (Box.from_xyxy(x0, y0, x1, y1),)
         out.append(Sample(img, boxes, "", i))
     return out

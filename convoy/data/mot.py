@@ -14,7 +14,7 @@ from convoy.types import Box
 
 
 def write_sequence(
-    seq_dir: Path, frames: list[tuple[bytes, Box | None, float]], size: tuple[int, int], fps: float, target_id: int = 1
+    seq_dir: Path, frames: list[tuple[bytes, Box | None, float]], size: tuple[int, int], fps: float
 ) -> None:
     """Write JPEG frames with (box or None, visible fraction) as one MOTChallenge sequence."""
     seq_dir = Path(seq_dir)
@@ -26,9 +26,7 @@ def write_sequence(
         (seq_dir / "img1" / f"{i + 1:06d}.jpg").write_bytes(jpeg)
         if box is not None:
             x0, y0, x1, y1 = box.xyxy()
-            lines.append(
-                f"{i + 1},{target_id},{x0 * w:.2f},{y0 * h:.2f},{(x1 - x0) * w:.2f},{(y1 - y0) * h:.2f},1,1,{vis:.3f}"
-            )
+            lines.append(f"{i + 1},1,{x0 * w:.2f},{y0 * h:.2f},{(x1 - x0) * w:.2f},{(y1 - y0) * h:.2f},1,1,{vis:.3f}")
     (seq_dir / "gt" / "gt.txt").write_text("\n".join(lines) + ("\n" if lines else ""))
     (seq_dir / "seqinfo.ini").write_text(
         "[Sequence]\n"

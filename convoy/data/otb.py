@@ -89,21 +89,3 @@ def read_otb(root: Path) -> list[Sample]:
     if not seqs:
         raise DatasetError(f"{root}: no <sequence>/groundtruth_rect.txt found")
     return [s for d in seqs for s in read_sequence(d)]
-
-
-def write_sequence(seq_dir: Path, frames: list[tuple[bytes, Box | None]], size: tuple[int, int]) -> None:
-    """Write one sequence in this layout: JPEG bytes and boxes, ``groundtruth_rect.txt`` in integer pixels."""
-    seq_dir = Path(seq_dir)
-    (seq_dir / "img").mkdir(parents=True, exist_ok=True)
-    w, h = size
-    lines = []
-    for i, (jpeg, box) in enumerate(frames):
-        (seq_dir / "img" / f"{i + 1:04d}.jpg").write_bytes(jpeg)
-        if box is None:
-            lines.append("0,0,0,0")
-        else:
-            x0, y0, x1, y1 = box.xyxy()
-            lines.append(
-                f"{round(x0 * w)},{round(y0 * h)},{max(1, round((x1 - x0) * w))},{max(1, round((y1 - y0) * h))}"
-            )
-    (seq_dir / "groundtruth_rect.txt").write_text("\n".join(lines) + "\n")

@@ -95,17 +95,4 @@ class Body:
         st = self.state
         r = rotation(st.roll, st.pitch, st.yaw)
         v = r.T @ st.ground_velocity
-        return Pose(
-            float(st.position[0]),
-            float(st.position[1]),
-            float(st.position[2]),
-            st.roll,
-            st.pitch,
-            st.yaw,
-            float(v[0]),
-            float(v[1]),
-            float(v[2]),
-            float(st.rates[0]),
-            float(st.rates[1]),
-            float(st.rates[2]),
-        )
+        return Pose(*map(float, st.position), st.roll, st.pitch, st.yaw, *map(float, v), *map(float, st.rates))

@@ -143,18 +143,15 @@ class WorldNode:
                             rid: BodyPose(p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
                             for rid, p in self.world.poses().items()
                         }
-                        truth_pub.put(
-                            encode(
-                                WorldTruth(
-                                    sender=SENDER,
-                                    seq=self._next("truth"),
-                                    t=stamp,
-                                    poses=poses,
-                                    observers=tuple(observers),
-                                    boxes=tuple(boxes),
-                                )
-                            )
+                        truth = WorldTruth(
+                            sender=SENDER,
+                            seq=self._next("truth"),
+                            t=stamp,
+                            poses=poses,
+                            observers=tuple(observers),
+                            boxes=tuple(boxes),
                         )
+                        truth_pub.put(encode(truth))
             finally:
                 for e in (cmd_sub, truth_pub, *cams.values()):
                     e.undeclare()

@@ -75,7 +75,6 @@ FAR_M = 300.0
 NEAR_M = 0.05
 SNELL_COS = math.cos(math.radians(48.6))
 _LOW = 4  # background rays are traced on a grid this many times coarser
-_LUT_BINS = 2048  # range bins of the water tables
 
 
 @dataclass(frozen=True, slots=True)
@@ -551,11 +550,8 @@ class Renderer:
         ``faces`` (a :class:`_Faces`, in part order), or ``None`` when no face is visible."""
         body = tg.body
         m = model(body.appearance, body.scale)
-        wob = math.radians(body.gait_wobble_deg)
-        ph = 2 * math.pi * body.gait_hz * t + tg.gait_phase
-        r_wb = Pose(
-            roll=tg.pose.roll + wob * math.sin(ph), pitch=tg.pose.pitch + 0.6 * wob * math.cos(ph), yaw=tg.pose.yaw
-        ).rotation()
+        d_roll, d_pitch = body.wobble(t, tg.gait_phase)
+        r_wb = Pose(roll=tg.pose.roll + d_roll, pitch=tg.pose.pitch + d_pitch, yaw=tg.pose.yaw).rotation()
         quad, fnorm = m.flippers(t, body.gait_hz, body.flipper_amplitude_deg, tg.gait_phase)
         verts_b = np.concatenate([m.vertices, quad.reshape(-1, 3)])
         r_cb = r_cw @ r_wb

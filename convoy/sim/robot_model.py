@@ -55,14 +55,13 @@ _PACK_CAP = (0.05, 0.30, 0.80)
 @dataclass(frozen=True)
 class Part:
     """One convex piece: ``faces`` index into the model's vertex array; ``normals`` (outward, body
-    frame) and ``albedo`` (B, G, R) per face; ``two_sided`` plates are never culled; ``decal`` parts
-    lie on the shell's top and are drawn right after it."""
+    frame) and ``albedo`` (B, G, R) per face; ``decal`` parts lie on the shell's top and are drawn
+    right after it."""
 
     name: str
     faces: tuple[np.ndarray, ...]
     normals: np.ndarray
     albedo: np.ndarray
-    two_sided: bool = False
     decal: bool = False
 
 
@@ -94,11 +93,11 @@ def _prism(outline: np.ndarray, z0: float, z1: float, top: tuple, side: tuple, b
     return verts, faces, np.array(normals), np.array(albedo, float)
 
 
-def _box(cx: float, cy: float, cz: float, lx: float, ly: float, lz: float, colour: tuple, base: int, top=None):
+def _box(cx: float, cy: float, cz: float, lx: float, ly: float, lz: float, colour: tuple, base: int):
     outline = np.array(
         [(cx + lx / 2, cy - ly / 2), (cx + lx / 2, cy + ly / 2), (cx - lx / 2, cy + ly / 2), (cx - lx / 2, cy - ly / 2)]
     )
-    return _prism(outline, cz - lz / 2, cz + lz / 2, top or colour, colour, colour, base)
+    return _prism(outline, cz - lz / 2, cz + lz / 2, colour, colour, colour, base)
 
 
 class RobotModel:

@@ -84,6 +84,12 @@ class BodySettings:
             / (self.mass_kg * (1.0 + self.added_mass))
         )
 
+    def wobble(self, t: float, phase: float = 0.0) -> tuple[float, float]:
+        """The (roll, pitch) the gait adds to the body's attitude at time ``t`` (s), radians."""
+        wob = math.radians(self.gait_wobble_deg)
+        ph = 2 * math.pi * self.gait_hz * t + phase
+        return wob * math.sin(ph), 0.6 * wob * math.cos(ph)
+
 
 @dataclass(frozen=True)
 class CameraSettings:

@@ -16,18 +16,14 @@ TEXEL_M = 0.02
 """Sea-floor tile: 512 texels at 2 cm, a 10.24 m period."""
 
 
-def fractal_noise(
-    rng: np.random.Generator, size: int, beta: float, lo: float = 1.0, hi: float | None = None
-) -> np.ndarray:
+def fractal_noise(rng: np.random.Generator, size: int, beta: float, lo: float = 1.0) -> np.ndarray:
     """Tileable 1/f^beta noise on a size×size grid, normalised to zero mean and unit std.
 
-    Frequencies (cycles per tile) outside [lo, hi] are removed.
+    Frequencies (cycles per tile) below ``lo`` are removed.
     """
     f = np.fft.fftfreq(size) * size
     fr = np.sqrt(f[:, None] ** 2 + f[None, :] ** 2)
     amp = np.where(fr >= lo, 1.0 / np.maximum(fr, 1.0) ** beta, 0.0)
-    if hi is not None:
-        amp = amp * np.exp(-((fr / hi) ** 2))
     spec = np.fft.fft2(rng.standard_normal((size, size))) * amp
     out = np.real(np.fft.ifft2(spec))
     out -= out.mean()
@@ -69,7 +65,7 @@ def floor_texture(kind: str, rng: np.random.Generator) -> np.ndarray:
     return np.clip(tex, 0.0, 1.0).astype(np.float32)
 
 
-def caustic_frames(rng: np.random.Generator, frames: int = 16, size: int = 256, period_m: float = 2.56) -> np.ndarray:
+def caustic_frames(rng: np.random.Generator, frames: int = 16, size: int = 256) -> np.ndarray:
     """``frames`` uint8 size×size caustic patterns looping in time (one loop = ``frames`` steps).
 
     C = clip(1 − |Σ_k sin(k·p + ω_k t)| / 2.5, 0, 1)^4 over six waves with integer wave numbers per

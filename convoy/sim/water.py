@@ -21,7 +21,6 @@ import numpy as np
 
 from convoy.sim.settings import WATER_TYPES
 
-WAVELENGTHS_NM = (450, 500, 550, 600, 650)
 MAX_VISIBILITY_M = 60.0
 """Visibility is capped here (the clearest oceanic water sees about this far in practice)."""
 

@@ -128,7 +128,7 @@ class World:
         self._held = [Command.zero() for _ in self.robots]
         self._last_cmd = [-math.inf for _ in self.robots]
         self._frames = [0 for _ in self.robots]
-        self._renderers: dict[tuple, Renderer] = {}
+        self._renderers: dict[CameraSettings, Renderer] = {}
 
     @property
     def time(self) -> float:
@@ -179,8 +179,7 @@ class World:
     def renderer(self, robot_id: str) -> Renderer:
         """The renderer of a robot's camera (shared by robots with equal camera settings)."""
         cam = self.robots[self._i(robot_id)].camera
-        key = (cam,)
-        r = self._renderers.get(key)
+        r = self._renderers.get(cam)
         if r is None:
             s = self.sim
             r = Renderer(
@@ -192,28 +191,21 @@ class World:
                 seed=self.seed,
                 visibility_contrast=s.visibility_contrast,
             )
-            self._renderers[key] = r
+            self._renderers[cam] = r
         return r
 
     def targets(self, exclude: str | None = None) -> list[Target]:
         """Every robot (but ``exclude``) as a renderer target, each with its own gait phase."""
-        out = []
-        for i, (r, b) in enumerate(zip(self.robots, self._bodies, strict=True)):
-            if r.id != exclude:
-                out.append(Target(r.id, b.pose(), r.body, gait_phase=1.3 * i))
-        return out
+        robots = enumerate(zip(self.robots, self._bodies, strict=True))
+        return [Target(r.id, b.pose(), r.body, gait_phase=1.3 * i) for i, (r, b) in robots if r.id != exclude]
 
     def aim(self, robot_id: str) -> Shot:
         """What the robot's camera frame now needs, everything :meth:`expose` takes (the camera's pose,
         the robots in the scene, the time, the frame's count); counts the frame."""
         i = self._i(robot_id)
         spec, body = self.robots[i], self._bodies[i]
-        pose = body.pose()
-        wob = math.radians(spec.body.gait_wobble_deg)
-        ph = 2 * math.pi * spec.body.gait_hz * self._time + 1.3 * i
-        cam = camera_pose(
-            pose, spec.camera.mount_offset, spec.camera.mount_pitch_deg, (wob * math.sin(ph), 0.6 * wob * math.cos(ph))
-        )
+        wobble = spec.body.wobble(self._time, 1.3 * i)
+        cam = camera_pose(body.pose(), spec.camera.mount_offset, spec.camera.mount_pitch_deg, wobble)
         seq = self._frames[i]
         self._frames[i] += 1
         return Shot(robot_id, i, cam, tuple(self.targets(exclude=robot_id)), self._time, seq)
