@@ -8,15 +8,14 @@ detector and a box tracker (``--tracker kalman``), at that fixed threshold (:mod
 from __future__ import annotations
 
 import argparse
-import functools
 import sys
 from pathlib import Path
 
+from convoy.eval.detection import tracker_factory
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, score_protocol
 from convoy.perception.detector import create
 from convoy.perception.registry import DETECTORS, TRACKERS
-from convoy.perception.settings import DetectorSettings, TrackerSettings
-from convoy.perception.tracker import create_tracker, focal_from_fov
+from convoy.perception.settings import DetectorSettings
 from convoy.settings import UsageError, usage_errors
 
 
@@ -63,18 +62,13 @@ def run(args: argparse.Namespace) -> dict:
     )
     with usage_errors(ValueError):
         detector = create(settings, Path.cwd())
-    tracker = None
-    if args.tracker != "none":
-        tracker = functools.partial(
-            create_tracker, TrackerSettings(name=args.tracker), focal=focal_from_fov(74.0, 4 / 3)
-        )
     result = score_protocol(
         detector,
         args.cache,
         seeds=args.seeds,
         threshold_seed=args.threshold_seed,
         count=args.count,
-        tracker=tracker,
+        tracker=tracker_factory(args.tracker),
         threshold=args.threshold,
         log=lambda m: print(f"convoy bench accuracy: {m}", file=sys.stderr, flush=True),
     )

@@ -49,7 +49,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _frames(cfg, n: int) -> list[bytes]:
-
     cam = cfg.camera
     renderer = Renderer(cam, Water.of_type("II"), seed=1)
     rng = np.random.default_rng(0)
@@ -65,7 +64,6 @@ def _frames(cfg, n: int) -> list[bytes]:
 
 
 def run(args: argparse.Namespace) -> dict:
-
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
     overrides = list(args.set)
@@ -111,10 +109,8 @@ def run(args: argparse.Namespace) -> dict:
         "backend": cfg.detector.backend,
         "image": f"{cfg.camera.width}x{cfg.camera.height}",
         "steps": len(steps),
-        "step_p50_ms": round(percentile(steps, 50), 3),
-        "step_p99_ms": round(percentile(steps, 99), 3),
     }
-    for name, vals in stages.items():
+    for name, vals in {"step": steps, **stages}.items():
         result[f"{name}_p50_ms"] = round(percentile(vals, 50), 3)
         result[f"{name}_p99_ms"] = round(percentile(vals, 99), 3)
     return result

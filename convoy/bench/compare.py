@@ -13,7 +13,6 @@ are still scored. :func:`save_pr_curves` and :func:`save_confidence_iou` draw ev
 
 from __future__ import annotations
 
-import functools
 import math
 import re
 import time
@@ -23,13 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
+from convoy.eval.detection import tracker_factory
 from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, pr_curve
+from convoy.eval.plots import pyplot, save_figure
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, score_protocol
 from convoy.files import atomic_path
 from convoy.perception.detector import WeightsError, create
 from convoy.perception.registry import DETECTORS
-from convoy.perception.settings import DetectorSettings, TrackerSettings
-from convoy.perception.tracker import create_tracker, focal_from_fov
+from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError
 from convoy.types import Box, Detection
 
@@ -68,10 +68,7 @@ class Row:
 
 def paper_rows(weights_dir: Path) -> list[Row]:
     """The paper's rows, in its order; trained weights are ``weights_dir/<label>.pt``."""
-    return [
-        Row(label, _detector_of(label), "" if label in SHIPPED else str(weights_dir / f"{label}.pt"))
-        for label in PAPER_TABLE_I
-    ]
+    return [parse_row(label, weights_dir) for label in PAPER_TABLE_I]
 
 
 _RROLO = re.compile(r"rrolo-n(\d+)-z(\d+)")
@@ -154,10 +151,7 @@ def score_row(
         plain = score_protocol(detector, root, frames_out=frames, **common)
         out = {**head, **_figures(plain)}
         if tracker:
-            factory = functools.partial(
-                create_tracker, TrackerSettings(name=tracker), focal=focal_from_fov(74.0, 4 / 3)
-            )
-            tracked = score_protocol(detector, root, tracker=factory, **common)
+            tracked = score_protocol(detector, root, tracker=tracker_factory(tracker), **common)
             out["tracked"] = {"tracker": tracker, **_figures(tracked)}
     except Exception as exc:  # one row that fails while scoring is that row's error; the table goes on
         return {**head, "error": f"{type(exc).__name__} while scoring: {exc}"}, []
@@ -212,26 +206,9 @@ def markdown(rows: Sequence[dict]) -> str:
     return "\n".join(lines)
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
-    return plt
-
-
-def _save(plt, fig, path: Path) -> Path:
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
-
-
 def save_pr_curves(curves: dict[str, Sequence[FrameOutcome]], path: Path, title: str = "") -> Path:
     """Every row's precision–recall curve over its pooled test frames, in one PNG."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 5.0), dpi=120)
     for i, (label, frames) in enumerate(curves.items()):
         if not frames:
@@ -244,12 +221,12 @@ def save_pr_curves(curves: dict[str, Sequence[FrameOutcome]], path: Path, title:
     if any(curves.values()):
         ax.legend(loc="lower left", fontsize=7, ncol=2)
     ax.set_title(title or f"precision–recall over the test seeds (dashed: P = {MIN_PRECISION})", fontsize=9)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def save_confidence_iou(curves: dict[str, Sequence[FrameOutcome]], path: Path) -> Path:
     """Confidence against IoU for every row (frames with the robot in view and a prediction), one panel each."""
-    plt = _pyplot()
+    plt = pyplot()
     labels = [k for k, v in curves.items() if v]
     n = max(1, len(labels))
     cols = min(4, n)
@@ -267,7 +244,7 @@ def save_confidence_iou(curves: dict[str, Sequence[FrameOutcome]], path: Path) -
         ax.grid(alpha=0.3)
     fig.supxlabel("confidence", fontsize=9)
     fig.supylabel("IoU with the true box", fontsize=9)
-    return _save(plt, fig, path)
+    return save_figure(plt, fig, path)
 
 
 def save_frames(frames: Sequence[FrameOutcome], path: Path) -> None:

@@ -25,7 +25,6 @@ from convoy.perception.settings import DetectorSettings
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-
     p.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS), metavar="MODEL")
     p.add_argument("--backends", nargs="+", default=["onnx", "torch"], choices=["onnx", "torch"])
     p.add_argument("--threads", type=int, default=1)

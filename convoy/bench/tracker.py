@@ -26,7 +26,7 @@ import random
 import statistics
 import sys
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -126,17 +126,20 @@ def synthesise(
     return gaps, dets, dropped
 
 
-def detection_sequences(paths: Iterable[Path], scenario: Scenario, seeds: Sequence[int]) -> list[dict[int, Box]]:
-    """Every target's detected boxes by frame (:func:`synthesise`), as the benchmark makes them."""
-    out = []
+def _targets(paths: Iterable[Path], scenario: Scenario, seeds: Sequence[int]) -> Iterator[tuple[dict[int, Box], tuple]]:
+    """Every target of two seconds or more in every file, once per seed: its true boxes and what
+    :func:`synthesise` makes of them."""
     for path in sorted(paths):
         for tid, boxes in sorted(load_trajectories(path).items()):
             if len(boxes) < scenario.fps * 2:
                 continue
             for seed in seeds:
-                _, dets, _ = synthesise(boxes, scenario, f"{path.name}/{tid}/{seed}")
-                out.append({f: d[0].box for f, d in dets.items()})
-    return out
+                yield boxes, synthesise(boxes, scenario, f"{path.name}/{tid}/{seed}")
+
+
+def detection_sequences(paths: Iterable[Path], scenario: Scenario, seeds: Sequence[int]) -> list[dict[int, Box]]:
+    """Every target's detected boxes by frame (:func:`synthesise`), as the benchmark makes them."""
+    return [{f: d[0].box for f, d in dets.items()} for _, (_, dets, _) in _targets(paths, scenario, seeds)]
 
 
 def set_point(paths: Iterable[Path]) -> Box:
@@ -178,42 +181,37 @@ def evaluate(
     nis: dict[str, list[float]] = {n: [] for n in trackers}
     max_after: dict[str, float] = dict.fromkeys(trackers, 0.0)
     targets = 0
-    for path in sorted(paths):
-        for tid, boxes in sorted(load_trajectories(path).items()):
-            frames = sorted(boxes)
-            if len(frames) < scenario.fps * 2:
-                continue
-            for seed in seeds:
-                targets += 1
-                gaps, dets, dropped = synthesise(boxes, scenario, f"{path.name}/{tid}/{seed}")
-                det_iou["detection"].extend(dets[f][0].box.iou(boxes[f]) for f in sorted(dets))
-                tail = int(scenario.tail_blackout_s * scenario.fps)
-                for name, ts in trackers.items():
-                    tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3), set_point=set_point)  # no own rates
-                    if isinstance(tr, KalmanBoxTracker):
-                        tr.nis = nis[name]
-                    last_det_t = None
-                    for f in range(frames[0], frames[-1] + 1 + tail):
-                        t = f / scenario.fps
-                        d = dets.get(f, [])
-                        track = tr.update(d, t)
-                        if d:
-                            last_det_t = t
-                        if track is not None and last_det_t is not None:
-                            max_after[name] = max(max_after[name], t - last_det_t)
-                        truth = boxes.get(f)
-                        if truth is None or f > frames[-1]:
-                            continue
-                        iou = track.box.clipped().iou(truth) if track is not None else 0.0
-                        all_iou[name].append(iou)
-                        if f in gaps:
-                            for lo, hi in GAP_BINS:
-                                if lo <= gaps[f] < hi or (hi == GAP_BINS[-1][1] and gaps[f] == hi):
-                                    gap_iou[name][(lo, hi)].append(iou)
-                        elif f in dropped:
-                            drop_iou[name].append(iou)
-                        elif d:
-                            det_iou[name].append(iou)
+    for boxes, (gaps, dets, dropped) in _targets(paths, scenario, seeds):
+        frames = sorted(boxes)
+        targets += 1
+        det_iou["detection"].extend(dets[f][0].box.iou(boxes[f]) for f in sorted(dets))
+        tail = int(scenario.tail_blackout_s * scenario.fps)
+        for name, ts in trackers.items():
+            tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3), set_point=set_point)  # no own rates
+            if isinstance(tr, KalmanBoxTracker):
+                tr.nis = nis[name]
+            last_det_t = None
+            for f in range(frames[0], frames[-1] + 1 + tail):
+                t = f / scenario.fps
+                d = dets.get(f, [])
+                track = tr.update(d, t)
+                if d:
+                    last_det_t = t
+                if track is not None and last_det_t is not None:
+                    max_after[name] = max(max_after[name], t - last_det_t)
+                truth = boxes.get(f)
+                if truth is None or f > frames[-1]:
+                    continue
+                iou = track.box.clipped().iou(truth) if track is not None else 0.0
+                all_iou[name].append(iou)
+                if f in gaps:
+                    for lo, hi in GAP_BINS:
+                        if lo <= gaps[f] < hi or (hi == GAP_BINS[-1][1] and gaps[f] == hi):
+                            gap_iou[name][(lo, hi)].append(iou)
+                elif f in dropped:
+                    drop_iou[name].append(iou)
+                elif d:
+                    det_iou[name].append(iou)
 
     def mean(v: list[float]) -> float:
         return round(sum(v) / len(v), 4) if v else float("nan")

@@ -64,7 +64,6 @@ def add_body_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     setup_logging(args.log_level)
     if not 0 < args.history_s <= 3600:
         raise ConfigError(f"--history-s must be in (0, 3600], got {args.history_s:g}")
@@ -80,11 +79,8 @@ def run(args: argparse.Namespace) -> int:
     factory = None
     if args.perception == "auto":
         factory = core_builder(robot, args.config.parent, topology.simulation if topology else None)
-    camera = None
-
     kind, arg = parse_source(args.camera)
-    if kind != "zenoh":
-        camera = LocalCamera(kind, arg)
+    camera = LocalCamera(kind, arg) if kind != "zenoh" else None
     body = body_network(opts.fleet, args.body, "robot", lease_ms=opts.lease_ms) if args.body else None
     node = AgentNode(
         robot, opts, factory, camera=camera, body=body, history_s=args.history_s, telemetry_hz=args.telemetry_hz

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import sys
 
 TARGETS = ("transport", "render", "detect", "agent", "tracker", "accuracy", "reach")
 """Modules of :mod:`convoy.bench`, one per target."""
@@ -36,9 +35,5 @@ def _table(result: dict | list[dict]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     result = args._bench(args)
-    if args.format == "json":
-        print(json.dumps(result))
-    else:
-        print(_table(result))
-    sys.stdout.flush()
+    print(json.dumps(result) if args.format == "json" else _table(result), flush=True)
     return 0

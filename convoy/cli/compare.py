@@ -142,9 +142,7 @@ def run(args: argparse.Namespace) -> int:
     }
     speed_md = ""
     if speed:
-        speed_md = (
-            "\n\n| network | backend | fps | p50 ms | p99 ms | detect fps | params |\n|---|---|---|---|---|---|---|\n"
-        )
+        speed_md = "\n\n| network | backend | fps | p50 ms | p99 ms | detect fps | params |\n|" + "---|" * 7 + "\n"
         speed_md += "\n".join(
             f"| {s['model']} | {s['backend']} | {s['fps']:g} | {s['p50_ms']:g} | {s['p99_ms']:g} | {s['detect_fps']:g} "
             f"| {s['params']:,} |"

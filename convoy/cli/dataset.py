@@ -63,7 +63,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     if args.action == "info":
         with usage_errors(DatasetError):
             fmt = detect_format(args.path)

@@ -56,7 +56,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     topo = load_topology(args.topology, args.set)
     # A fresh fleet per run; a secured fleet's name is its folder's (its rules hold that name).
     fleet = fleet_of(args.secure) if args.secure is not None else f"demo-{uuid.uuid4().hex[:8]}"
@@ -142,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.record is not None:
         summary["record"] = str(args.record)
+    bad = {k: v for k, v in died.items() if v not in (0, -2)}
     if args.format == "json":
         print(json.dumps(summary))
     else:
@@ -155,7 +155,6 @@ def run(args: argparse.Namespace) -> int:
                 f"{f['id']:<10}{f['in_view'] * 100:>8.1f}%{f['tracks']:>8}{f['mean_track_s']:>14.1f}"
                 f"{f['longest_track_s']:>11.1f}{dist:>17}"
             )
-        bad = {k: v for k, v in died.items() if v not in (0, -2)}
         if bad:
             print(f"processes that failed: {bad} (see {logdir})", file=sys.stderr)
-    return 0 if not {k: v for k, v in died.items() if v not in (0, -2)} else 1
+    return 1 if bad else 0

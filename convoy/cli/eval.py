@@ -3,22 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import functools
 import json
 import sys
 from pathlib import Path
 
 from convoy.data.reader import add_data_argument, read_dataset
 from convoy.data.sample import DatasetError
-from convoy.eval.detection import breakdown, in_time_order, run_detector, score_run
+from convoy.eval.detection import breakdown, in_time_order, run_detector, score_run, tracker_factory
 from convoy.eval.metrics import save_pr_curve
 from convoy.perception.backends import export_for
 from convoy.perception.detector import create
 from convoy.perception.models.weights import store_threshold
 from convoy.perception.registry import DETECTORS, TRACKERS
-from convoy.perception.settings import DetectorSettings, TrackerSettings
-from convoy.perception.tracker import create_tracker, focal_from_fov
+from convoy.perception.settings import DetectorSettings
 from convoy.settings import UsageError, usage_errors
 
 
@@ -153,15 +150,7 @@ def run(args: argparse.Namespace) -> int:
         )
         with usage_errors(ValueError):
             det = create(settings, Path.cwd())
-            # First-person frames carry no own turn rates, so the focal length (the simulated Aqua's) is unused.
-            tracker = (
-                None
-                if args.tracker == "none"
-                else functools.partial(
-                    create_tracker, TrackerSettings(name=args.tracker), focal=focal_from_fov(74.0, 4 / 3)
-                )
-            )
-            run_ = run_detector(det, samples, fps=args.fps, tracker=tracker)
+            run_ = run_detector(det, samples, fps=args.fps, tracker=tracker_factory(args.tracker))
         scores, row = score_run(run_, args.threshold)
         row = {"detector": name, "tracker": args.tracker, "backend": args.backend, "data": _data_desc(args.data), **row}
         if args.breakdown:
@@ -179,9 +168,7 @@ def run(args: argparse.Namespace) -> int:
                 if len(args.detector) == 1
                 else args.pr_curve.with_name(f"{args.pr_curve.stem}-{name}{args.pr_curve.suffix}")
             )
-            save_pr_curve(
-                run_.frames, path, f"{name} on {' + '.join(d.name for d in args.data)}", dataclasses.replace(scores)
-            )
+            save_pr_curve(run_.frames, path, f"{name} on {' + '.join(d.name for d in args.data)}", scores)
     if args.store_threshold:
         with usage_errors(ValueError, OSError):
             _store(args, weights[0], rows[0])

@@ -89,8 +89,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
         return as_flags(replace(opts, connect=(), listen=(), mode=None)) + ["--secure", str(secure)]
 
     if net.shape == "hub":
-        endpoint = net.hub_endpoint
-        router = ["--secure", str(secure)] if secure is not None else ["--listen", endpoint]
+        router = ["--secure", str(secure)] if secure is not None else ["--listen", net.hub_endpoint]
         children.append(Child("router", exe + ["router", *router]))
     if topo.simulation is not None and not args.no_world:
         world_flags = ["--fleet", fleet]

@@ -62,7 +62,6 @@ def _table(snapshot: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-
     opts = options_from_args(args, node="shore")
     with ShoreStation(opts, sinks=foxglove_sinks(args, opts.fleet)) as station:
         if args.once:

@@ -55,7 +55,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     if not args.duration > 0:
         raise ConfigError(f"--duration must be > 0, got {args.duration}")
     if args.workers < 0:

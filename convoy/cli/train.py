@@ -59,7 +59,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     if args.model == "rrolo":
         return _rrolo(args)
     vgg = spec(args.model).head == "vgg"
@@ -96,7 +95,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _rrolo(args: argparse.Namespace) -> int:
-
     with usage_errors(ValueError):
         samples = [s for d in args.data for s in read_dataset(d)]
         rs = RROLOSettings(

@@ -32,7 +32,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     setup_logging(args.log_level)
     if not args.rate > 0:
         raise ConfigError(f"--rate must be > 0, got {args.rate}")

@@ -78,7 +78,3 @@ class FollowerStats:
             "min_distance_m": round(min(self._distances), 3) if self._distances else None,
             "area_error_rms": round(math.sqrt(self._area_sq / self._area_n), 4) if self._area_n else None,
         }
-
-
-# --------------------------------------------------------------------------------------------------
-# The lockstep convoy: the same agent cores as the networked convoy, one process, no Zenoh.

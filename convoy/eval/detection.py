@@ -13,6 +13,7 @@ the paper's metrics then score the detector and the tracker together, as it scor
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -20,7 +21,8 @@ from dataclasses import dataclass
 from convoy.data.sample import Sample, load_image
 from convoy.eval.metrics import FrameOutcome, Scores, best_detection, evaluate, scores_at
 from convoy.perception.detector import Detector
-from convoy.perception.tracker import BoxTracker
+from convoy.perception.settings import TrackerSettings
+from convoy.perception.tracker import BoxTracker, create_tracker, focal_from_fov
 from convoy.types import Detection
 
 
@@ -30,12 +32,21 @@ class DetectionRun:
 
     frames: list[FrameOutcome]
     fps: float
-    seconds: float
 
 
 def in_time_order(samples: Sequence[Sample]) -> list[Sample]:
     """The samples sequence by sequence, each in frame order (single images keep their index order)."""
     return sorted(samples, key=lambda s: (s.sequence, s.frame))
+
+
+def tracker_factory(name: str) -> Callable[[], BoxTracker] | None:
+    """A factory of the registry's box tracker ``name`` for :func:`run_detector` (``"none"``: None).
+
+    First-person frames carry no own turn rates, so the focal length (the simulated Aqua's) is unused.
+    """
+    if name == "none":
+        return None
+    return functools.partial(create_tracker, TrackerSettings(name=name), focal=focal_from_fov(74.0, 4 / 3))
 
 
 def run_detector(
@@ -73,15 +84,13 @@ def run_detector(
         frames.append((s.truth, out))
         if progress is not None:
             progress(i + 1, len(samples))
-    return DetectionRun(frames, len(samples) / busy if busy > 0 else 0.0, busy)
+    return DetectionRun(frames, len(samples) / busy if busy > 0 else 0.0)
 
 
 def score_run(run: DetectionRun, threshold: float | None = None) -> tuple[Scores, dict[str, float | int | bool]]:
     """The paper's figures of a run (at the PR-curve threshold unless one is given), with ``fps`` added."""
     scores = evaluate(run.frames, threshold)
-    row = scores.as_dict()
-    row["fps"] = run.fps
-    return scores, row
+    return scores, {**scores.as_dict(), "fps": run.fps}
 
 
 AREA_BUCKETS = ((0.01, "area<1%"), (0.05, "area 1-5%"), (0.2, "area 5-20%"), (float("inf"), "area>20%"))
@@ -107,16 +116,6 @@ def breakdown(
         if s.truth is not None:
             label = next(name for limit, name in AREA_BUCKETS if s.truth.area < limit)
             groups.setdefault(label, []).append(fr)
-    out = {}
-    for name in sorted(groups):
-        sc = scores_at(groups[name], threshold)
-        out[name] = {
-            "frames": sc.frames,
-            "precision": sc.precision,
-            "recall": sc.recall,
-            "iou": sc.iou,
-            "lfr": sc.lfr,
-            "fp": sc.fp,
-            "fn": sc.fn,
-        }
-    return out
+    keys = ("frames", "precision", "recall", "iou", "lfr", "fp", "fn")
+    scores = {name: scores_at(groups[name], threshold) for name in sorted(groups)}
+    return {name: {k: getattr(sc, k) for k in keys} for name, sc in scores.items()}

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from convoy.eval.plots import pyplot, save_figure
 from convoy.types import Box, Detection
 
 FrameOutcome = tuple[Box | None, Detection | None]
@@ -164,28 +165,16 @@ def best_detection(detections: Iterable[Detection]) -> Detection | None:
 
 def save_pr_curve(frames: Sequence[FrameOutcome], path: Path, title: str = "", chosen: Scores | None = None) -> Path:
     """Plot the precision–recall curve (and the chosen operating point) as a PNG at ``path`` (matplotlib, Agg)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
+    plt = pyplot()
     curve = pr_curve(frames)
     fig, ax = plt.subplots(figsize=(4.5, 4.0), dpi=120)
     ax.plot(curve.recall, curve.precision, lw=1.5)
     ax.axhline(MIN_PRECISION, color="grey", lw=0.8, ls="--", label=f"precision {MIN_PRECISION}")
     if chosen is not None:
         ax.plot([chosen.recall], [chosen.precision], "o", color="C3", label=f"τ = {chosen.threshold:.3f}")
-    ax.set_xlabel("recall")
-    ax.set_ylabel("precision")
-    ax.set_xlim(0, 1.01)
-    ax.set_ylim(0, 1.01)
+    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1.01), ylim=(0, 1.01))
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
     if title:
         ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(plt, fig, Path(path))

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from convoy.config import load_topology, read_toml
+from convoy.eval.plots import pyplot, save_figure
 from convoy.eval.provenance import code_digest, weights_digest
 from convoy.eval.simulate import simulate
 from convoy.files import read_records
@@ -219,6 +220,11 @@ def held(result: dict, duration_s: float) -> tuple[bool, list[str]]:
     return not reasons, reasons
 
 
+def _scene(sim, camera) -> dict:
+    """A follower's camera in the simulation's scene, as :mod:`convoy.sim.contrast` takes it."""
+    return {"depth_m": sim.depth_m, "background": sim.background, "floor_depth_m": sim.floor_depth_m, "camera": camera}
+
+
 def following_contrast(topology) -> dict[str, float]:
     """Per follower: the contrast of the robot ahead of it at the convoy's spacing, in its water
     (:func:`convoy.sim.contrast.contrast_at_range`)."""
@@ -226,15 +232,7 @@ def following_contrast(topology) -> dict[str, float]:
     water = Water.of_type(sim.water, sim.turbidity)
     out = {}
     for ahead, robot in itertools.pairwise(topology.robots):
-        c = contrast_at_range(
-            water,
-            ahead.body.appearance,
-            sim.spacing_m,
-            depth_m=sim.depth_m,
-            background=sim.background,
-            floor_depth_m=sim.floor_depth_m,
-            camera=robot.camera,
-        )
+        c = contrast_at_range(water, ahead.body.appearance, sim.spacing_m, **_scene(sim, robot.camera))
         out[robot.id] = round(c, 4)
     return out
 
@@ -261,15 +259,7 @@ def _phantom(robot, base_dir: Path, sim, water: Water, frames: int, seed: int) -
     det = create_detector(robot.detector, base_dir)
     if not isinstance(det, NetworkDetector):
         return None
-    views = empty_views(
-        water,
-        frames,
-        depth_m=sim.depth_m,
-        background=sim.background,
-        floor_depth_m=sim.floor_depth_m,
-        camera=robot.camera,
-        seed=seed,
-    )
+    views = empty_views(water, frames, **_scene(sim, robot.camera), seed=seed)
     tops = [max((d.confidence for d in det.decode(raw, 0.0)), default=0.0) for raw in det.infer(views)]
     fired = sum(1 for c in tops if c >= det.threshold) / len(tops)
     return [round(fired, 3), round(max(tops), 3), round(det.threshold, 3)]
@@ -455,16 +445,15 @@ def markdown(rows: Sequence[dict], factor_names: Sequence[str]) -> str:
 
 def summary(records: Sequence[dict]) -> dict:
     ok = [r for r in records if r.get("status") == "ok"]
+    n_held = sum(1 for r in ok if r.get("held"))
+    beyond = sum(1 for r in ok if r.get("beyond_physics"))
     return {
         "cells": len(records),
-        "held": sum(1 for r in ok if r.get("held")),
+        "held": n_held,
         "broke": sum(1 for r in ok if not r.get("held") and not r.get("beyond_physics")),
-        "beyond_physics": sum(1 for r in ok if r.get("beyond_physics")),
+        "beyond_physics": beyond,
         "failed": len(records) - len(ok),
-        "held_of_allowed": round(
-            sum(1 for r in ok if r.get("held")) / max(1, len(records) - sum(1 for r in ok if r.get("beyond_physics"))),
-            4,
-        ),
+        "held_of_allowed": round(n_held / max(1, len(records) - beyond), 4),
         "cpu_s": round(sum(r.get("wall_s", 0.0) for r in records), 1),
     }
 
@@ -523,12 +512,9 @@ def aggregate(records: Sequence[dict], a: str, b: str) -> dict[str, Any]:
 def write_heatmap(agg: dict, path: Path, duration_s: float, title: str = "") -> None:
     """The four metrics of :func:`aggregate` as one PNG of four heatmaps: green where the targets hold,
     yellow on a target, red beyond it (for cells held the target is 95%)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.colors import TwoSlopeNorm
 
+    plt = pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(4.2 * 4, 0.5 * len(agg["a_values"]) + 2.4), squeeze=False)
     track = min(TARGETS["mean_track_s"], 0.8 * duration_s)
     # (worst, target, best): the colour turns from red to green at the target, yellow on it.
@@ -554,10 +540,7 @@ def write_heatmap(agg: dict, path: Path, duration_s: float, title: str = "") -> 
                 ax.text(j, i, txt, ha="center", va="center", fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(plt, fig, path, dpi=110)
 
 
 def axes_pairs(plan: Plan) -> list[tuple[str, str]]:

@@ -96,9 +96,8 @@ def _batch(
 
 def evaluate_model(model: Any, model_name: str, samples: Sequence[Sample], batch: int = 16) -> tuple[dict, list]:
     """The paper's metrics of an in-memory torch model on ``samples`` (no augmentation); (scores, frames)."""
-    threads = torch.get_num_threads()
     det = DETECTORS[model_name].with_backend(
-        DetectorSettings(name=model_name, confidence=0.0), TorchBackend(model, threads)
+        DetectorSettings(name=model_name, confidence=0.0), TorchBackend(model, torch.get_num_threads())
     )
     frames = []
     for i in range(0, len(samples), batch):
