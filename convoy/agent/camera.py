@@ -33,9 +33,7 @@ class LocalCamera:
     """Reads frames in a thread once :meth:`start`-ed; :meth:`latest` returns the newest (image, stamp)
     once, then None. Opening checks the source (a ConfigError if OpenCV cannot open it)."""
 
-    def __init__(
-        self, kind: str, arg: str | int, clock: Callable[[], float] = time.monotonic, loop: bool = False
-    ) -> None:
+    def __init__(self, kind: str, arg: str | int, clock: Callable[[], float] = time.monotonic) -> None:
         import cv2
 
         self._cap = cv2.VideoCapture(arg)
@@ -43,11 +41,9 @@ class LocalCamera:
             raise ConfigError(f"--camera {kind}:{arg}: cannot open it with OpenCV")
         fps = self._cap.get(cv2.CAP_PROP_FPS)
         self.period = 1.0 / fps if kind == "video" and fps and fps > 0 else 0.0
-        self.kind, self.arg, self.loop = kind, arg, loop
         self._clock = clock
         self._lock = threading.Lock()
         self._frame: tuple[np.ndarray, float] | None = None
-        self.frames = 0
         self.notify: Callable[[], None] | None = None  # called after each new frame (wakes a node)
         self.ended = threading.Event()
         self._stop = threading.Event()
@@ -63,15 +59,10 @@ class LocalCamera:
             self._thread.start()
 
     def _run(self) -> None:
-        import cv2
-
         next_t = self._clock()
         while not self._stop.is_set():
             ok, image = self._cap.read()
             if not ok:
-                if self.kind == "video" and self.loop:
-                    self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
-                    continue
                 self.ended.set()
                 return
             now = self._clock()
@@ -81,7 +72,6 @@ class LocalCamera:
             stamp = min(next_t, now) if self.period else now
             with self._lock:
                 self._frame = (image, stamp)
-                self.frames += 1
             if self.notify is not None:
                 self.notify()
             if self.period:

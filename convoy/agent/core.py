@@ -126,10 +126,6 @@ class AgentCore:
         self._has_predecessor = bool(has_predecessor)
         self._ahead = ahead_state
 
-    @property
-    def has_predecessor(self) -> bool:
-        return self._has_predecessor
-
     # -- steps -----------------------------------------------------------------------------------
     def step_encoded(self, data: bytes, stamp: float, now: float) -> StepResult:
         """Decode an encoded frame (JPEG or PNG) with OpenCV and :meth:`step` it.
@@ -139,14 +135,11 @@ class AgentCore:
         import cv2
 
         size = image_size(data)
-        if size is not None and size != self.frame_size:
-            self.counters["wrong_size"] += 1
-            return self._no_frame(now, "wrong_size", {"decode": 0.0})
-        if size is None:
-            self.counters["corrupt_frame"] += 1
-            return self._no_frame(now, "corrupt_frame", {"decode": 0.0})
+        if size != self.frame_size:
+            issue = "corrupt_frame" if size is None else "wrong_size"
+            self.counters[issue] += 1
+            return self._no_frame(now, issue, {"decode": 0.0})
         t0 = self.clock()
-        image = None
         try:
             buf = np.frombuffer(data, dtype=np.uint8)
             image = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None

@@ -130,7 +130,6 @@ class AgentNode:
         self.links = 0
         self.target_visible = False
         self.queue_dropped = 0
-        self.ticks_skipped = 0
         self._pipe_lock = threading.Lock()  # the pipeline is stepped by the worker and ticked by the loop
 
     @property
@@ -155,7 +154,6 @@ class AgentNode:
         return self._seq[topic]
 
     def state_message(self) -> State:
-        c = self.command
         return State(
             sender=self.robot.id,
             seq=self._next_seq("state"),
@@ -164,7 +162,7 @@ class AgentNode:
             role=self.robot.role,
             mode=self.mode,
             predecessor=self.predecessor.robot if self.predecessor else None,
-            command=c,
+            command=self.command,
             target_visible=self.target_visible,
             invalid_rx=self.counters.invalid_total,
             health={
@@ -314,9 +312,8 @@ class AgentNode:
 
     def _tick(self, pipe: AgentCore, now: float) -> None:
         """The 10 Hz command; if a perception step holds the pipeline longer than ``TICK_WAIT_S``, the
-        last command stands (counted) rather than delaying state and command."""
+        last command stands rather than delaying state and command."""
         if not self._pipe_lock.acquire(timeout=TICK_WAIT_S):
-            self.ticks_skipped += 1
             return
         try:
             pipe.set_context(self.predecessor is not None, self.ahead)
@@ -400,15 +397,6 @@ class AgentNode:
         c = msg.command
         self.ahead = AheadState(forward=c.forward, yaw_rate=c.yaw_rate, vertical=c.vertical, stamp=stamp)
 
-    def _validate_frame(self, data: bytes) -> CameraFrame | None:
-        try:
-            msg = decode(data, expect=CameraFrame)
-        except WireError as exc:
-            self.counters.bad("camera", exc)
-            return None
-        self.counters.ok("camera")
-        return msg
-
     def _local_step(self, pipe: AgentCore, local: tuple[Any, float], now: float) -> tuple[Any, float] | None:
         """Worker thread: one step on a frame of the local camera; (result, frame stamp on the wall clock)."""
         image, stamp = local
@@ -424,11 +412,12 @@ class AgentNode:
     def _on_frame(self, worker: PerceptionWorker | None, sample: Any, tele_pub: Any) -> None:
         """Loop: validate a camera sample (cheap) and hand it to the perception worker (None: no pipeline yet)."""
         try:
-            msg = self._validate_frame(sample.payload.to_bytes())
-        except Exception as exc:
+            msg = decode(sample.payload.to_bytes(), expect=CameraFrame)
+        except Exception as exc:  # WireError, or anything else one sample could raise
             self.counters.bad("camera", exc)
             return
-        if msg is not None and worker is not None:
+        self.counters.ok("camera")
+        if worker is not None:
             worker.submit((lambda p, t: self._encoded_step(p, msg, t), tele_pub))
 
     def _encoded_step(self, pipe: AgentCore, msg: CameraFrame, now: float) -> tuple[Any, float]:

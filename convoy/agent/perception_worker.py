@@ -25,7 +25,6 @@ class PerceptionWorker:
         self._job: Any = None
         self._closed = False
         self.dropped = 0
-        self.done = 0
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -58,4 +57,3 @@ class PerceptionWorker:
                 self._handle(job)
             except Exception as exc:  # one bad frame must not end perception
                 self._on_error(exc)
-            self.done += 1

@@ -7,10 +7,10 @@ messages and the state and telemetry messages lost for good (``missed``: what an
 than the robots' caches took, :mod:`convoy.transport.history`), and the chain from head to tail as
 the robots' own predecessor links describe it.
 
-Bounded whatever it hears: it makes a view only for a robot whose liveliness token appeared (or that
-it was told to know), counts samples for any other name in :attr:`FleetMonitor.unknown_rx` instead,
-and forgets a robot ``forget_after_s`` after its token went (until then its samples still count:
-what a robot's cache gives back after an outage may come before its token does). Membership is a
+Bounded whatever it hears: it makes a view only for a robot whose liveliness token appeared, counts
+samples for any other name in :attr:`FleetMonitor.unknown_rx` instead, and forgets a robot
+``forget_after_s`` after its token went (until then its samples still count: what a robot's cache
+gives back after an outage may come before its token does). Membership is a
 :class:`convoy.membership.Roster` keyed by token key, with the same debounce as the agents'.
 """
 
@@ -33,7 +33,6 @@ class RobotView:
     id: str
     rank: int | None = None
     alive: bool = False
-    role: str | None = None
     predecessor: str | None = None
     mode: str | None = None
     last_state: float | None = None
@@ -64,14 +63,7 @@ class RobotView:
 class FleetMonitor:
     """Feed it samples with :meth:`on_alive` and :meth:`on_sample`; read :meth:`snapshot`."""
 
-    def __init__(
-        self,
-        fleet: str,
-        *,
-        debounce_s: float = 0.0,
-        known: tuple[str, ...] = (),
-        forget_after_s: float = FORGET_AFTER_S,
-    ) -> None:
+    def __init__(self, fleet: str, *, debounce_s: float = 0.0, forget_after_s: float = FORGET_AFTER_S) -> None:
         self.fleet = fleet
         self.robots: dict[str, RobotView] = {}
         self.invalid_unattributed = 0
@@ -79,16 +71,7 @@ class FleetMonitor:
         self.missed_unattributed = 0  # lost messages the transport reported for no robot we know
         self.errors: dict[str, int] = {}  # exceptions from single samples, by kind (survived)
         self.roster = Roster(debounce_s)
-        self.known = frozenset(known)
         self.forget_after_s = forget_after_s
-        for robot in self.known:
-            self.robots[robot] = RobotView(robot)
-
-    def _robot(self, robot: str) -> RobotView:
-        view = self.robots.get(robot)
-        if view is None:
-            view = self.robots[robot] = RobotView(robot)
-        return view
 
     def _sync(self, now: float) -> None:
         """Views follow the roster: alive flags, and departed robots forgotten after ``forget_after_s``."""
@@ -101,13 +84,13 @@ class FleetMonitor:
                 continue
             if view.gone_since is None:
                 view.gone_since = now
-            elif now - view.gone_since >= self.forget_after_s and robot not in self.known:
+            elif now - view.gone_since >= self.forget_after_s:
                 del self.robots[robot]
 
     def on_alive(self, rank: int, robot: str, alive: bool, key: str | None = None, now: float = 0.0) -> None:
         if alive:
             self.roster.join(rank, robot, key, now)
-            self._robot(robot).rank = rank
+            self.robots.setdefault(robot, RobotView(robot)).rank = rank
         else:
             self.roster.leave(rank, robot, key, now)
         self._sync(now)
@@ -141,7 +124,7 @@ class FleetMonitor:
             view.last_seq = msg.seq if view.last_seq is None else max(view.last_seq, msg.seq)
             view.received += 1
             view.rank = msg.rank if view.rank is None else view.rank
-            view.role, view.mode, view.predecessor = msg.role, msg.mode, msg.predecessor
+            view.mode, view.predecessor = msg.mode, msg.predecessor
             view.invalid_reported = msg.invalid_rx
             view.last_state = now
             view.state = msg
@@ -187,19 +170,18 @@ class FleetMonitor:
 
     def snapshot(self, now: float) -> dict[str, Any]:
         self.expire(now)
-        robots = []
-        for v in self.alive_robots():
-            robots.append(
-                {
-                    "id": v.id,
-                    "rank": v.rank,
-                    "predecessor": v.predecessor,
-                    "mode": v.mode,
-                    "age_s": round(now - v.last_state, 3) if v.last_state is not None else None,
-                    "rate_hz": round(v.rate(now), 1),
-                    "invalid": v.invalid,
-                    "invalid_rx": v.invalid_reported,
-                    "missed": dict(v.missed),
-                }
-            )
+        robots = [
+            {
+                "id": v.id,
+                "rank": v.rank,
+                "predecessor": v.predecessor,
+                "mode": v.mode,
+                "age_s": round(now - v.last_state, 3) if v.last_state is not None else None,
+                "rate_hz": round(v.rate(now), 1),
+                "invalid": v.invalid,
+                "invalid_rx": v.invalid_reported,
+                "missed": dict(v.missed),
+            }
+            for v in self.alive_robots()
+        ]
         return {"fleet": self.fleet, "robots": robots, "chain": self.chain()}

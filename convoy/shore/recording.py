@@ -22,7 +22,7 @@ import json
 import os
 import shutil
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import msgpack
@@ -66,14 +66,7 @@ class ChannelCount:
             self.out_of_order += 1
 
     def as_dict(self) -> dict:
-        return {
-            "messages": self.messages,
-            "first_seq": self.first_seq,
-            "last_seq": self.last_seq,
-            "missing": self.missing,
-            "out_of_order": self.out_of_order,
-            "invalid": self.invalid,
-        }
+        return asdict(self)
 
 
 class McapSink:
@@ -188,19 +181,16 @@ class McapSink:
         self._write(cid, view.log_time, view.data, view.publish_time, 0)
 
     def _write(self, cid: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        self._first = log_time if self._first is None else min(self._first, log_time)
+        self._last = log_time if self._last is None else max(self._last, log_time)
         try:
-            self._add(cid, log_time, data, publish_time, sequence)
+            self._writer.add_message(cid, log_time=log_time, data=data, publish_time=publish_time, sequence=sequence)
+            if (at := self._stream.tell()) != self._flushed_at:  # a chunk went out: get it to the disk now
+                self._flushed_at = at
+                self._stream.flush()
         except OSError as exc:
             self.failed = f"{self.path}: writing the recording failed: {exc.strerror}"
             raise
-
-    def _add(self, cid: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        self._first = log_time if self._first is None else min(self._first, log_time)
-        self._last = log_time if self._last is None else max(self._last, log_time)
-        self._writer.add_message(cid, log_time=log_time, data=data, publish_time=publish_time, sequence=sequence)
-        if (at := self._stream.tell()) != self._flushed_at:  # a chunk went out: get it to the disk now
-            self._flushed_at = at
-            self._stream.flush()
 
 
 RawMessage = tuple[str, dict[str, str], int, int, bytes]

@@ -87,11 +87,6 @@ def hear(rec: Recording, warmup_s: float = DEFAULT_WARMUP_S) -> Replayed:
     return Replayed(fleet, chain, recorder, truths, modes, warmup_s)
 
 
-def summary(heard: Replayed) -> list[dict]:
-    """The per-follower summary ``convoy demo`` prints (its ``followers``)."""
-    return heard.recorder.summary()
-
-
 def report(rec: Recording, out: Path, warmup_s: float = DEFAULT_WARMUP_S) -> dict:
     """Write the four plots and ``summary.json`` into ``out``; the summary (also returned)."""
     heard = hear(rec, warmup_s)

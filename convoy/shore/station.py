@@ -144,9 +144,7 @@ class ShoreStation:
         if self._truth is not None:
             while (sample := self._truth.try_recv()) is not None:
                 try:
-                    self.recorder.on_truth(decode(sample.payload.to_bytes(), expect=WorldTruth))
-                except WireError:
-                    self.monitor.invalid_unattributed += 1
+                    self._on_truth(sample.payload.to_bytes())
                 except Exception:
                     self.monitor.on_error("truth")
 
@@ -187,10 +185,7 @@ class ShoreStation:
         try:
             if key == keys.truth(self.opts.fleet):
                 if self.recorder is not None:
-                    try:
-                        self.recorder.on_truth(decode(payload, expect=WorldTruth))
-                    except WireError:
-                        self.monitor.invalid_unattributed += 1
+                    self._on_truth(payload)
             elif (parsed := keys.parse_robot_topic(self.opts.fleet, key)) is None or parsed[1] in (
                 "state",
                 "telemetry",
@@ -208,6 +203,12 @@ class ShoreStation:
             self._chain = chain
             for sink in self.sinks:
                 sink.on_chain(chain, log_time)
+
+    def _on_truth(self, payload: bytes) -> None:
+        try:
+            self.recorder.on_truth(decode(payload, expect=WorldTruth))
+        except WireError:
+            self.monitor.invalid_unattributed += 1
 
     def _on_robot_sample(self, key: str, payload: bytes, now: float, source: str | None = None) -> None:
         parsed = keys.parse_robot_topic(self.opts.fleet, key)

@@ -20,7 +20,6 @@ class Inbox:
     def __init__(self, wake: threading.Event | None, maxlen: int | None = None) -> None:
         self._queue: deque = deque(maxlen=maxlen)
         self._wake = wake
-        self.received = 0
         self.dropped = 0  # samples pushed out of a full ring before they were read
 
     def _item(self, sample: Any) -> Any:
@@ -30,7 +29,6 @@ class Inbox:
         if self._queue.maxlen is not None and len(self._queue) >= self._queue.maxlen:
             self.dropped += 1
         self._queue.append(self._item(sample))
-        self.received += 1
         if self._wake is not None:
             self._wake.set()
 

@@ -176,17 +176,9 @@ def access_control(fleet: str, node: str, members: Sequence[Member], shape: str)
     p = fleet_prefix(fleet)
     by_name = {m.name: m for m in members}
     graph, relays = links(members, shape)
-    rules = [
-        # Asking for data is not data: a node's own subscriptions and queries go out on every link
-        # (under default deny a subscription not sent out is never answered).
-        {
-            "id": "ask-out",
-            "messages": list(ASK),
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": list(_with_adv(f"{p}/**")),
-        }
-    ]
+    # Asking for data is not data: a node's own subscriptions and queries go out on every link
+    # (under default deny a subscription not sent out is never answered).
+    rules = [_allow("ask-out", ASK, "egress", _with_adv(f"{p}/**"))]
     subjects, policies = [], []
     for far in sorted(graph[node]):
         r = Rights()
@@ -201,25 +193,22 @@ def access_control(fleet: str, node: str, members: Sequence[Member], shape: str)
 
 def _link_rules(far: str, r: Rights) -> list[dict]:
     """The rules of one link: what ``far`` (and whoever it relays) may send over it, what may go to it."""
-    out = []
-    for suffix, messages, flow, keys in (
-        ("put-in", ("put", "delete", "declare_queryable"), "ingress", r.send),
-        ("reply-in", ("reply",), "ingress", tuple(dict.fromkeys(r.send + r.tokens))),
-        ("token-in", ("liveliness_token",), "ingress", r.tokens),
-        ("ask-in", ASK, "ingress", r.read),
-        ("give-out", GIVE, "egress", r.read),
-    ):
-        if keys:  # Zenoh rejects an empty list
-            out.append(
-                {
-                    "id": f"{far}-{suffix}",
-                    "messages": list(messages),
-                    "flows": [flow],
-                    "permission": "allow",
-                    "key_exprs": list(keys),
-                }
-            )
-    return out
+    return [
+        _allow(f"{far}-{suffix}", messages, flow, keys)
+        for suffix, messages, flow, keys in (
+            ("put-in", ("put", "delete", "declare_queryable"), "ingress", r.send),
+            ("reply-in", ("reply",), "ingress", tuple(dict.fromkeys(r.send + r.tokens))),
+            ("token-in", ("liveliness_token",), "ingress", r.tokens),
+            ("ask-in", ASK, "ingress", r.read),
+            ("give-out", GIVE, "egress", r.read),
+        )
+        if keys  # Zenoh rejects an empty list
+    ]
+
+
+def _allow(rule_id: str, messages: Sequence[str], flow: str, keys: Sequence[str]) -> dict:
+    """One access-control rule allowing ``messages`` on ``keys`` in one direction (ingress or egress)."""
+    return {"id": rule_id, "messages": list(messages), "flows": [flow], "permission": "allow", "key_exprs": list(keys)}
 
 
 def _tls(endpoint: str) -> str:
@@ -309,49 +298,55 @@ def _san(name: str):  # -> x509.GeneralName
         return x509.DNSName(name)
 
 
-def make_ca(fleet: str, now: datetime, days: int = CA_DAYS) -> tuple[bytes, bytes]:
-    """A fleet's certificate authority: (key PEM, certificate PEM)."""
+def _certificate(fleet: str, common_name: str, key, issuer, now: datetime, not_after: datetime, *, ca: bool):
+    """A certificate builder for ``key`` (-> x509.CertificateBuilder): subject, issuer (None: itself),
+    validity, and usage: signatures only; a CA also signs certificates and revocation lists."""
     from cryptography import x509
-    from cryptography.hazmat.primitives import hashes
-    from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import NameOID
 
-    key = ec.generate_private_key(ec.SECP256R1())
-    name = x509.Name(
+    subject = x509.Name(
         [
             x509.NameAttribute(NameOID.ORGANIZATION_NAME, f"convoy fleet {fleet}"),
-            x509.NameAttribute(NameOID.COMMON_NAME, f"{fleet} fleet CA"),
+            x509.NameAttribute(NameOID.COMMON_NAME, common_name),
         ]
     )
-    cert = (
-        x509.CertificateBuilder()
-        .subject_name(name)
-        .issuer_name(name)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - CLOCK_SKEW)
-        .not_valid_after(now + timedelta(days=days))
-        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-        .add_extension(_key_usage(x509, signs_certificates=True), critical=True)
-        .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
-        .sign(key, hashes.SHA256())
-    )
-    return _key_pem(key), _cert_pem(cert)
-
-
-def _key_usage(x509, signs_certificates: bool):
-    """Signatures only; a CA also signs certificates and revocation lists."""
-    return x509.KeyUsage(
+    usage = x509.KeyUsage(
         digital_signature=True,
         content_commitment=False,
         key_encipherment=False,
         data_encipherment=False,
         key_agreement=False,
-        key_cert_sign=signs_certificates,
-        crl_sign=signs_certificates,
+        key_cert_sign=ca,
+        crl_sign=ca,
         encipher_only=False,
         decipher_only=False,
     )
+    return (
+        x509.CertificateBuilder()
+        .subject_name(subject)
+        .issuer_name(subject if issuer is None else issuer)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - CLOCK_SKEW)
+        .not_valid_after(not_after)
+        .add_extension(x509.BasicConstraints(ca=ca, path_length=0 if ca else None), critical=True)
+        .add_extension(usage, critical=True)
+    )
+
+
+def make_ca(fleet: str, now: datetime, days: int = CA_DAYS) -> tuple[bytes, bytes]:
+    """A fleet's certificate authority: (key PEM, certificate PEM)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes
+    from cryptography.hazmat.primitives.asymmetric import ec
+
+    key = ec.generate_private_key(ec.SECP256R1())
+    cert = (
+        _certificate(fleet, f"{fleet} fleet CA", key, None, now, now + timedelta(days=days), ca=True)
+        .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
+        .sign(key, hashes.SHA256())
+    )
+    return _key_pem(key), _cert_pem(cert)
 
 
 def make_node_cert(
@@ -361,27 +356,14 @@ def make_node_cert(
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+    from cryptography.x509.oid import ExtendedKeyUsageOID
 
     ca_key = serialization.load_pem_private_key(ca_key_pem, password=None)
     ca_cert = x509.load_pem_x509_certificate(ca_cert_pem)
     key = ec.generate_private_key(ec.SECP256R1())
-    subject = x509.Name(
-        [
-            x509.NameAttribute(NameOID.ORGANIZATION_NAME, f"convoy fleet {fleet}"),
-            x509.NameAttribute(NameOID.COMMON_NAME, name),
-        ]
-    )
+    not_after = min(now + timedelta(days=days), ca_cert.not_valid_after_utc)
     cert = (
-        x509.CertificateBuilder()
-        .subject_name(subject)
-        .issuer_name(ca_cert.subject)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - CLOCK_SKEW)
-        .not_valid_after(min(now + timedelta(days=days), ca_cert.not_valid_after_utc))
-        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-        .add_extension(_key_usage(x509, signs_certificates=False), critical=True)
+        _certificate(fleet, name, key, ca_cert.subject, now, not_after, ca=False)
         .add_extension(
             x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False
         )

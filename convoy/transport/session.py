@@ -20,7 +20,7 @@ import argparse
 import json
 import re
 import zlib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -52,7 +52,7 @@ class NetworkOptions:
     listen: tuple[str, ...] = ()
     mode: str | None = None
     zenoh_config: Path | None = None
-    cfg: tuple[str, ...] = field(default=())
+    cfg: tuple[str, ...] = ()
     lease_ms: int = DEFAULT_LEASE_MS
     debounce_ms: int | None = None
     identity: NodeIdentity | None = None

@@ -68,9 +68,7 @@ def all_robots(fleet: str, topic: str) -> str:
 def parse_robot_topic(fleet: str, key: str) -> tuple[str, str] | None:
     """(robot, topic) of a per-robot key of this fleet, or None."""
     parts = str(key).split("/")
-    if len(parts) != 5 or parts[:3] != [ROOT, fleet, "robot"] or parts[4] not in TOPICS:
-        return None
-    if not _NAME.match(parts[3]):
+    if len(parts) != 5 or parts[:3] != [ROOT, fleet, "robot"] or parts[4] not in TOPICS or not _NAME.match(parts[3]):
         return None
     return parts[3], parts[4]
 

@@ -157,8 +157,7 @@ def struct(spec: Mapping[str, Check]) -> Check:
     return check
 
 
-NAME = NAME_PATTERN
-ROBOT = text(64, NAME)
+ROBOT = text(64, NAME_PATTERN)
 MODE = choice(*WIRE_MODES)
 UNIT = num(-1.0, 2.0)  # normalised image coordinates, a little slack for boxes past the edge
 BOX = record(Box, {"cx": UNIT, "cy": UNIT, "w": num(0.0, 3.0), "h": num(0.0, 3.0)})
@@ -285,7 +284,7 @@ class WorldTruth(Message):
     boxes: tuple[TruthBox, ...] = ()
 
 
-_HEALTH = mapping(text(32, NAME), num(-1e12, 1e12), 16)
+_HEALTH = mapping(text(32, NAME_PATTERN), num(-1e12, 1e12), 16)
 _FINITE = num(-1e6, 1e6)
 State.SPEC = {
     "rank": integer(0, 999_999),
@@ -317,8 +316,8 @@ Telemetry.SPEC = {
     ),
     "errors": record(ServoErrors, dict.fromkeys(("x", "y", "area"), num(-1e3, 1e3))),
     "command": COMMAND,
-    "timings_ms": mapping(text(32, NAME), num(0, 1e7), 16),
-    "counters": mapping(text(32, NAME), integer(0), 16),
+    "timings_ms": mapping(text(32, NAME_PATTERN), num(0, 1e7), 16),
+    "counters": mapping(text(32, NAME_PATTERN), integer(0), 16),
 }
 CameraFrame.SPEC = {
     "encoding": choice("jpeg", "bgr8"),
@@ -390,7 +389,7 @@ def _decode(data: bytes | bytearray | memoryview, expect: type[Message] | None) 
         raise WireError(f"payload is not msgpack: {type(exc).__name__}") from None
     if not isinstance(obj, dict):
         raise WireError(f"payload must be a msgpack map, got {type(obj).__name__}")
-    header = {k: obj.get(k) for k in _HEADER}
+    header: dict[str, Any] = {}
     for k, check in _HEADER.items():
         if k not in obj:
             raise WireError(f"missing header field {k!r}")
