@@ -75,9 +75,6 @@ class Topology:
                 return r
         raise ConfigError(f"{self.source}: no robot {robot_id!r}; robots: {', '.join(r.id for r in self.robots)}")
 
-    def index(self, robot_id: str) -> int:
-        return [r.id for r in self.robots].index(robot_id)
-
 
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file; a missing or unparsable file is a ConfigError naming it."""
@@ -126,12 +123,9 @@ def load_topology(path: str | Path, overrides: Sequence[str] = ()) -> Topology:
     p = Path(path)
     topo_overrides, robot_overrides = [], []
     for text in overrides:
-        head = text.split("=", 1)[0].split(".", 1)[0].strip()
-        (
-            robot_overrides
-            if "." in text.split("=", 1)[0] and head not in ("network", "simulation")
-            else topo_overrides
-        ).append(text)
+        key = text.split("=", 1)[0]
+        to_robot = "." in key and key.split(".", 1)[0].strip() not in ("network", "simulation")
+        (robot_overrides if to_robot else topo_overrides).append(text)
     raw = apply_overrides(read_toml(p), topo_overrides)
     spec = build(TopologyFile, raw, source=str(p))
     fleet = spec.fleet or spec.name
@@ -155,8 +149,7 @@ def load_topology(path: str | Path, overrides: Sequence[str] = ()) -> Topology:
             raise ConfigError(f"{rp}: id {r.id!r} appears twice in {p}")
         seen[r.rank] = r.id
         ids.add(r.id)
-    order = sorted(zip(robots, files, strict=False), key=lambda rf: rf[0].rank)
-    if [r.id for r, _ in order] != [r.id for r in robots]:
+    if sorted(robots, key=lambda r: r.rank) != robots:
         raise ConfigError(
             f"{p}: robots must be listed head first in rank order, got {list(spec.robots)} "
             f"with ranks {[r.rank for r in robots]}"

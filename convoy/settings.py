@@ -53,7 +53,7 @@ def setting(
     length: int | None = None,
     doc: str = "",
 ) -> Any:
-    """A dataclass field with its allowed range, checked by :func:`build` and :func:`check`."""
+    """A dataclass field with its allowed range, checked by :func:`build`."""
     meta = {"ge": ge, "le": le, "gt": gt, "lt": lt, "choices": choices, "length": length, "doc": doc}
     if isinstance(default, (list, dict, set)):
         raise TypeError("use a tuple for sequence defaults; settings are immutable")
@@ -112,13 +112,9 @@ def _coerce(value: Any, tp: Any, where: str, source: str, base: Any = None) -> A
         if not isinstance(value, Mapping):
             raise ConfigError(f"{source}: {where} must be a table, got {_describe(value)}")
         return build(tp, value, source=source, prefix=where, base=base if isinstance(base, tp) else None)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{source}: {where} must be true or false, got {_describe(value)}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{source}: {where} must be an integer, got {_describe(value)}")
+    if tp in (bool, int, str):
+        if not isinstance(value, tp) or (tp is int and isinstance(value, bool)):
+            raise ConfigError(f"{source}: {where} must be {_type_name(tp)}, got {_describe(value)}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -126,10 +122,6 @@ def _coerce(value: Any, tp: Any, where: str, source: str, base: Any = None) -> A
         if not math.isfinite(value):
             raise ConfigError(f"{source}: {where} must be finite, got {value!r}")
         return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{source}: {where} must be a string, got {_describe(value)}")
-        return value
     if tp is Any:
         return value
     raise ConfigError(f"{source}: {where} has an unsupported type {_type_name(tp)}")
@@ -201,12 +193,6 @@ def build(
         raise
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{source}: {prefix + ': ' if prefix else ''}{exc}") from None
-
-
-def check(obj: Any, *, source: str = "<settings>") -> None:
-    """Validate the ranges of an already-built settings object (for keyword construction)."""
-    for f in dataclasses.fields(obj):
-        _check_range(getattr(obj, f.name), f.metadata, f.name, source)
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

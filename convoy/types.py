@@ -46,10 +46,7 @@ class Box:
         return cls((x0 + x1) / 2, (y0 + y1) / 2, max(0.0, x1 - x0), max(0.0, y1 - y0))
 
     def clipped(self) -> Box:
-        x0, y0, x1, y1 = self.xyxy()
-        return Box.from_xyxy(
-            min(max(x0, 0.0), 1.0), min(max(y0, 0.0), 1.0), min(max(x1, 0.0), 1.0), min(max(y1, 0.0), 1.0)
-        )
+        return Box.from_xyxy(*(min(max(v, 0.0), 1.0) for v in self.xyxy()))
 
     def iou(self, other: Box) -> float:
         ax0, ay0, ax1, ay1 = self.xyxy()

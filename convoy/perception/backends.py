@@ -109,8 +109,6 @@ class OnnxBackend(Backend):
         if len(inputs) != 1:
             raise WeightsError(f"{path}: expected one input, the model has {len(inputs)}")
         self.input_name = inputs[0].name
-        self.input_shape = tuple(inputs[0].shape)
-        self.path = Path(path)
 
     def run(self, batch: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: np.ascontiguousarray(batch, dtype=np.float32)})[0]
@@ -158,6 +156,11 @@ def onnx_metadata(path: Path) -> dict[str, str]:
     return dict(session.get_modelmeta().custom_metadata_map)
 
 
+def _cache_path(model_name: str, digest: str) -> Path:
+    """Where the export of the ``.pt`` with that digest goes when its own folder is not writable."""
+    return Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"
+
+
 def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) -> Path:
     """Export the ``.pt`` weights at ``pt_path`` to ONNX (tagged with the model name and the ``.pt``'s digest).
 
@@ -170,7 +173,7 @@ def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) ->
     if onnx_path is None:
         onnx_path = pt_path.with_suffix(".onnx")
         if not os.access(onnx_path.parent, os.W_OK):
-            onnx_path = Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx"
+            onnx_path = _cache_path(model_name, digest)
     export_onnx(model, spec(model_name).input_size, onnx_path)
     proto = onnx.load(str(onnx_path))
     tags = [("convoy.model", model_name), ("convoy.source_sha256", digest)]
@@ -187,10 +190,7 @@ def export_for(pt_path: Path, model_name: str, onnx_path: Path | None = None) ->
 def onnx_for(pt_path: Path, model_name: str) -> Path:
     """An ONNX file exported from exactly ``pt_path``: the one beside it or in the cache if current, else a new export."""
     digest = file_digest(pt_path)
-    for cand in (
-        pt_path.with_suffix(".onnx"),
-        Path.home() / ".cache" / "convoy" / "onnx" / f"{model_name}-{digest[:16]}.onnx",
-    ):
+    for cand in (pt_path.with_suffix(".onnx"), _cache_path(model_name, digest)):
         if cand.is_file():
             meta = onnx_metadata(cand)
             if meta.get("convoy.source_sha256") == digest and meta.get("convoy.model") == model_name:

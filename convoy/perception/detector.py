@@ -110,11 +110,10 @@ def default_weights_candidates(name: str, base_dir: Path) -> list[Path]:
     """Where the default weights of detector ``name`` are looked for: the robot's folder, ``$CONVOY_WEIGHTS``, shipped."""
     env = [Path(d).expanduser() for d in os.environ.get(WEIGHTS_ENV, "").split(os.pathsep) if d]
     out = [d / f"{name}.pt" for d in (base_dir / "weights", base_dir / "robots" / "weights", *env, REPO_WEIGHTS)]
-    seen: list[Path] = []
+    unique: dict[Path, Path] = {}
     for p in out:
-        if p.resolve() not in [s.resolve() for s in seen]:
-            seen.append(p)
-    return seen
+        unique.setdefault(p.resolve(), p)  # the first of the candidates that are one file
+    return list(unique.values())
 
 
 def resolve_weights(settings: DetectorSettings, base_dir: Path) -> Path:
@@ -152,53 +151,44 @@ class NetworkDetector(Detector):
     (:func:`default_threshold`).
     """
 
-    head = ""
-
     def __init__(self, settings: DetectorSettings, base_dir: Path) -> None:
-        self.settings = settings
-        sp = spec(self.name)
-        self.input_size = sp.input_size
-        self.output_shape = sp.output_shape
         path = resolve_weights(settings, base_dir)
-        self.meta: dict[str, Any] = {}
+        meta: dict[str, Any] = {}
         if settings.backend == "onnx":
             if path.suffix == ".onnx":
-                meta = onnx_metadata(path)
-                if meta.get("convoy.model", self.name) != self.name:
-                    raise WeightsError(f"{path}: holds model {meta['convoy.model']!r}, expected {self.name!r}")
-                onnx_path = path
+                held = onnx_metadata(path).get("convoy.model", self.name)
+                if held != self.name:
+                    raise WeightsError(f"{path}: holds model {held!r}, expected {self.name!r}")
             else:
-                onnx_path = onnx_for(path, self.name)
-            self.backend: Any = OnnxBackend(onnx_path, settings.threads)
-            self.weights_path = onnx_path
-            stored = onnx_metadata(onnx_path).get("convoy.threshold")
+                path = onnx_for(path, self.name)
+            backend: Any = OnnxBackend(path, settings.threads)
+            stored = onnx_metadata(path).get("convoy.threshold")
             if stored is not None:
-                self.meta["threshold"] = float(stored)
+                meta["threshold"] = float(stored)
         else:
             if path.suffix == ".onnx":
                 raise WeightsError(f"{path}: the torch backend needs a .pt weights file, got an ONNX model")
-            model, self.meta = load_model(path, expected=self.name)
-            self.backend = TorchBackend(model, settings.threads)
-            self.weights_path = path
-        self.threshold = default_threshold(settings, self.meta)
-        self._probe()
+            model, meta = load_model(path, expected=self.name)
+            backend = TorchBackend(model, settings.threads)
+        self._attach(settings, backend, path, meta)
 
-    def _probe(self) -> None:
-        probe = self.backend.run(np.zeros((1, 3, self.input_size[1], self.input_size[0]), np.float32))
+    def _attach(self, settings: DetectorSettings, backend: Any, weights_path: Path, meta: dict[str, Any]) -> None:
+        """Run the detector on ``backend``; ``WeightsError`` if the network's output does not fit."""
+        sp = spec(self.name or settings.name)
+        self.settings, self.backend, self.weights_path, self.meta = settings, backend, weights_path, meta
+        self.input_size, self.output_shape = sp.input_size, sp.output_shape
+        self.threshold = default_threshold(settings, meta)
+        probe = backend.run(np.zeros((1, 3, self.input_size[1], self.input_size[0]), np.float32))
         if tuple(probe.shape[1:]) != self.output_shape:
             raise WeightsError(
-                f"{self.weights_path}: network outputs {tuple(probe.shape[1:])}, {self.name} needs {self.output_shape}"
+                f"{weights_path}: network outputs {tuple(probe.shape[1:])}, {self.name} needs {self.output_shape}"
             )
 
     @classmethod
     def with_backend(cls, settings: DetectorSettings, backend: Any) -> NetworkDetector:
         """This detector around an already-built backend (an in-memory model while training, a bench engine)."""
         self = cls.__new__(cls)
-        sp = spec(cls.name or settings.name)
-        self.settings, self.meta, self.backend, self.weights_path = settings, {}, backend, Path("<memory>")
-        self.threshold = default_threshold(settings, self.meta)
-        self.input_size, self.output_shape = sp.input_size, sp.output_shape
-        self._probe()
+        self._attach(settings, backend, Path("<memory>"), {})
         return self
 
     def infer(self, images: Sequence[np.ndarray]) -> np.ndarray:
@@ -216,14 +206,11 @@ class NetworkDetector(Detector):
 
     def detect_many(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
         """``detect`` over a batch in one network call (for evaluation)."""
-        raws = self.infer(images)
-        return [self.decode(r) for r in raws]
+        return [self.decode(r) for r in self.infer(images)]
 
 
 class RegionDetector(NetworkDetector):
     """A YOLOv2 region-head detector: decode, confidence floor, non-maximum suppression."""
-
-    head = "region"
 
     def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
         floor = self.threshold if confidence is None else confidence
@@ -242,8 +229,6 @@ class RegionDetector(NetworkDetector):
 
 class VGGDetector(NetworkDetector):
     """A VGG-variant detector: one box ``(x, y, w, h)`` (top-left) and a presence probability ``p``."""
-
-    head = "vgg"
 
     def decode(self, raw: np.ndarray, confidence: float | None = None) -> list[Detection]:
         floor = self.threshold if confidence is None else confidence

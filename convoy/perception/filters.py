@@ -323,8 +323,7 @@ class BoxFilter:
         self.kf = _kalman_filter()(dim_x=12, dim_z=4)
         self.kf.H = H.copy()
         self.kf.B = np.eye(12)
-        x, P = model.initial(np.asarray(z, float))
-        self.kf.x, self.kf.P = x, P
+        self.kf.x, self.kf.P = model.initial(np.asarray(z, float))
         self._estimate = self.kf  # what x and P read: the filter, or the IMM's mixture
 
     # -- state ---------------------------------------------------------------------------------
@@ -365,8 +364,7 @@ class BoxFilter:
         if dt > 0:
             F, Q, u = self._transition(dt)
             x, P = F @ x + u, F @ P @ F.T + Q
-        x[0] += shift[0]
-        x[1] += shift[1]
+        x[:2] += shift
         return x, P
 
     def predict(self, dt: float, shift: tuple[float, float] = (0.0, 0.0)) -> None:
@@ -374,8 +372,7 @@ class BoxFilter:
         if dt > 0:
             F, Q, u = self._transition(dt)
             self.kf.predict(u=u, F=F, Q=Q)
-        self.kf.x[0] += shift[0]
-        self.kf.x[1] += shift[1]
+        self.kf.x[:2] += shift
 
     def innovation(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residual ``z − H x`` and its covariance ``S``."""
@@ -455,8 +452,7 @@ class ImmBoxFilter(BoxFilter):
             (F, Q0, u), (_, Q1, _) = (m.transition(dt, w, h, self.set_point) for m in self.models)
             mu = self.imm.mu
             x, P = F @ x + u, F @ P @ F.T + mu[0] * Q0 + mu[1] * Q1
-        x[0] += shift[0]
-        x[1] += shift[1]
+        x[:2] += shift
         return x, P
 
     def predict(self, dt: float, shift: tuple[float, float] = (0.0, 0.0)) -> None:
@@ -469,8 +465,7 @@ class ImmBoxFilter(BoxFilter):
             self.imm._compute_mixing_probabilities()  # with this step's switching matrix
             self.imm.predict(u=u)
         for arr in (*(f.x for f in self.filters), self.imm.x):
-            arr[0] += shift[0]
-            arr[1] += shift[1]
+            arr[:2] += shift
 
     def update(self, z: np.ndarray) -> float:
         d2 = self.nis(z)

@@ -96,7 +96,6 @@ class MDPMDetector(Detector):
         self._times: deque[float] = deque(maxlen=self.settings.window)
         self._paths: list[deque[int]] = []
         self._rng = np.random.default_rng(self.settings.seed)
-        self.last_scores: np.ndarray = np.zeros(0)
 
     # -- stages ---------------------------------------------------------------------------------
     def observe(self, image: np.ndarray) -> np.ndarray:
@@ -205,7 +204,6 @@ class MDPMDetector(Detector):
         if len(self._obs) < self.settings.window:
             return []
         sc = self.scores()
-        self.last_scores = sc
         ok = np.nonzero(sc >= self.settings.min_amplitude)[0]
         if len(ok) == 0:
             return []

@@ -46,8 +46,7 @@ class ModelFreeSettings:
 def _opencv_factory(name: str) -> Callable[[], Any]:
     import cv2
 
-    factories = {"mil": cv2.TrackerMIL.create}
-    return factories[name]
+    return {"mil": cv2.TrackerMIL.create}[name]
 
 
 class ModelFreeTracker(Detector):
@@ -64,11 +63,6 @@ class ModelFreeTracker(Detector):
         self._factory = factory if factory is not None else _opencv_factory(self.settings.algorithm)
         self._reinit_from = reinit_from
         self._tracker: Any | None = None
-        self.failures = 0
-
-    @property
-    def initialised(self) -> bool:
-        return self._tracker is not None
 
     def reset(self) -> None:
         """Forget the target."""
@@ -97,15 +91,12 @@ class ModelFreeTracker(Detector):
             return []
         ok, rect = self._tracker.update(image)
         if not ok:
-            self.failures += 1
             self._tracker = None
             return []
         h, w = image.shape[:2]
         x, y, bw, bh = (float(v) for v in rect)
         box = Box.from_xyxy(x / w, y / h, (x + bw) / w, (y + bh) / h).clipped()
-        if box.w <= 0 or box.h <= 0:
-            return []
-        return [Detection(box, 1.0)]
+        return [Detection(box, 1.0)] if box.w > 0 and box.h > 0 else []
 
 
 @DETECTORS.register("model_free")

@@ -10,6 +10,7 @@ frames are more than ``MAX_GAP_S`` apart.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from pathlib import Path
 
@@ -43,21 +44,14 @@ class RROLODetector(Detector):
         path = resolve_weights(settings, base_dir)
         self.model, header = load_rrolo(path)
         self.steps = int(header["steps"])
-        base = DetectorSettings(
-            name="reduced_yolo",
-            backend=settings.backend,
-            threads=settings.threads,
-            confidence=0.0,
-            nms_iou=settings.nms_iou,
-            max_detections=settings.max_detections,
-        )
         yolo_pt = next((p for p in default_weights_candidates("reduced_yolo", base_dir) if p.is_file()), None)
         if yolo_pt is None or file_digest(yolo_pt) != header["features_sha256"]:
             raise WeightsError(
                 f"{path}: trained on ReducedYOLO weights with sha256 {header['features_sha256'][:12]}…, "
                 f"found {yolo_pt or 'none'}; retrain RROLO on these features"
             )
-        self.yolo = create(base, base_dir)
+        # The ReducedYOLO just checked (its default weights), with every box kept.
+        self.yolo = create(dataclasses.replace(settings, name="reduced_yolo", weights="", confidence=0.0), base_dir)
         self.input_size = self.yolo.input_size
         self.meta = header.get("meta", {})
         self.threshold = default_threshold(settings, self.meta)

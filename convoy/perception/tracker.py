@@ -56,7 +56,6 @@ from collections.abc import Sequence
 import numpy as np
 
 from convoy.perception.filters import (
-    MIN_SIZE,
     BoxFilter,
     Dynamics,
     H,
@@ -70,15 +69,7 @@ from convoy.perception.registry import TRACKERS
 from convoy.perception.settings import TrackerSettings
 from convoy.types import Box, Detection, Track
 
-__all__ = [
-    "MIN_SIZE",
-    "TRACKERS",
-    "BoxTracker",
-    "HoldLastTracker",
-    "KalmanBoxTracker",
-    "create_tracker",
-    "focal_from_fov",
-]
+__all__ = ["TRACKERS", "BoxTracker", "HoldLastTracker", "KalmanBoxTracker", "create_tracker", "focal_from_fov"]
 
 
 class BoxTracker(ABC):
@@ -275,14 +266,8 @@ class KalmanBoxTracker(BoxTracker):
                 settle_rate_hz=s.settle_rate_hz,
             )
         )
-        self._state_t = t
-        self._last_det_t = t
+        self._observed(det, z, t)
         self._start_t = t
-        self._last_z = z
-        self._last_conf = det.confidence
-        self._posterior = self._filter.state()
-        self._coasting = False
-        self._candidate = None
         self._track_id = self._next_id
         self._next_id += 1
 
@@ -311,11 +296,16 @@ class KalmanBoxTracker(BoxTracker):
         d2 = f.update(z)
         if self.nis is not None:
             self.nis.append(d2)
+        self._observed(det, z, t)
+
+    def _observed(self, det: Detection, z: np.ndarray, t: float) -> None:
+        """Make ``det`` (measured as ``z``, already in the filter) the track's last observation, at ``t``."""
+        assert self._filter is not None
         self._state_t = t
         self._last_det_t = t
         self._last_z = z
         self._last_conf = det.confidence
-        self._posterior = f.state()
+        self._posterior = self._filter.state()
         self._coasting = False
         self._candidate = None
 
@@ -337,9 +327,8 @@ class KalmanBoxTracker(BoxTracker):
                     best_high = (d2, det)
             elif d2 <= s.gate_chi2 and (best_low is None or d2 < best_low[0]):
                 best_low = (d2, det)
-        if best_high is not None:
-            return best_high[1]
-        return best_low[1] if best_low is not None else None
+        best = best_high or best_low
+        return best[1] if best is not None else None
 
     def _nearer(self, detections: Sequence[Detection], det: Detection) -> Detection | None:
         """The largest confident detection apart from ``det`` (IoU < 0.5) with at least
@@ -428,8 +417,7 @@ class KalmanBoxTracker(BoxTracker):
         return self._track(self._filter.x, self._filter.P, t)
 
     def predict(self, t: float, own_rates: tuple[float, float] | None = None) -> Track | None:
-        if not math.isfinite(t):
-            raise ValueError(f"tracker time must be finite, got {t!r}")
+        _check_time(t, None)
         if self._filter is None or t - self._last_det_t > self.settings.drop_after_s:
             return None
         rates = _rates(own_rates) if own_rates is not None else self._rates

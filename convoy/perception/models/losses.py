@@ -31,20 +31,15 @@ class RegionLossSettings:
     prior_samples: int = 12800
 
 
+def _corners(t: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """``x0, y0, x1, y1`` of boxes ``..., 4`` given as cx, cy, w, h."""
+    return t[..., 0] - t[..., 2] / 2, t[..., 1] - t[..., 3] / 2, t[..., 0] + t[..., 2] / 2, t[..., 1] + t[..., 3] / 2
+
+
 def _iou_cxcywh(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """IoU of boxes broadcast against each other (``..., 4`` as cx, cy, w, h)."""
-    ax0, ay0, ax1, ay1 = (
-        a[..., 0] - a[..., 2] / 2,
-        a[..., 1] - a[..., 3] / 2,
-        a[..., 0] + a[..., 2] / 2,
-        a[..., 1] + a[..., 3] / 2,
-    )
-    bx0, by0, bx1, by1 = (
-        b[..., 0] - b[..., 2] / 2,
-        b[..., 1] - b[..., 3] / 2,
-        b[..., 0] + b[..., 2] / 2,
-        b[..., 1] + b[..., 3] / 2,
-    )
+    ax0, ay0, ax1, ay1 = _corners(a)
+    bx0, by0, bx1, by1 = _corners(b)
     iw = (torch.minimum(ax1, bx1) - torch.maximum(ax0, bx0)).clamp(min=0)
     ih = (torch.minimum(ay1, by1) - torch.maximum(ay0, by0)).clamp(min=0)
     inter = iw * ih
@@ -98,6 +93,7 @@ class RegionLoss(torch.nn.Module):
         coord = zero.clone()
         objective = zero.clone()
         resp_mask = torch.zeros_like(obj)
+        anchors = self.anchors.cpu().numpy()
         for b in range(n):
             for g in range(int(counts[b])):
                 gx, gy, gw, gh = (float(v) for v in boxes[b, g])
@@ -105,12 +101,8 @@ class RegionLoss(torch.nn.Module):
                     continue
                 i = min(max(int(gx * s), 0), s - 1)
                 j = min(max(int(gy * s), 0), s - 1)
-                inter = np.minimum(self.anchors[:, 0].cpu().numpy(), gw) * np.minimum(
-                    self.anchors[:, 1].cpu().numpy(), gh
-                )
-                shape_iou = inter / (
-                    self.anchors[:, 0].cpu().numpy() * self.anchors[:, 1].cpu().numpy() + gw * gh - inter
-                )
+                inter = np.minimum(anchors[:, 0], gw) * np.minimum(anchors[:, 1], gh)
+                shape_iou = inter / (anchors[:, 0] * anchors[:, 1] + gw * gh - inter)
                 a = int(np.argmax(shape_iou))
                 scale = self.s.coord_scale * (2.0 - gw * gh)
                 tx_t, ty_t = gx * s - i, gy * s - j

@@ -120,8 +120,6 @@ def rrolo_loss(pred: torch.Tensor, gt: torch.Tensor, present: torch.Tensor) -> t
 
 def save_rrolo(path: Path, model: RROLO, steps: int, features_sha256: str, meta: dict[str, Any]) -> None:
     """Write ``model`` (trained on windows of ``steps`` frames of the ReducedYOLO with that digest) to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     _write(
         path,
         {

@@ -44,17 +44,16 @@ class VGGVariant:
     batch_norm: bool
     trainable_top_convs: int
     l2: float  # weight of the Euclidean penalty on the FC weights (0 = none)
-    doc: str
 
 
 VARIANTS: dict[str, VGGVariant] = {
     v.name: v
     for v in (
-        VGGVariant("vgg16a", 13, 128, False, True, 0, 0.0, "13 VGG16 convs (frozen), 2×FC-128 ReLU + BN, FC-5 sigmoid"),
-        VGGVariant("vgg16b", 13, 128, True, False, 1, 5e-4, "13 VGG16 convs (top one trainable), 2×FC-128 PReLU, L2"),
-        VGGVariant("vgg16c", 13, 228, False, False, 2, 0.0, "13 VGG16 convs (top two trainable), 2×FC-228 ReLU"),
-        VGGVariant("vgg15", 12, 128, False, True, 0, 5e-4, "12 VGG16 convs (frozen), 2×FC-128 ReLU + BN, L2"),
-        VGGVariant("vgg8", 8, 128, False, True, 0, 0.0, "8 VGG16 convs (frozen), 2×FC-128 ReLU + BN"),
+        VGGVariant("vgg16a", 13, 128, False, True, 0, 0.0),
+        VGGVariant("vgg16b", 13, 128, True, False, 1, 5e-4),
+        VGGVariant("vgg16c", 13, 228, False, False, 2, 0.0),
+        VGGVariant("vgg15", 12, 128, False, True, 0, 5e-4),
+        VGGVariant("vgg8", 8, 128, False, True, 0, 0.0),
     )
 }
 

@@ -32,17 +32,13 @@ class WeightsError(ValueError):
 
 def file_digest(path: Path) -> str:
     """The sha256 of the file at ``path`` (hex), which ties an ONNX export or RROLO to its ``.pt``."""
-    h = hashlib.sha256()
     with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def save_weights(path: Path, model_name: str, model: torch.nn.Module, meta: dict[str, Any] | None = None) -> None:
     """Write ``model``'s state dict with its name and metadata to ``path`` (atomically, via a temp file)."""
     sp = spec(model_name)
-    path = Path(path)
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     blob = {
         "format": FORMAT,
