@@ -105,7 +105,7 @@ def _coerce(value: Any, tp: Any, where: str, source: str, base: Any = None) -> A
             return tuple(_coerce(v, args[0], f"{where}[{i}]", source) for i, v in enumerate(value))
         if len(args) != len(value):
             raise ConfigError(f"{source}: {where} must have {len(args)} items, got {len(value)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]", source) for i, (v, a) in enumerate(zip(args, value, strict=False)))
+        return tuple(_coerce(v, a, f"{where}[{i}]", source) for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
