@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -25,7 +26,9 @@ def test_shore_never_imports_torch() -> None:
 
 @pytest.mark.zenoh
 def test_shore_once_on_an_empty_fleet_starts_and_answers_fast(fleet: str) -> None:
-    t0 = time.monotonic()
+    # The CPU the command spends is the measure (it is not slowed by other jobs on the machine, as the
+    # wall time is): about 0.25 s here; importing torch alone costs about 2 s.
+    before, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.monotonic()
     out = subprocess.run(
         convoy_argv("shore", "--fleet", fleet, "--once", "--format", "json", "--wait", "0"),
         cwd=ROOT,
@@ -33,10 +36,12 @@ def test_shore_once_on_an_empty_fleet_starts_and_answers_fast(fleet: str) -> Non
         text=True,
         timeout=30,
     )
-    took = time.monotonic() - t0
+    took, after = time.monotonic() - t0, resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     assert out.returncode == 0, out.stderr
     assert '"robots": []' in out.stdout
-    assert took < 1.0, f"shore took {took:.2f} s to start, listen and answer"
+    assert cpu < 0.8, f"shore used {cpu:.2f} s of CPU to start, listen and answer"
+    assert took < 5.0, f"shore took {took:.2f} s to start, listen and answer"
 
 
 @pytest.mark.zenoh
