@@ -7,7 +7,8 @@ target's boxes become detections with noise added (centre ``noise`` box sizes, l
 30 % of them dropped at random, and gaps of 0.2–2 s (no detection at all) inserted between visible
 stretches of 1–3 s. Every tracker named in ``--trackers`` sees the same detections; its output box
 is scored against the true box by IoU. The figures: mean IoU during the inserted gaps, by gap
-length, for each tracker (``kalman`` against ``hold``, which keeps the last detection), the mean
+length, for each tracker (``kalman`` against ``hold``, which keeps the last detection) and for
+two predictors that see the true boxes (``true_last``, ``true_velocity``: :func:`_ceilings`), the mean
 IoU over all annotated frames, and the longest time any tracker reported a box after its last
 detection (the contract is ≤ ``drop_after_s``; a 3 s blackout ends each target to check it).
 
@@ -162,6 +163,56 @@ def set_point(paths: Iterable[Path]) -> Box:
     return Box(statistics.median(cx), statistics.median(cy), side, side)
 
 
+CEILINGS = ("true_last", "true_velocity")
+"""Gap figures of two predictors that see the TRUE boxes, as no tracker can (:func:`_ceilings`)."""
+
+
+def _gap_bin(length_s: float) -> tuple[float, float]:
+    return next((lo, hi) for lo, hi in GAP_BINS if lo <= length_s < hi or (hi == GAP_BINS[-1][1] and length_s == hi))
+
+
+def _ceilings(
+    boxes: dict[int, Box], gaps: dict[int, float], dets: dict[int, list[Detection]], fps: float, drop_after_s: float
+) -> dict[str, list[tuple[tuple[float, float], float]]]:
+    """IoU in each gap frame, by gap bin, of two predictors that know the true boxes up to the last detection.
+
+    ``true_last`` holds the true box of the last detected frame (a perfect denoiser that does not
+    predict motion); ``true_velocity`` moves it on at the true box's mean velocity (centre and log
+    size) over the ten frames before. Like ``hold``, both report nothing ``drop_after_s`` after the
+    last detection. How far ``hold`` is below ``true_last`` is what any estimate of the box at the
+    last detection can gain; ``true_velocity`` against ``true_last`` is what extrapolating the
+    target's own motion gains.
+    """
+    out: dict[str, list[tuple[tuple[float, float], float]]] = {n: [] for n in CEILINGS}
+    last = None
+    for f in range(min(boxes), max(boxes) + 1):
+        if f in dets:
+            last = f
+        truth = boxes.get(f)
+        if f not in gaps or truth is None or last is None:
+            continue
+        key, dt = _gap_bin(gaps[f]), (f - last) / fps
+        if dt > drop_after_s:
+            out["true_last"].append((key, 0.0))
+            out["true_velocity"].append((key, 0.0))
+            continue
+        held = boxes[last]
+        out["true_last"].append((key, held.iou(truth)))
+        before = boxes.get(last - 10)
+        if before is None:
+            moved = held
+        else:
+            k = dt * fps / 10
+            moved = Box(
+                held.cx + (held.cx - before.cx) * k,
+                held.cy + (held.cy - before.cy) * k,
+                held.w * (held.w / before.w) ** k,
+                held.h * (held.h / before.h) ** k,
+            )
+        out["true_velocity"].append((key, moved.clipped().iou(truth)))
+    return out
+
+
 def evaluate(
     paths: Iterable[Path],
     trackers: dict[str, TrackerSettings],
@@ -180,11 +231,16 @@ def evaluate(
     det_iou: dict[str, list[float]] = {n: [] for n in (*trackers, "detection")}
     nis: dict[str, list[float]] = {n: [] for n in trackers}
     max_after: dict[str, float] = dict.fromkeys(trackers, 0.0)
+    ceilings: dict[str, dict[tuple[float, float], list[float]]] = {n: defaultdict(list) for n in CEILINGS}
+    drop_after_s = next(iter(trackers.values())).drop_after_s
     targets = 0
     for boxes, (gaps, dets, dropped) in _targets(paths, scenario, seeds):
         frames = sorted(boxes)
         targets += 1
         det_iou["detection"].extend(dets[f][0].box.iou(boxes[f]) for f in sorted(dets))
+        for name, ious in _ceilings(boxes, gaps, dets, scenario.fps, drop_after_s).items():
+            for key, v in ious:
+                ceilings[name][key].append(v)
         tail = int(scenario.tail_blackout_s * scenario.fps)
         for name, ts in trackers.items():
             tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3), set_point=set_point)  # no own rates
@@ -205,9 +261,7 @@ def evaluate(
                 iou = track.box.clipped().iou(truth) if track is not None else 0.0
                 all_iou[name].append(iou)
                 if f in gaps:
-                    for lo, hi in GAP_BINS:
-                        if lo <= gaps[f] < hi or (hi == GAP_BINS[-1][1] and gaps[f] == hi):
-                            gap_iou[name][(lo, hi)].append(iou)
+                    gap_iou[name][_gap_bin(gaps[f])].append(iou)
                 elif f in dropped:
                     drop_iou[name].append(iou)
                 elif d:
@@ -221,12 +275,15 @@ def evaluate(
         row: dict = {"gap_s": f"{lo}-{hi}", "frames": len(gap_iou[next(iter(trackers))][(lo, hi)])}
         for name in trackers:
             row[name] = mean(gap_iou[name][(lo, hi)])
+        for name in CEILINGS:
+            row[name] = mean(ceilings[name][(lo, hi)])
         rows.append(row)
     return {
         "targets_x_seeds": targets,
         "fps": scenario.fps,
         "gap_iou": rows,
         "gap_iou_all": {n: mean([v for b in gap_iou[n].values() for v in b]) for n in trackers},
+        "gap_iou_all_ceilings": {n: mean([v for b in ceilings[n].values() for v in b]) for n in CEILINGS},
         "dropped_frame_iou": {n: mean(drop_iou[n]) for n in trackers},
         "all_frame_iou": {n: mean(all_iou[n]) for n in trackers},
         "detected_frame_iou": {n: mean(v) for n, v in det_iou.items()},
