@@ -102,11 +102,13 @@ def run(args: argparse.Namespace) -> int:
                     sup.start(c.name, c.argv, log=logdir / f"{c.name}.log")
             live = None
             if not args.no_dashboard:
-                from rich.console import Group
+                from rich.console import Console, Group
                 from rich.live import Live
                 from rich.text import Text
 
-                live = Live(station.render(), refresh_per_second=4)
+                # With --format json the table goes to stderr, so stdout holds the summary alone.
+                console = Console(stderr=True) if args.format == "json" else None
+                live = Live(station.render(), refresh_per_second=4, console=console)
                 live.start()
             try:
                 for exited in sup.watch(args.duration):
