@@ -167,14 +167,17 @@ CEILINGS = ("true_last", "true_velocity")
 """Gap figures of two predictors that see the TRUE boxes, as no tracker can (:func:`_ceilings`)."""
 
 
-def _gap_bin(length_s: float) -> tuple[float, float]:
-    return next((lo, hi) for lo, hi in GAP_BINS if lo <= length_s < hi or (hi == GAP_BINS[-1][1] and length_s == hi))
+def _gap_bin(length_s: float) -> tuple[float, float] | None:
+    """The bin of :data:`GAP_BINS` a gap of ``length_s`` falls in (the last bin includes its end), or None."""
+    return next(
+        ((lo, hi) for lo, hi in GAP_BINS if lo <= length_s < hi or (hi == GAP_BINS[-1][1] and length_s == hi)), None
+    )
 
 
 def _ceilings(
     boxes: dict[int, Box], gaps: dict[int, float], dets: dict[int, list[Detection]], fps: float, drop_after_s: float
-) -> dict[str, list[tuple[tuple[float, float], float]]]:
-    """IoU in each gap frame, by gap bin, of two predictors that know the true boxes up to the last detection.
+) -> Iterator[tuple[str, tuple[float, float], float]]:
+    """``(ceiling, gap bin, IoU)`` for each gap frame: two predictors that know the true boxes up to the last detection.
 
     ``true_last`` holds the true box of the last detected frame (a perfect denoiser that does not
     predict motion); ``true_velocity`` moves it on at the true box's mean velocity (centre and log
@@ -183,25 +186,18 @@ def _ceilings(
     last detection can gain; ``true_velocity`` against ``true_last`` is what extrapolating the
     target's own motion gains.
     """
-    out: dict[str, list[tuple[tuple[float, float], float]]] = {n: [] for n in CEILINGS}
     last = None
     for f in range(min(boxes), max(boxes) + 1):
         if f in dets:
             last = f
         truth = boxes.get(f)
-        if f not in gaps or truth is None or last is None:
+        key = _gap_bin(gaps[f]) if f in gaps else None
+        if key is None or truth is None or last is None:
             continue
-        key, dt = _gap_bin(gaps[f]), (f - last) / fps
-        if dt > drop_after_s:
-            out["true_last"].append((key, 0.0))
-            out["true_velocity"].append((key, 0.0))
-            continue
-        held = boxes[last]
-        out["true_last"].append((key, held.iou(truth)))
-        before = boxes.get(last - 10)
-        if before is None:
-            moved = held
-        else:
+        dt = (f - last) / fps
+        held, before = boxes[last], boxes.get(last - 10)
+        moved = held
+        if before is not None:
             k = dt * fps / 10
             moved = Box(
                 held.cx + (held.cx - before.cx) * k,
@@ -209,8 +205,8 @@ def _ceilings(
                 held.w * (held.w / before.w) ** k,
                 held.h * (held.h / before.h) ** k,
             )
-        out["true_velocity"].append((key, moved.clipped().iou(truth)))
-    return out
+        for name, box in zip(CEILINGS, (held, moved.clipped()), strict=True):
+            yield name, key, box.iou(truth) if dt <= drop_after_s else 0.0
 
 
 def evaluate(
@@ -222,7 +218,8 @@ def evaluate(
 ) -> dict:
     """Run every tracker over every target of every file; the figures described in the module doc.
 
-    ``set_point`` is given to the trackers (:func:`~convoy.perception.tracker.create_tracker`).
+    ``set_point`` is given to the trackers (:func:`~convoy.perception.tracker.create_tracker`); the
+    ceilings drop their box after the first tracker's ``drop_after_s``.
     """
 
     gap_iou: dict[str, dict[tuple[float, float], list[float]]] = {n: defaultdict(list) for n in trackers}
@@ -238,9 +235,8 @@ def evaluate(
         frames = sorted(boxes)
         targets += 1
         det_iou["detection"].extend(dets[f][0].box.iou(boxes[f]) for f in sorted(dets))
-        for name, ious in _ceilings(boxes, gaps, dets, scenario.fps, drop_after_s).items():
-            for key, v in ious:
-                ceilings[name][key].append(v)
+        for name, key, iou in _ceilings(boxes, gaps, dets, scenario.fps, drop_after_s):
+            ceilings[name][key].append(iou)
         tail = int(scenario.tail_blackout_s * scenario.fps)
         for name, ts in trackers.items():
             tr = create_tracker(ts, focal=focal_from_fov(74.0, 4 / 3), set_point=set_point)  # no own rates
@@ -261,7 +257,8 @@ def evaluate(
                 iou = track.box.clipped().iou(truth) if track is not None else 0.0
                 all_iou[name].append(iou)
                 if f in gaps:
-                    gap_iou[name][_gap_bin(gaps[f])].append(iou)
+                    if (key := _gap_bin(gaps[f])) is not None:
+                        gap_iou[name][key].append(iou)
                 elif f in dropped:
                     drop_iou[name].append(iou)
                 elif d:

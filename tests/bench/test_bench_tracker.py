@@ -16,7 +16,10 @@ FPS = 30.0
 def _run(boxes: dict[int, Box], gap: range, drop_after_s: float = 2.0) -> dict[str, list[float]]:
     gaps = {f: len(gap) / FPS for f in gap}
     dets = {f: [Detection(b, 0.9)] for f, b in boxes.items() if f not in gaps}
-    return {n: [v for _, v in ious] for n, ious in _ceilings(boxes, gaps, dets, FPS, drop_after_s).items()}
+    out: dict[str, list[float]] = {n: [] for n in CEILINGS}
+    for name, _, iou in _ceilings(boxes, gaps, dets, FPS, drop_after_s):
+        out[name].append(iou)
+    return out
 
 
 def test_a_target_at_rest_is_held_exactly() -> None:
@@ -38,6 +41,11 @@ def test_nothing_is_reported_past_drop_after_s() -> None:
     out = _run(boxes, range(30, 90), drop_after_s=1.0)  # a 2 s gap: a box for its first second only
     assert out["true_last"][:30] == pytest.approx([1.0] * 30)
     assert out["true_last"][30:] == out["true_velocity"][30:] == [0.0] * 30
+
+
+def test_a_gap_outside_every_bin_is_left_out() -> None:
+    boxes = {f: Box(0.5, 0.5, 0.2, 0.2) for f in range(60)}
+    assert _run(boxes, range(30, 33)) == {n: [] for n in CEILINGS}  # 0.1 s: below the shortest bin
 
 
 def test_every_gap_row_carries_the_ceilings(tmp_path: Path) -> None:
