@@ -50,6 +50,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="third-person: the robot's range from the camera, m (default 0.8,8; 0.6,1.2 for close views)",
     )
     g.add_argument(
+        "--camera-depth-m",
+        default=None,
+        metavar="MIN,MAX",
+        help="the camera's depth below the surface, m: the light (default: the conditions' table)",
+    )
+    g.add_argument(
+        "--floor-depth-m",
+        default=None,
+        metavar="MIN,MAX",
+        help="the sea floor's depth, m; the camera stays 1 m above it (default: the conditions' table)",
+    )
+    g.add_argument(
+        "--marine-snow", default=None, metavar="MIN,MAX", help="marine snow density (default: the conditions' table)"
+    )
+    g.add_argument(
         "--heading",
         choices=HEADINGS,
         default=None,
@@ -60,6 +75,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--every", type=int, default=4, help="convoy: keep every N-th camera frame of each follower")
     s = sub.add_parser("info", help="summarise a dataset in any supported format")
     s.add_argument("path", type=Path)
+
+
+def _pair(value: str, flag: str, unit: str, kind: str, kinds: tuple[str, ...]) -> tuple[float, float]:
+    """``MIN,MAX`` of ``--flag``, for the kinds that draw it from their conditions."""
+    name = "--" + flag.replace("_", "-")
+    if kind not in kinds:
+        raise UsageError(f"{name} is for --kind {' or '.join(kinds)}, got --kind {kind}")
+    try:
+        lo, hi = (float(v) for v in value.split(","))
+    except ValueError:
+        raise UsageError(f"{name} must be MIN,MAX{unit}, got {value!r}") from None
+    return lo, hi
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,14 +111,15 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
     overrides: dict = {"appearances": tuple(args.appearance)} if args.appearance else {}
-    if args.range_m is not None:
-        if args.kind != "third-person":
-            raise UsageError(f"--range-m is for --kind third-person, got --kind {args.kind}")
-        try:
-            lo, hi = (float(v) for v in args.range_m.split(","))
-        except ValueError:
-            raise UsageError(f"--range-m must be MIN,MAX in metres, got {args.range_m!r}") from None
-        overrides["range_m"] = (lo, hi)
+    for flag, kinds, unit in (
+        ("range_m", ("third-person",), " in metres"),
+        ("camera_depth_m", ("third-person", "overlay", "first-person"), " in metres"),
+        ("floor_depth_m", ("third-person", "overlay", "first-person"), " in metres"),
+        ("marine_snow", ("third-person", "overlay", "first-person"), ""),
+    ):
+        value = getattr(args, flag)
+        if value is not None:
+            overrides[flag] = _pair(value, flag, unit, args.kind, kinds)
     if args.heading is not None:
         if args.kind != "third-person":
             raise UsageError(f"--heading is for --kind third-person, got --kind {args.kind}")
@@ -124,6 +152,9 @@ def run(args: argparse.Namespace) -> int:
                 ("out", args.out),
                 ("conditions", args.conditions),
                 ("range_m", args.range_m),
+                ("camera_depth_m", args.camera_depth_m),
+                ("floor_depth_m", args.floor_depth_m),
+                ("marine_snow", args.marine_snow),
                 ("heading", args.heading),
                 ("sequence_length", args.sequence_length),
             )

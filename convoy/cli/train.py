@@ -33,6 +33,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--imagenet", type=Path, default=None, help="VGG: torchvision vgg16 state dict to start from")
     p.add_argument("--init", type=Path, default=None, help="fine-tune: start from these weights of the same model")
     p.add_argument(
+        "--hard-from",
+        type=Path,
+        default=None,
+        help="mine hard examples with these weights (usually --init's) before the first epoch",
+    )
+    p.add_argument(
+        "--hard-weight",
+        type=int,
+        default=1,
+        help="draw each mined image this many times an epoch (default 1: no mining; needs --hard-from)",
+    )
+    p.add_argument(
         "--features-from",
         type=Path,
         default=Path("robots/weights/reduced_yolo.pt"),
@@ -78,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
             threads=args.threads,
             imagenet=str(args.imagenet) if args.imagenet else "",
             init_from=str(args.init) if args.init else "",
+            hard_from=str(args.hard_from) if args.hard_from else "",
+            hard_weight=args.hard_weight,
             augment=AugmentSettings(water=args.water),
         )
         ck = args.checkpoint or Path("runs") / "train" / args.out.stem / "last.ckpt"

@@ -87,6 +87,10 @@ class Conditions:
         lo, hi = self.range_m
         if not (0 < lo <= hi and math.isfinite(hi)):
             raise ValueError(f"range_m must be two ranges 0 < MIN ≤ MAX (m), got {self.range_m}")
+        for name in ("camera_depth_m", "floor_depth_m", "marine_snow"):
+            lo, hi = getattr(self, name)
+            if not (0 <= lo <= hi and math.isfinite(hi)):
+                raise ValueError(f"{name} must be two values 0 ≤ MIN ≤ MAX, got {getattr(self, name)}")
 
 
 TRAIN = Conditions(

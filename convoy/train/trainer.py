@@ -7,6 +7,11 @@ metrics at the paper's threshold. The validation score is ``recall × mean IoU``
 a robot TOML names), and the full state (model, optimiser, epoch, RNG, history) to ``checkpoint``
 after every epoch, so ``resume=True`` continues a run exactly where it stopped (or extends it: ``epochs`` may grow,
 and the learning-rate schedule then stretches to the new total).
+
+Hard-example mining (``hard_from``, ``hard_weight``): before the first epoch a detector (usually the one
+being fine-tuned) runs once over the training images, un-augmented, at its stored threshold; the images
+it gets wrong (:func:`is_hard`) are drawn ``hard_weight`` times an epoch instead of once. The mined
+indices are kept in the checkpoint, so a resumed run draws the same images.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import numpy as np
 import torch
 
 from convoy.data.sample import DatasetError, Sample, load_image
-from convoy.eval.metrics import best_detection, evaluate
+from convoy.eval.metrics import IOU_FAILURE, best_detection, evaluate
 from convoy.files import atomic_path, write_atomic
 from convoy.perception.backends import TorchBackend
 from convoy.perception.detector import to_blob
@@ -36,6 +41,7 @@ from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
 from convoy.progress import ProgressBar
 from convoy.train.augment import AugmentSettings, augment
+from convoy.types import Box, Detection
 
 
 @dataclass(frozen=True)
@@ -55,6 +61,8 @@ class TrainSettings:
     augment: AugmentSettings = field(default_factory=AugmentSettings)
     imagenet: str = ""  # VGG only: a torchvision vgg16 state dict to start from
     init_from: str = ""  # fine-tune: start from these weights (a .pt of the same model) instead of random
+    hard_from: str = ""  # mine hard examples with these weights (a .pt of the same model) before the first epoch
+    hard_weight: int = 1  # each hard training image is drawn this many times an epoch (1 = no mining)
 
     def __post_init__(self) -> None:
         for name, value, ok, want in (
@@ -63,6 +71,8 @@ class TrainSettings:
             ("lr", self.lr, self.lr > 0, "> 0"),
             ("val_fraction", self.val_fraction, 0 <= self.val_fraction < 1, "in [0, 1)"),
             ("threads", self.threads, self.threads >= 1, "≥ 1"),
+            ("hard_weight", self.hard_weight, self.hard_weight >= 1, "≥ 1"),
+            ("hard_from", self.hard_from, self.hard_weight == 1 or bool(self.hard_from), "given with hard_weight > 1"),
         ):
             if not ok:
                 raise ValueError(f"train: {name} must be {want}, got {value!r}")
@@ -105,6 +115,25 @@ def evaluate_model(model: Any, model_name: str, samples: Sequence[Sample], batch
         for s, dets in zip(chunk, det.detect_many([load_image(s.image) for s in chunk]), strict=True):
             frames.append((s.truth, best_detection(dets)))
     return evaluate(frames).as_dict(), frames
+
+
+def is_hard(truth: Box | None, detection: Detection | None, threshold: float) -> bool:
+    """A frame the mining detector gets wrong at its threshold: a robot missed or boxed with IoU < 0.5, or a
+    robot-free frame it fires on."""
+    fired = detection is not None and detection.confidence >= threshold
+    if truth is None:
+        return fired
+    return not fired or truth.iou(detection.box) < IOU_FAILURE
+
+
+def mine_hard(weights: Path, model_name: str, samples: Sequence[Sample]) -> tuple[list[int], float]:
+    """Indices of the ``samples`` that the detector of ``weights`` gets wrong (:func:`is_hard`) at the
+    threshold stored with it, and that threshold."""
+    miner, meta = load_model(weights, expected=model_name)
+    threshold = float(meta.get("threshold", 0.5))
+    miner.eval()
+    _, frames = evaluate_model(miner, model_name, samples)
+    return [i for i, (truth, det) in enumerate(frames) if is_hard(truth, det, threshold)], threshold
 
 
 def _lr_at(step: int, total: int, ts: TrainSettings) -> float:
@@ -152,9 +181,6 @@ def train(
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=ts.lr, weight_decay=ts.weight_decay)
     region_loss = RegionLoss() if sp.head == "region" else None
-    steps_per_epoch = math.ceil(len(train_s) / ts.batch)
-    total_steps = steps_per_epoch * ts.epochs
-
     state: dict[str, Any] = {
         "epoch": 0,
         "step": 0,
@@ -163,8 +189,17 @@ def train(
         "best_epoch": 0,
         "history": [],
         "train_s": 0.0,
+        "hard": [],
     }
-    if resume and checkpoint.is_file():
+    resuming = resume and checkpoint.is_file()
+    if ts.hard_weight > 1 and not resuming:
+        t0 = clock()
+        state["hard"], threshold = mine_hard(Path(ts.hard_from), ts.model, train_s)
+        log(
+            f"mined {len(state['hard'])} hard of {len(train_s)} training images with {ts.hard_from} "
+            f"at its threshold {threshold:.4f} in {clock() - t0:.0f} s; each drawn {ts.hard_weight}× an epoch"
+        )
+    if resuming:
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
         old, new = dict(ck.get("settings") or {}), asdict(ts)
         old.pop("epochs", None)
@@ -179,8 +214,11 @@ def train(
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         torch.set_rng_state(ck["torch_rng"])
-        state = ck["state"]
+        state = {"hard": [], **ck["state"]}
         log(f"resumed {checkpoint} after epoch {state['epoch']}")
+    pool = np.concatenate([np.arange(len(train_s)), np.repeat(np.asarray(state["hard"], int), ts.hard_weight - 1)])
+    steps_per_epoch = math.ceil(len(pool) / ts.batch)
+    total_steps = steps_per_epoch * ts.epochs
 
     log(
         f"train {ts.model}: {len(train_s)} train / {len(val_s)} val images, {ts.epochs} epochs × {steps_per_epoch} steps, init {init}"
@@ -189,7 +227,7 @@ def train(
         t0 = clock()
         model.train()
         rng = np.random.default_rng([ts.seed, epoch])
-        order = rng.permutation(len(train_s))
+        order = pool[rng.permutation(len(pool))]
         bar = ProgressBar(steps_per_epoch, f"epoch {epoch}/{ts.epochs}")
         losses = []
         for k in range(steps_per_epoch):
@@ -243,6 +281,7 @@ def train(
                     **asdict(ts),
                     "data": data_desc,
                     "train_images": len(train_s),
+                    "hard_images": len(state["hard"]),
                     "val_images": len(val_s),
                     "init": init,
                 },

@@ -134,6 +134,29 @@ def test_close_third_person_views_draw_the_robot_near_and_wide(tmp_path):
     assert max(close) > 0.8  # robots nearly as wide as the image
 
 
+def test_light_and_snow_ranges_can_be_widened_beyond_a_table(tmp_path):
+    from convoy.cli.main import main
+
+    out = tmp_path / "deep"
+    argv = ["dataset", "generate", "--kind", "first-person", "--conditions", "train-wide", "--count", "60"]
+    extra = [
+        "--camera-depth-m",
+        "18,21",
+        "--floor-depth-m",
+        "25,26",
+        "--marine-snow",
+        "3,3.5",
+        "--sequence-length",
+        "20",
+    ]
+    assert main([*argv, "--seed", "4", "--out", str(out), *extra]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["conditions"]["camera_depth_m"] == [18.0, 21.0] and m["conditions"]["marine_snow"] == [3.0, 3.5]
+    assert "--camera-depth-m 18,21 --floor-depth-m 25,26 --marine-snow 3,3.5" in m["command"]
+    depths = [c["depth_m"] for c in m["sequence_conditions"].values()]
+    assert len(depths) == 3 and all(18.0 <= d <= 21.0 for d in depths)  # the train table's camera stays above 14 m
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -142,6 +165,9 @@ def test_close_third_person_views_draw_the_robot_near_and_wide(tmp_path):
         (["--kind", "overlay", "--range-m", "0.4,1.2"], "--range-m is for --kind third-person"),
         (["--kind", "convoy", "--range-m", "0.4,1.2"], "--range-m is for --kind third-person"),
         (["--kind", "overlay", "--heading", "behind"], "--heading is for --kind third-person"),
+        (["--kind", "first-person", "--camera-depth-m", "deep"], "--camera-depth-m must be MIN,MAX in metres"),
+        (["--kind", "overlay", "--marine-snow", "3,1"], "marine_snow must be two values 0 ≤ MIN ≤ MAX, got (3.0, 1.0)"),
+        (["--kind", "convoy", "--floor-depth-m", "10,20"], "--floor-depth-m is for --kind third-person or overlay"),
     ],
 )
 def test_cli_bad_range_is_one_line_and_exit_2(tmp_path, capsys, extra, message):

@@ -14,9 +14,10 @@ from convoy.data.generate import generate
 from convoy.data.reader import read_dataset
 from convoy.perception.backends import onnx_metadata
 from convoy.perception.detector import create
-from convoy.perception.models.weights import file_digest, read_weights
+from convoy.perception.models.weights import file_digest, load_model, read_weights
 from convoy.perception.settings import DetectorSettings
-from convoy.train.trainer import TrainSettings, split, train
+from convoy.train.trainer import TrainSettings, evaluate_model, is_hard, mine_hard, split, train
+from convoy.types import Box, Detection
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +86,45 @@ def test_resume_with_other_settings_is_refused(tmp_path, data):
         )
 
 
+def test_is_hard_names_misses_poor_boxes_and_false_alarms():
+    truth = Box(0.5, 0.5, 0.2, 0.2)
+    good, poor = Detection(Box(0.51, 0.5, 0.2, 0.2), 0.9), Detection(Box(0.62, 0.5, 0.2, 0.2), 0.9)
+    assert not is_hard(truth, good, 0.5)
+    assert is_hard(truth, poor, 0.5)  # IoU 0.25: a localisation failure
+    assert is_hard(truth, Detection(good.box, 0.4), 0.5)  # below the threshold: missed
+    assert is_hard(truth, None, 0.5)
+    assert (
+        is_hard(None, good, 0.5) and not is_hard(None, Detection(good.box, 0.4), 0.5) and not is_hard(None, None, 0.5)
+    )
+
+
+def test_hard_examples_are_mined_once_drawn_more_often_and_kept_on_resume(tmp_path, data):
+    samples = read_dataset(data)
+    base = TrainSettings(model="reduced_yolo", epochs=1, batch=4, warmup_steps=1, val_fraction=0.0)
+    train(base, samples, tmp_path / "w.pt", tmp_path / "w" / "last.ckpt", log=_quiet)
+    hard, threshold = mine_hard(tmp_path / "w.pt", "reduced_yolo", samples)
+    assert threshold == read_weights(tmp_path / "w.pt")["meta"]["threshold"]
+    model, _ = load_model(tmp_path / "w.pt", expected="reduced_yolo")
+    _, frames = evaluate_model(model.eval(), "reduced_yolo", samples)
+    assert hard == [i for i, (t, d) in enumerate(frames) if is_hard(t, d, threshold)]
+    assert 0 < len(hard) <= len(samples)
+
+    mined = TrainSettings(**{**base.__dict__, "epochs": 2, "hard_from": str(tmp_path / "w.pt"), "hard_weight": 3})
+    logs: list[str] = []
+    ck = tmp_path / "m" / "last.ckpt"
+    train(TrainSettings(**{**mined.__dict__, "epochs": 1}), samples, tmp_path / "m.pt", ck, log=logs.append)
+    assert any(f"mined {len(hard)} hard of {len(samples)}" in m for m in logs)
+    state = torch.load(ck, weights_only=False)["state"]
+    assert state["hard"] == hard
+    assert state["step"] == -(-(len(samples) + 2 * len(hard)) // 4)  # each hard image drawn 3 times
+    assert read_weights(tmp_path / "m.pt")["meta"]["trained"]["hard_images"] == len(hard)
+    logs.clear()
+    train(mined, samples, tmp_path / "m.pt", ck, resume=True, log=logs.append)
+    assert not any(m.startswith("mined") for m in logs)  # a resumed run keeps the images it mined
+    state = torch.load(ck, weights_only=False)["state"]
+    assert state["hard"] == hard and state["epoch"] == 2
+
+
 def test_split_keeps_sequences_whole():
     from convoy.data.sample import Sample
 
@@ -100,6 +140,8 @@ def test_split_keeps_sequences_whole():
         ({"epochs": 0}, "epochs must be ≥ 1"),
         ({"lr": 0.0}, "lr must be > 0"),
         ({"val_fraction": 1.0}, r"val_fraction must be in \[0, 1\)"),
+        ({"hard_weight": 0}, "hard_weight must be ≥ 1"),
+        ({"hard_weight": 3}, "hard_from must be given with hard_weight > 1"),
     ],
 )
 def test_bad_settings(kwargs, message):
