@@ -201,10 +201,11 @@ def train(
         )
     if resuming:
         ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
-        old, new = dict(ck.get("settings") or {}), asdict(ts)
+        # checkpoints from before a setting existed used its default
+        old, new = {**asdict(TrainSettings(model=ts.model)), **(ck.get("settings") or {})}, asdict(ts)
         old.pop("epochs", None)
         new.pop("epochs", None)
-        if isinstance(old.get("augment"), dict):  # checkpoints from before a setting existed used its default
+        if isinstance(old.get("augment"), dict):
             old["augment"] = {**asdict(AugmentSettings()), **old["augment"]}
         if old != new:
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))

@@ -243,13 +243,15 @@ def test_empty_views_are_robot_free_frames_of_the_water_with_the_cameras_effects
 def test_phantoms_are_each_followers_detector_on_empty_water_and_explain_a_break() -> None:
     from convoy.config import load_topology
     from convoy.eval.sweep import following_phantoms, phantom_reason
+    from convoy.perception.models.weights import read_weights
 
     topo = load_topology(DEMO, ["simulation.water=9C"])
     phantoms = following_phantoms(topo, seed=3)
     assert list(phantoms) == [r.id for r in topo.robots[1:]]
+    stored = read_weights(ROOT / "robots" / "weights" / "wide_yolo.pt")["meta"]["threshold"]
     for share, top, threshold in phantoms.values():
         assert share in {k / 8 for k in range(9)} and 0.0 <= top <= 1.0  # eight robot-free frames
-        assert threshold == pytest.approx(0.211, abs=0.01)  # the robots' WideYOLO weights' stored floor
+        assert threshold == pytest.approx(stored)  # the robots' WideYOLO weights' stored floor
         assert (share > 0) == (top >= threshold)
     other = following_phantoms(load_topology(DEMO, ["robots.detector.name=mdpm"]), seed=3)
     assert set(other.values()) == {None}  # no confidence threshold to compare with

@@ -125,6 +125,21 @@ def test_hard_examples_are_mined_once_drawn_more_often_and_kept_on_resume(tmp_pa
     assert state["hard"] == hard and state["epoch"] == 2
 
 
+def test_a_checkpoint_from_before_mining_existed_resumes(tmp_path, data):
+    samples = read_dataset(data)
+    ts = TrainSettings(model="reduced_yolo", epochs=1, batch=4, warmup_steps=1, val_fraction=0.0)
+    ck = tmp_path / "ck"
+    train(ts, samples, tmp_path / "a.pt", ck, log=_quiet)
+    old = torch.load(ck, weights_only=False)
+    for key in ("hard_from", "hard_weight"):
+        del old["settings"][key]
+    del old["state"]["hard"]
+    torch.save(old, ck)
+    logs: list[str] = []
+    train(TrainSettings(**{**ts.__dict__, "epochs": 2}), samples, tmp_path / "a.pt", ck, resume=True, log=logs.append)
+    assert any("resumed" in m for m in logs) and torch.load(ck, weights_only=False)["state"]["epoch"] == 2
+
+
 def test_split_keeps_sequences_whole():
     from convoy.data.sample import Sample
 
