@@ -35,7 +35,8 @@ from convoy.eval.metrics import FrameOutcome, choose_threshold, scores_at
 from convoy.perception.detector import Detector
 
 TEST_SEEDS = tuple(range(3000, 3008))
-"""Seeds no training, candidate choice or tuning has used (those were 0–2, 11–13, 100, 200, 201, 300–302, 500)."""
+"""Seeds no training, candidate choice or tuning has used (those were 0–2, 11–13, 21–23, 31, 32, 41, 45, 100, 200,
+201, 300–302, 500, 600–603). 3100–3107 are a second such set (``--seeds 3100-3107``)."""
 
 VALIDATION_SEED = 200
 """The seed the confidence threshold is chosen on (the shipped weights' own validation seed)."""
