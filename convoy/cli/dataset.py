@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from convoy.data.convoy_views import generate_convoy_views
-from convoy.data.generate import CONDITIONS, HEADINGS, conditions_named, generate
+from convoy.data.generate import CONDITIONS, HEADINGS, KINDS, conditions_named, generate
 from convoy.data.reader import detect_format, read_dataset
 from convoy.data.sample import DatasetError
 from convoy.settings import UsageError, usage_errors
@@ -113,9 +113,9 @@ def run(args: argparse.Namespace) -> int:
     overrides: dict = {"appearances": tuple(args.appearance)} if args.appearance else {}
     for flag, kinds, unit in (
         ("range_m", ("third-person",), " in metres"),
-        ("camera_depth_m", ("third-person", "overlay", "first-person"), " in metres"),
-        ("floor_depth_m", ("third-person", "overlay", "first-person"), " in metres"),
-        ("marine_snow", ("third-person", "overlay", "first-person"), ""),
+        ("camera_depth_m", KINDS, " in metres"),  # every kind drawn from a conditions table
+        ("floor_depth_m", KINDS, " in metres"),
+        ("marine_snow", KINDS, ""),
     ):
         value = getattr(args, flag)
         if value is not None:

@@ -131,7 +131,6 @@ def mine_hard(weights: Path, model_name: str, samples: Sequence[Sample]) -> tupl
     threshold stored with it, and that threshold."""
     miner, meta = load_model(weights, expected=model_name)
     threshold = float(meta.get("threshold", 0.5))
-    miner.eval()
     _, frames = evaluate_model(miner, model_name, samples)
     return [i for i, (truth, det) in enumerate(frames) if is_hard(truth, det, threshold)], threshold
 
