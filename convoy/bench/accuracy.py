@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from convoy.eval.detection import tracker_factory
+from convoy.eval.metrics import MIN_PRECISION
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, score_protocol
 from convoy.perception.detector import create
 from convoy.perception.registry import DETECTORS, TRACKERS
@@ -33,6 +34,17 @@ def seed_list(text: str) -> list[int]:
     return seeds
 
 
+def precision_floor(text: str) -> float:
+    """``--min-precision``'s value: a share in (0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a precision in (0, 1], got {text!r}") from None
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a precision in (0, 1], got {text!r}")
+    return value
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detector", default="reduced_yolo", choices=list(DETECTORS))
     p.add_argument("--weights", type=Path, default=None, help="weights file (default: the shipped ones)")
@@ -43,6 +55,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--threshold-seed", type=int, default=VALIDATION_SEED, help="validation seed for the threshold")
     p.add_argument("--threshold", type=float, default=None, help="a fixed threshold instead of choosing one")
+    p.add_argument(
+        "--min-precision",
+        type=precision_floor,
+        default=MIN_PRECISION,
+        help="the precision the threshold must reach on the validation seed (default 0.95, the paper's)",
+    )
     p.add_argument("--count", type=int, default=1500, help="frames per set (sequences of 150)")
     p.add_argument("--cache", type=Path, default=Path("runs/protocol"), help="where the rendered sets are kept")
 
@@ -70,6 +88,7 @@ def run(args: argparse.Namespace) -> dict:
         count=args.count,
         tracker=tracker_factory(args.tracker),
         threshold=args.threshold,
+        min_precision=args.min_precision,
         log=lambda m: print(f"convoy bench accuracy: {m}", file=sys.stderr, flush=True),
     )
     return {"detector": args.detector, "tracker": args.tracker, "backend": args.backend, **result}

@@ -65,6 +65,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--marine-snow", default=None, metavar="MIN,MAX", help="marine snow density (default: the conditions' table)"
     )
     g.add_argument(
+        "--negatives",
+        default=None,
+        type=float,
+        metavar="SHARE",
+        help="third-person, overlay: the share of robot-free frames, 0–1 (default 0.1)",
+    )
+    g.add_argument(
         "--heading",
         choices=HEADINGS,
         default=None,
@@ -120,6 +127,10 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, flag)
         if value is not None:
             overrides[flag] = _pair(value, flag, unit, args.kind, kinds)
+    if args.negatives is not None:
+        if args.kind not in ("third-person", "overlay"):
+            raise UsageError(f"--negatives is for --kind third-person or overlay, got --kind {args.kind}")
+        overrides["negatives"] = args.negatives
     if args.heading is not None:
         if args.kind != "third-person":
             raise UsageError(f"--heading is for --kind third-person, got --kind {args.kind}")
@@ -155,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
                 ("camera_depth_m", args.camera_depth_m),
                 ("floor_depth_m", args.floor_depth_m),
                 ("marine_snow", args.marine_snow),
+                ("negatives", args.negatives),
                 ("heading", args.heading),
                 ("sequence_length", args.sequence_length),
             )

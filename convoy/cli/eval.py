@@ -7,10 +7,11 @@ import json
 import sys
 from pathlib import Path
 
+from convoy.bench.accuracy import precision_floor
 from convoy.data.reader import add_data_argument, read_dataset
 from convoy.data.sample import DatasetError
 from convoy.eval.detection import breakdown, in_time_order, run_detector, score_run, tracker_factory
-from convoy.eval.metrics import save_pr_curve
+from convoy.eval.metrics import MIN_PRECISION, save_pr_curve
 from convoy.perception.backends import export_for
 from convoy.perception.detector import create
 from convoy.perception.models.weights import store_threshold
@@ -39,6 +40,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_data_argument(p, "labelled dataset, several scored as one")
     p.add_argument(
         "--threshold", type=float, default=None, help="score at this confidence instead of the PR-curve choice"
+    )
+    p.add_argument(
+        "--min-precision",
+        type=precision_floor,
+        default=MIN_PRECISION,
+        help="the PR-curve threshold's precision floor (default 0.95, the paper's rule)",
     )
     p.add_argument(
         "--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)"
@@ -80,7 +87,7 @@ def markdown(rows: list[dict]) -> str:
     for r in rows:
         lines.append(
             f"| {r['detector']} | {r.get('tracker', 'none')} | {r['accuracy']:.2f} | {r['iou']:.2f} | {r['precision']:.2f} | {r['recall']:.2f} | "
-            f"{r['fps']:.1f} | {100 * r['lfr']:.0f}% | {r['threshold']:.3f}{'' if r['precision_met'] else ' (P<0.95)'} | {r['frames']} |"
+            f"{r['fps']:.1f} | {100 * r['lfr']:.0f}% | {r['threshold']:.3f}{'' if r['precision_met'] else ' (P below the floor)'} | {r['frames']} |"
         )
     return "\n".join(lines)
 
@@ -112,7 +119,11 @@ def _frame_row(sample, truth, pred) -> dict:
 
 def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
     """Record ``row``'s threshold in the weights file and re-export its ONNX beside it."""
-    rule = "given by --threshold" if args.threshold is not None else "best recall with precision ≥ 0.95 (PR curve)"
+    rule = (
+        "given by --threshold"
+        if args.threshold is not None
+        else f"best recall with precision ≥ {args.min_precision:g} (PR curve)"
+    )
     store_threshold(
         pt,
         float(row["threshold"]),
@@ -151,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
         with usage_errors(ValueError):
             det = create(settings, Path.cwd())
             run_ = run_detector(det, samples, fps=args.fps, tracker=tracker_factory(args.tracker))
-        scores, row = score_run(run_, args.threshold)
+        scores, row = score_run(run_, args.threshold, args.min_precision)
         row = {"detector": name, "tracker": args.tracker, "backend": args.backend, "data": _data_desc(args.data), **row}
         if args.breakdown:
             row["breakdown"] = breakdown(

@@ -66,6 +66,8 @@ class Conditions:
     hfov_deg: tuple[float, float]
     marine_snow: tuple[float, float]
     negatives: float = 0.1
+    """Third-person and overlay: the share of frames rendered with no robot (0–1): the camera's own
+    random view of the scene's water and background, as a detector that must stay silent sees it."""
     min_visible_fraction: float = 0.2
     min_box_px: float = 3.0
     water_continuum: bool = False
@@ -87,6 +89,8 @@ class Conditions:
         lo, hi = self.range_m
         if not (0 < lo <= hi and math.isfinite(hi)):
             raise ValueError(f"range_m must be two ranges 0 < MIN ≤ MAX (m), got {self.range_m}")
+        if not 0.0 <= self.negatives <= 1.0:
+            raise ValueError(f"negatives must be a share 0 ≤ SHARE ≤ 1, got {self.negatives}")
         for name in ("camera_depth_m", "floor_depth_m", "marine_snow"):
             lo, hi = getattr(self, name)
             if not (0 <= lo <= hi and math.isfinite(hi)):

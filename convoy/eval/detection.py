@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from convoy.data.sample import Sample, load_image
-from convoy.eval.metrics import FrameOutcome, Scores, best_detection, evaluate, scores_at
+from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, Scores, best_detection, evaluate, scores_at
 from convoy.perception.detector import Detector
 from convoy.perception.settings import TrackerSettings
 from convoy.perception.tracker import BoxTracker, create_tracker, focal_from_fov
@@ -87,9 +87,12 @@ def run_detector(
     return DetectionRun(frames, len(samples) / busy if busy > 0 else 0.0)
 
 
-def score_run(run: DetectionRun, threshold: float | None = None) -> tuple[Scores, dict[str, float | int | bool]]:
-    """The paper's figures of a run (at the PR-curve threshold unless one is given), with ``fps`` added."""
-    scores = evaluate(run.frames, threshold)
+def score_run(
+    run: DetectionRun, threshold: float | None = None, min_precision: float = MIN_PRECISION
+) -> tuple[Scores, dict[str, float | int | bool]]:
+    """The paper's figures of a run (at the PR-curve threshold for ``min_precision`` unless a threshold
+    is given), with ``fps`` added."""
+    scores = evaluate(run.frames, threshold, min_precision)
     return scores, {**scores.as_dict(), "fps": run.fps}
 
 

@@ -5,7 +5,7 @@ seed scored while candidates were picked is validation, not test. The protocol t
 
 1. picks the confidence threshold once, on a *validation* set (``threshold_seed``, by default 200,
    the seed the shipped weights' threshold was chosen on), at the paper's rule (best recall with
-   precision ≥ 0.95), and fixes it;
+   precision ≥ 0.95, or a stricter ``min_precision``), and fixes it;
 2. scores K *test* sets rendered with the test tables (water types, depths and an appearance that
    training never sees) from K seeds that no training run, candidate choice or tuning used
    (:data:`TEST_SEEDS`), each at that fixed threshold;
@@ -31,12 +31,14 @@ from scipy.stats import t as student_t
 from convoy.data.generate import GENERATOR_VERSION, generate, renderer_digest
 from convoy.data.reader import read_dataset
 from convoy.eval.detection import breakdown, in_time_order, run_detector
-from convoy.eval.metrics import FrameOutcome, choose_threshold, scores_at
+from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, choose_threshold, scores_at
 from convoy.perception.detector import Detector
 
 TEST_SEEDS = tuple(range(3000, 3008))
 """Seeds no training, candidate choice or tuning has used (those were 0–2, 11–13, 21–23, 31, 32, 41, 45, 100, 200,
-201, 300–302, 500, 600–603). 3100–3107 are a second such set (``--seeds 3100-3107``)."""
+201–203, 300–302, 500, 600–603, 700, 701). 3100–3107 and 3200–3207 are two more such sets (``--seeds 3100-3107``).
+3000–3007 and 3100–3107 have since been scored for a ship decision (WideYOLO w2, 2026-12-21), so 3200–3207
+was kept for the next one."""
 
 VALIDATION_SEED = 200
 """The seed the confidence threshold is chosen on (the shipped weights' own validation seed)."""
@@ -113,23 +115,28 @@ def score_protocol(
     fps: float = 15.0,
     tracker: Callable | None = None,
     threshold: float | None = None,
+    min_precision: float = MIN_PRECISION,
     log: Callable[[str], None] = lambda m: None,
     frames_out: list[FrameOutcome] | None = None,
 ) -> dict:
     """Score ``detector`` (through ``tracker`` when given) by the protocol; the result as a dict.
 
     ``frames_out``, when given, receives every test frame's outcome (the seeds pooled, in order),
-    for curves and scatter plots over the whole protocol."""
+    for curves and scatter plots over the whole protocol. ``min_precision`` is the precision the
+    threshold must reach on the validation set (the paper's 0.95 by default)."""
     if threshold_seed in seeds:
         raise ValueError(f"the threshold seed {threshold_seed} must not be one of the test seeds {list(seeds)}")
     if threshold is None:
         val = first_person_set(root, threshold_seed, count)
         run = run_detector(detector, in_time_order(read_dataset(val)), fps=fps, tracker=tracker)
-        threshold, met = choose_threshold(run.frames)
+        threshold, met = choose_threshold(run.frames, min_precision)
         log(
-            f"threshold {threshold:.4f} chosen on validation seed {threshold_seed} (P ≥ 0.95 {'met' if met else 'NOT met'})"
+            f"threshold {threshold:.4f} chosen on validation seed {threshold_seed} "
+            f"(P ≥ {min_precision:g} {'met' if met else 'NOT met'})"
         )
-        chosen_on = f"validation seed {threshold_seed}"
+        chosen_on = f"validation seed {threshold_seed}" + (
+            "" if min_precision == MIN_PRECISION else f", P ≥ {min_precision:g}"
+        )
     else:
         chosen_on = "given"
     per_seed: list[SeedResult] = []

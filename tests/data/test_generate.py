@@ -157,6 +157,22 @@ def test_light_and_snow_ranges_can_be_widened_beyond_a_table(tmp_path):
     assert len(depths) == 3 and all(18.0 <= d <= 21.0 for d in depths)  # the train table's camera stays above 14 m
 
 
+@pytest.mark.parametrize("kind", ["third-person", "overlay"])
+def test_negatives_share_sets_how_many_frames_are_robot_free(tmp_path, kind):
+    from convoy.cli.main import main
+
+    argv = ["dataset", "generate", "--kind", kind, "--conditions", "train-wide", "--count", "30", "--seed", "7"]
+    assert main([*argv, "--negatives", "1", "--out", str(tmp_path / "all")]) == 0
+    m = json.loads((tmp_path / "all" / "manifest.json").read_text())
+    assert m["stats"]["without_robot"] == 30 and m["conditions"]["negatives"] == 1.0
+    assert "--negatives 1.0" in m["command"]
+    assert all(not s.boxes for s in read_dataset(tmp_path / "all"))
+    assert main([*argv, "--negatives", "0", "--out", str(tmp_path / "none")]) == 0
+    # with no robot-free draw, a frame is robot-free only when the robot is out of view or too small
+    m = json.loads((tmp_path / "none" / "manifest.json").read_text())
+    assert m["stats"]["with_robot"] >= 20
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -168,6 +184,8 @@ def test_light_and_snow_ranges_can_be_widened_beyond_a_table(tmp_path):
         (["--kind", "first-person", "--camera-depth-m", "deep"], "--camera-depth-m must be MIN,MAX in metres"),
         (["--kind", "overlay", "--marine-snow", "3,1"], "marine_snow must be two values 0 ≤ MIN ≤ MAX, got (3.0, 1.0)"),
         (["--kind", "convoy", "--floor-depth-m", "10,20"], "--floor-depth-m is for --kind third-person or overlay"),
+        (["--kind", "first-person", "--negatives", "0.5"], "--negatives is for --kind third-person or overlay"),
+        (["--kind", "overlay", "--negatives", "1.5"], "negatives must be a share 0 ≤ SHARE ≤ 1, got 1.5"),
     ],
 )
 def test_cli_bad_range_is_one_line_and_exit_2(tmp_path, capsys, extra, message):

@@ -12,7 +12,8 @@ from tests.conftest import run_convoy
 
 
 def test_the_test_seeds_are_many_and_apart_from_every_seed_used_before() -> None:
-    used = {0, 1, 2, 11, 12, 13, 100, 200, 201, 300, 301, 302, 500}
+    used = {0, 1, 2, 11, 12, 13, 21, 22, 23, 31, 32, 41, 45, 100, 200, 201, 202, 203, 300, 301, 302, 500}
+    used |= {600, 601, 602, 603, 700, 701}
     assert len(TEST_SEEDS) >= 8 and not set(TEST_SEEDS) & used and VALIDATION_SEED not in TEST_SEEDS
 
 
@@ -59,16 +60,20 @@ def test_bench_accuracy_scores_seeds_at_a_threshold_from_the_validation_seed(tmp
         "150",
         "--cache",
         str(tmp_path),
+        "--min-precision",
+        "0.9",
         "--format",
         "json",
         timeout=300,
     )
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
-    assert r["seeds"] == [3000, 3001] and r["threshold_chosen_on"] == "validation seed 3002"
+    assert r["seeds"] == [3000, 3001] and r["threshold_chosen_on"] == "validation seed 3002, P ≥ 0.9"
     assert [s["seed"] for s in r["per_seed"]] == [3000, 3001] and all(s["frames"] == 150 for s in r["per_seed"])
     rec = r["summary"]["recall"]
     assert rec["ci95"][0] <= rec["mean"] <= rec["ci95"][1] and rec["worst"] <= rec["mean"]
     assert any(k.startswith("water=") for k in r["breakdown"]) and any(k.startswith("area") for k in r["breakdown"])
     bad = run_convoy("bench", "accuracy", "--seeds", "3000", "--threshold-seed", "3000", "--cache", str(tmp_path))
     assert bad.returncode == 2 and "is one of the test --seeds" in bad.stderr
+    bad = run_convoy("bench", "accuracy", "--min-precision", "1.5", "--cache", str(tmp_path))
+    assert bad.returncode == 2 and "expected a precision in (0, 1], got '1.5'" in bad.stderr

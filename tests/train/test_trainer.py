@@ -318,6 +318,14 @@ def test_cli_train_then_eval_and_export(tmp_path, data, capsys):
         == 0
     )
     assert "| reduced_yolo |" in capsys.readouterr().out
+    # a stricter precision floor than the paper's: the PR-curve threshold that reaches it, stored with its rule
+    argv = ["eval", "--detector", "reduced_yolo", "--weights", str(out), "--data", str(data), "--format", "json"]
+    assert main([*argv, "--min-precision", "0.5", "--store-threshold"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    meta = read_weights(out)["meta"]
+    assert meta["threshold"] == pytest.approx(row["threshold"])
+    assert meta["threshold_source"]["rule"] == "best recall with precision ≥ 0.5 (PR curve)"
+    assert row["precision"] >= 0.5 or not row["precision_met"]
 
 
 def test_cli_errors_exit_2(tmp_path, capsys):
