@@ -13,7 +13,7 @@ from tests.conftest import run_convoy
 
 def test_the_test_seeds_are_many_and_apart_from_every_seed_used_before() -> None:
     used = {0, 1, 2, 11, 12, 13, 21, 22, 23, 31, 32, 41, 45, 100, 200, 201, 202, 203, 300, 301, 302, 500}
-    used |= {600, 601, 602, 603, 700, 701}
+    used |= {600, 601, 602, 603, 700, 701, 702, 703}
     assert len(TEST_SEEDS) >= 8 and not set(TEST_SEEDS) & used and VALIDATION_SEED not in TEST_SEEDS
 
 
