@@ -8,6 +8,7 @@ detector and a box tracker (``--tracker kalman``), at that fixed threshold (:mod
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -39,7 +40,7 @@ def precision_floor(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a precision in (0, 1], got {text!r}") from None
+        value = math.nan  # refused below with the same message
     if not 0.0 < value <= 1.0:
         raise argparse.ArgumentTypeError(f"expected a precision in (0, 1], got {text!r}")
     return value

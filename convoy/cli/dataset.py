@@ -84,11 +84,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("path", type=Path)
 
 
+def _only_for(name: str, kind: str, kinds: tuple[str, ...]) -> None:
+    """A ``UsageError`` unless ``--kind`` is one of the ``kinds`` that option ``name`` applies to."""
+    if kind not in kinds:
+        raise UsageError(f"{name} is for --kind {' or '.join(kinds)}, got --kind {kind}")
+
+
 def _pair(value: str, flag: str, unit: str, kind: str, kinds: tuple[str, ...]) -> tuple[float, float]:
     """``MIN,MAX`` of ``--flag``, for the kinds that draw it from their conditions."""
     name = "--" + flag.replace("_", "-")
-    if kind not in kinds:
-        raise UsageError(f"{name} is for --kind {' or '.join(kinds)}, got --kind {kind}")
+    _only_for(name, kind, kinds)
     try:
         lo, hi = (float(v) for v in value.split(","))
     except ValueError:
@@ -128,12 +133,10 @@ def run(args: argparse.Namespace) -> int:
         if value is not None:
             overrides[flag] = _pair(value, flag, unit, args.kind, kinds)
     if args.negatives is not None:
-        if args.kind not in ("third-person", "overlay"):
-            raise UsageError(f"--negatives is for --kind third-person or overlay, got --kind {args.kind}")
+        _only_for("--negatives", args.kind, ("third-person", "overlay"))
         overrides["negatives"] = args.negatives
     if args.heading is not None:
-        if args.kind != "third-person":
-            raise UsageError(f"--heading is for --kind third-person, got --kind {args.kind}")
+        _only_for("--heading", args.kind, ("third-person",))
         overrides["heading"] = args.heading
     if args.kind == "convoy":
         with usage_errors(ValueError):

@@ -251,9 +251,8 @@ def test_phantoms_are_each_followers_detector_on_empty_water_and_explain_a_break
     stored = read_weights(ROOT / "robots" / "weights" / "wide_yolo.pt")["meta"]["threshold"]
     for share, top, threshold in phantoms.values():
         assert share in {k / 8 for k in range(9)} and 0.0 <= top <= 1.0  # eight robot-free frames
-        assert threshold == pytest.approx(
-            stored, abs=5e-4
-        )  # rounded to 3 places; the robots' WideYOLO weights' stored floor
+        # the robots' WideYOLO weights' stored floor, rounded to 3 places
+        assert threshold == pytest.approx(stored, abs=5e-4)
         assert (share > 0) == (top >= threshold)
     other = following_phantoms(load_topology(DEMO, ["robots.detector.name=mdpm"]), seed=3)
     assert set(other.values()) == {None}  # no confidence threshold to compare with
