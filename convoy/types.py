@@ -48,12 +48,14 @@ class Box:
     def clipped(self) -> Box:
         return Box.from_xyxy(*(min(max(v, 0.0), 1.0) for v in self.xyxy()))
 
-    def iou(self, other: Box) -> float:
+    def intersection(self, other: Box) -> float:
+        """The area the two boxes share."""
         ax0, ay0, ax1, ay1 = self.xyxy()
         bx0, by0, bx1, by1 = other.xyxy()
-        iw = max(0.0, min(ax1, bx1) - max(ax0, bx0))
-        ih = max(0.0, min(ay1, by1) - max(ay0, by0))
-        inter = iw * ih
+        return max(0.0, min(ax1, bx1) - max(ax0, bx0)) * max(0.0, min(ay1, by1) - max(ay0, by0))
+
+    def iou(self, other: Box) -> float:
+        inter = self.intersection(other)
         union = self.area + other.area - inter
         return inter / union if union > 0 else 0.0
 

@@ -12,7 +12,7 @@ import math
 import sys
 from pathlib import Path
 
-from convoy.eval.detection import tracker_factory
+from convoy.eval.detection import DONT_CARE_RULES, tracker_factory
 from convoy.eval.metrics import MIN_PRECISION
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, score_protocol
 from convoy.perception.detector import create
@@ -46,6 +46,17 @@ def precision_floor(text: str) -> float:
     return value
 
 
+def share(text: str) -> float:
+    """A share in [0, 1] from the command line (``--max-fire-rate``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a share in [0, 1], got {text!r}")
+    return value
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detector", default="reduced_yolo", choices=list(DETECTORS))
     p.add_argument("--weights", type=Path, default=None, help="weights file (default: the shipped ones)")
@@ -62,6 +73,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=MIN_PRECISION,
         help="the precision the threshold must reach on the validation seed (default 0.95, the paper's)",
     )
+    p.add_argument(
+        "--dont-care",
+        choices=DONT_CARE_RULES,
+        default="ignore",
+        help="a detection on a robot only partly in view: counts in no figure (ignore, the default) "
+        "or as on a robot-free frame (robot-free, the rule before don't-care labels)",
+    )
+    p.add_argument(
+        "--robot-free",
+        type=Path,
+        action="append",
+        default=None,
+        help="a robot-free validation set (repeat, pooled): with --max-fire-rate, the threshold is raised "
+        "until at most that share of its frames fire",
+    )
+    p.add_argument(
+        "--max-fire-rate", type=share, default=None, help="the share (0-1) of --robot-free frames allowed to fire"
+    )
     p.add_argument("--count", type=int, default=1500, help="frames per set (sequences of 150)")
     p.add_argument("--cache", type=Path, default=Path("runs/protocol"), help="where the rendered sets are kept")
 
@@ -72,6 +101,8 @@ def check_protocol_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--count must be ≥ 150 (one sequence), got {args.count}")
     if args.threshold_seed in args.seeds:
         raise UsageError(f"--threshold-seed {args.threshold_seed} is one of the test --seeds")
+    if (args.robot_free is None) != (args.max_fire_rate is None):
+        raise UsageError("--robot-free and --max-fire-rate go together")
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -90,6 +121,9 @@ def run(args: argparse.Namespace) -> dict:
         tracker=tracker_factory(args.tracker),
         threshold=args.threshold,
         min_precision=args.min_precision,
+        dont_care=args.dont_care,
+        robot_free=args.robot_free or (),
+        max_fire_rate=args.max_fire_rate,
         log=lambda m: print(f"convoy bench accuracy: {m}", file=sys.stderr, flush=True),
     )
     return {"detector": args.detector, "tracker": args.tracker, "backend": args.backend, **result}

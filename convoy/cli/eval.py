@@ -5,13 +5,22 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from convoy.bench.accuracy import precision_floor
+from convoy.bench.accuracy import precision_floor, share
 from convoy.data.reader import add_data_argument, read_dataset
 from convoy.data.sample import DatasetError
-from convoy.eval.detection import breakdown, in_time_order, run_detector, score_run, tracker_factory
-from convoy.eval.metrics import MIN_PRECISION, save_pr_curve
+from convoy.eval.detection import (
+    DONT_CARE_RULES,
+    apply_dont_care,
+    breakdown,
+    in_time_order,
+    run_detector,
+    score_run,
+    tracker_factory,
+)
+from convoy.eval.metrics import MIN_PRECISION, false_alarm_threshold, save_pr_curve, scores_at
 from convoy.perception.backends import export_for
 from convoy.perception.detector import create
 from convoy.perception.models.weights import store_threshold
@@ -46,6 +55,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=precision_floor,
         default=MIN_PRECISION,
         help="the PR-curve threshold's precision floor (default 0.95, the paper's rule)",
+    )
+    p.add_argument(
+        "--dont-care",
+        choices=DONT_CARE_RULES,
+        default="ignore",
+        help="a detection on a robot only partly in view: counts in no figure (ignore, the default) "
+        "or as on a robot-free frame (robot-free, the rule before don't-care labels)",
+    )
+    p.add_argument(
+        "--robot-free",
+        type=Path,
+        action="append",
+        default=None,
+        help="a robot-free validation set (repeat for several, pooled): with --max-fire-rate, the threshold "
+        "is raised until at most that share of its frames fire",
+    )
+    p.add_argument(
+        "--max-fire-rate",
+        type=share,
+        default=None,
+        help="the share (0-1) of --robot-free frames allowed to fire at the chosen threshold",
     )
     p.add_argument(
         "--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)"
@@ -117,6 +147,23 @@ def _frame_row(sample, truth, pred) -> dict:
     }
 
 
+def _bound_false_alarms(args: argparse.Namespace, run_, free, scores) -> tuple:
+    """The scores at the threshold raised (unless one was given) until at most ``--max-fire-rate`` of
+    the robot-free frames fire, and what those frames did."""
+    floor, allowed = false_alarm_threshold(free.frames, args.max_fire_rate)
+    if args.threshold is None and floor > scores.threshold:
+        at = scores_at(run_.frames, floor)
+        scores = replace(at, precision_met=at.precision >= args.min_precision)
+    fired = sum(1 for _, pred in free.frames if pred is not None and pred.confidence >= scores.threshold)
+    return scores, {
+        "sets": _data_desc(args.robot_free),
+        "frames": len(free.frames),
+        "fired": fired,
+        "allowed": allowed,
+        "threshold": round(floor, 4),
+    }
+
+
 def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
     """Record ``row``'s threshold in the weights file and re-export its ONNX beside it."""
     rule = (
@@ -124,6 +171,9 @@ def _store(args: argparse.Namespace, pt: Path, row: dict) -> None:
         if args.threshold is not None
         else f"best recall with precision ≥ {args.min_precision:g} (PR curve)"
     )
+    if args.threshold is None and "robot_free" in row:
+        rf = row["robot_free"]
+        rule += f", raised until at most {rf['allowed']} of {rf['frames']} robot-free frames fire ({rf['sets']})"
     store_threshold(
         pt,
         float(row["threshold"]),
@@ -144,8 +194,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"give one --weights per --detector ({len(args.detector)}), got {len(weights)}")
     if args.store_threshold and (len(args.detector) != 1 or not weights or weights[0].suffix != ".pt"):
         raise UsageError("--store-threshold needs one --detector and its --weights .pt file")
+    if (args.robot_free is None) != (args.max_fire_rate is None):
+        raise UsageError("--robot-free and --max-fire-rate go together")
     with usage_errors(DatasetError):
-        samples = in_time_order([s for d in args.data for s in read_dataset(d)])
+        samples = apply_dont_care(in_time_order([s for d in args.data for s in read_dataset(d)]), args.dont_care)
+        robot_free = [s for d in args.robot_free or [] for s in read_dataset(d)]
+    if with_robot := sum(1 for s in robot_free if s.truth is not None):
+        raise UsageError(f"--robot-free: {with_robot} of {len(robot_free)} frames have a robot; give robot-free sets")
     if args.every > 1:
         samples = samples[:: args.every]
     if args.limit:
@@ -162,15 +217,22 @@ def run(args: argparse.Namespace) -> int:
         with usage_errors(ValueError):
             det = create(settings, Path.cwd())
             run_ = run_detector(det, samples, fps=args.fps, tracker=tracker_factory(args.tracker))
+            free = run_detector(det, robot_free, fps=args.fps) if robot_free else None
         scores, row = score_run(run_, args.threshold, args.min_precision)
+        if free is not None:
+            scores, row["robot_free"] = _bound_false_alarms(args, run_, free, scores)
+            row.update(scores.as_dict())
         row = {"detector": name, "tracker": args.tracker, "backend": args.backend, "data": _data_desc(args.data), **row}
         if args.breakdown:
             row["breakdown"] = breakdown(
-                samples, run_.frames, scores.threshold, {k: v for d in args.data for k, v in _conditions(d).items()}
+                run_.samples(samples),
+                run_.frames,
+                scores.threshold,
+                {k: v for d in args.data for k, v in _conditions(d).items()},
             )
         if args.frames:
             row["frames_detail"] = [
-                _frame_row(s, truth, pred) for s, (truth, pred) in zip(samples, run_.frames, strict=True)
+                _frame_row(s, truth, pred) for s, (truth, pred) in zip(run_.samples(samples), run_.frames, strict=True)
             ]
         rows.append(row)
         if args.pr_curve:

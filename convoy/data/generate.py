@@ -21,7 +21,9 @@ Each kind draws its conditions (water type and turbidity, background, depths, ap
 default, which uses water types training never sees, deeper (darker) water and only the
 sensor-pack appearance (one of four appearances in training). Labels come from the renderer's ground truth: a robot counts as visible when
 at least ``min_visible_fraction`` of its silhouette is in the image and its box is at least
-``min_box_px`` pixels on each side; otherwise the label file is empty.
+``min_box_px`` pixels on each side; otherwise the label file is empty, or, in first-person sets,
+holds the robot's box as *don't care* (class 1, :func:`dont_care_box`): a robot leaving the image at
+its edge, or one too small, that the metrics neither reward nor penalise a detector for.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ import numpy as np
 
 import convoy.sim
 from convoy.data import mot
-from convoy.data.yolo import format_label
+from convoy.data.yolo import DONT_CARE, format_label
 from convoy.files import write_atomic
 from convoy.sim.geometry import CameraPose, Pose, rotation
 from convoy.sim.renderer import Renderer, Target, decode_jpeg, encode_jpeg
@@ -46,7 +48,8 @@ from convoy.sim.settings import BodySettings, CameraSettings, EffectSettings
 from convoy.sim.water import Water
 from convoy.types import Box
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
+"""2: first-person label files mark robots under the visible cut-off as don't care (class 1)."""
 KINDS = ("third-person", "overlay", "first-person")
 
 
@@ -168,6 +171,14 @@ def visible_box(truth: Any, cond: Conditions, size: tuple[int, int]) -> Box | No
     return truth.box
 
 
+def dont_care_box(truth: Any, cond: Conditions, size: tuple[int, int]) -> Box | None:
+    """The box of a robot the renderer shows in the image (a part of it in view, its contrast enough)
+    that :func:`visible_box` does not count: too little of it in the image, or too small."""
+    if truth is None or truth.visible_fraction <= 0 or truth.box.area <= 0:
+        return None
+    return truth.box if visible_box(truth, cond, size) is None else None
+
+
 def _target(scene: _Scene, pos: np.ndarray, yaw: float, pitch: float, roll: float, rng: np.random.Generator) -> Any:
 
     body = BodySettings(appearance=scene.appearance, gait_hz=float(rng.uniform(1.5, 3.0)))
@@ -232,7 +243,7 @@ class _OU:
 
 
 def _first_person_sequence(scene: _Scene, cond: Conditions, rng: np.random.Generator, frames: int, fps: float):
-    """Yield (image, box or None, visible fraction) for one follower-camera sequence."""
+    """Yield (image, box or None, visible fraction, don't-care box or None) for one follower-camera sequence."""
 
     r = scene.renderer
     hfov = math.radians(r.camera.hfov_deg)
@@ -274,8 +285,10 @@ def _first_person_sequence(scene: _Scene, cond: Conditions, rng: np.random.Gener
         tgt = _target(scene, pos, heading + az.x + ryaw.x, float(rng.normal(0, 0.03)), float(rng.normal(0, 0.03)), rng)
         shot = r.render(cam, [tgt], t0 + t, rng)
         truth = shot.truth.get("robot")
-        box = visible_box(truth, cond, (r.camera.width, r.camera.height))
-        yield shot.image, box, (truth.visible_fraction if truth is not None and box is not None else 0.0)
+        size = (r.camera.width, r.camera.height)
+        box = visible_box(truth, cond, size)
+        seen = truth.visible_fraction if truth is not None and box is not None else 0.0
+        yield shot.image, box, seen, dont_care_box(truth, cond, size)
 
 
 def generate(
@@ -312,17 +325,23 @@ def generate(
         "images": 0,
         "with_robot": 0,
         "without_robot": 0,
+        "dont_care": 0,
         "water": {},
         "background": {},
         "appearance": {},
     }
 
-    def record(name: str, image: np.ndarray | bytes, box: Box | None, scene: _Scene) -> bytes:
+    def record(
+        name: str, image: np.ndarray | bytes, box: Box | None, scene: _Scene, dont_care: Box | None = None
+    ) -> bytes:
         data = image if isinstance(image, bytes) else encode_jpeg(image, 90)
         (images_dir / f"{name}.jpg").write_bytes(data)
-        (labels_dir / f"{name}.txt").write_text(format_label([box] if box is not None else []))
+        label = format_label([box] if box is not None else [])
+        label += format_label([dont_care] if dont_care is not None else [], DONT_CARE)
+        (labels_dir / f"{name}.txt").write_text(label)
         stats["images"] += 1
         stats["with_robot" if box is not None else "without_robot"] += 1
+        stats["dont_care"] += dont_care is not None
         water = scene.water.split("@")[0]  # a continuum water counts under its segment (e.g. 7C~9C)
         for key, val in (("water", water), ("background", scene.background), ("appearance", scene.appearance)):
             stats[key][val] = stats[key].get(val, 0) + 1
@@ -349,8 +368,10 @@ def generate(
                 "visibility_m": round(scene.renderer.visibility_m, 2),
             }
             frames = []
-            for k, (image, box, vis) in enumerate(_first_person_sequence(scene, cond, rng, length, camera.rate_hz)):
-                data = record(f"{seq}_{k + 1:05d}", image, box, scene)
+            for k, (image, box, vis, dont_care) in enumerate(
+                _first_person_sequence(scene, cond, rng, length, camera.rate_hz)
+            ):
+                data = record(f"{seq}_{k + 1:05d}", image, box, scene, dont_care)
                 frames.append((data, box, vis))
             mot.write_sequence(out / "mot" / seq, frames, (camera.width, camera.height), camera.rate_hz)
     else:

@@ -20,12 +20,15 @@ class Sample:
 
     ``sequence`` and ``frame`` place it in a video when it comes from one (first-person sets, the
     paper's layout, MOTChallenge); single images have ``sequence = ""`` and their index as ``frame``.
+    ``dont_care`` holds robots only partly in the image (the YOLO layout's class 1): a detection on
+    one is neither right nor wrong (:func:`convoy.eval.metrics.outcome`).
     """
 
     image: Path
     boxes: tuple[Box, ...]
     sequence: str = ""
     frame: int = 0
+    dont_care: tuple[Box, ...] = ()
 
     @property
     def truth(self) -> Box | None:

@@ -1,7 +1,9 @@
 """The YOLO directory layout: ``images/<stem>.jpg`` with ``labels/<stem>.txt``, one ``class cx cy w h`` per line.
 
 Coordinates are normalised to the image; an empty label file means no robot is visible. A missing
-label file is an error (an unlabelled image would silently count as a negative).
+label file is an error (an unlabelled image would silently count as a negative). Class 0 is a robot;
+class 1 (:data:`DONT_CARE`) marks a robot only partly in the image, under the generator's visible
+cut-off: the metrics neither reward nor penalise a detection on it, and training reads it as no robot.
 """
 
 from __future__ import annotations
@@ -15,10 +17,17 @@ from convoy.data.sample import DatasetError, Sample
 from convoy.types import Box
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+ROBOT = 0
+DONT_CARE = 1
 
 
-def parse_label_line(line: str, where: str, classes: Iterable[int] = (0,)) -> Box | None:
+def parse_label_line(line: str, where: str, classes: Iterable[int] = (ROBOT,)) -> Box | None:
     """One label line → a box (None for a blank line); ``DatasetError`` naming ``where`` when malformed."""
+    parsed = _parse(line, where, classes)
+    return None if parsed is None else parsed[1]
+
+
+def _parse(line: str, where: str, classes: Iterable[int]) -> tuple[int, Box] | None:
     text = line.strip()
     if not text:
         return None
@@ -35,20 +44,26 @@ def parse_label_line(line: str, where: str, classes: Iterable[int] = (0,)) -> Bo
     vals = (cx, cy, w, h)
     if not all(math.isfinite(v) for v in vals) or not all(-1e-6 <= v <= 1 + 1e-6 for v in vals) or w <= 0 or h <= 0:
         raise DatasetError(f"{where}: cx cy w h must be normalised to [0, 1] with w, h > 0, got {text!r}")
-    return Box(cx, cy, w, h)
+    return cls, Box(cx, cy, w, h)
 
 
 def read_label_file(path: Path) -> tuple[Box, ...]:
-    """All boxes of one label file."""
+    """The robot boxes (class 0) of one label file."""
+    return read_labels(path)[0]
+
+
+def read_labels(path: Path) -> tuple[tuple[Box, ...], tuple[Box, ...]]:
+    """The robot boxes (class 0) and the don't-care boxes (class 1) of one label file."""
     try:
         lines = Path(path).read_text().splitlines()
     except OSError as exc:
         raise DatasetError(f"{path}: cannot read label file ({exc.strerror})") from None
-    boxes = [parse_label_line(line, f"{path}:{i + 1}") for i, line in enumerate(lines)]
-    return tuple(b for b in boxes if b is not None)
+    parsed = [_parse(line, f"{path}:{i + 1}", (ROBOT, DONT_CARE)) for i, line in enumerate(lines)]
+    rows = [p for p in parsed if p is not None]
+    return tuple(b for c, b in rows if c == ROBOT), tuple(b for c, b in rows if c == DONT_CARE)
 
 
-def format_label(boxes: Iterable[Box], cls: int = 0) -> str:
+def format_label(boxes: Iterable[Box], cls: int = ROBOT) -> str:
     return "".join(f"{cls} {b.cx:.6f} {b.cy:.6f} {b.w:.6f} {b.h:.6f}\n" for b in boxes)
 
 
@@ -82,8 +97,9 @@ def read_yolo_dir(root: Path) -> list[Sample]:
         if not label.is_file():
             raise DatasetError(f"{label}: label file missing for {img.name} (write an empty file for no robot)")
         seq, _, num = img.stem.rpartition("_")
+        boxes, dont_care = read_labels(label)
         if sequences and seq and num.isdigit():
-            out.append(Sample(img, read_label_file(label), seq, int(num)))
+            out.append(Sample(img, boxes, seq, int(num), dont_care))
         else:
-            out.append(Sample(img, read_label_file(label), "", idx))
+            out.append(Sample(img, boxes, "", idx, dont_care))
     return out

@@ -9,6 +9,10 @@ With a ``tracker`` (a factory of :class:`~convoy.perception.tracker.BoxTracker`,
 every frame's detections go through it in time order, and the frame's outcome is the tracker's box
 with the track's confidence (which fades as the track goes stale) instead of the best detection:
 the paper's metrics then score the detector and the tracker together, as it scores RROLO.
+
+A frame whose only robot is don't care (partly in the image) and whose box overlaps it counts in no
+figure (:func:`~convoy.eval.metrics.outcome`): it is left out of ``frames``, and ``counted`` says
+which samples the frames are.
 """
 
 from __future__ import annotations
@@ -16,10 +20,10 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from convoy.data.sample import Sample, load_image
-from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, Scores, best_detection, evaluate, scores_at
+from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, Scores, best_detection, evaluate, outcome, scores_at
 from convoy.perception.detector import Detector
 from convoy.perception.settings import TrackerSettings
 from convoy.perception.tracker import BoxTracker, create_tracker, focal_from_fov
@@ -28,10 +32,29 @@ from convoy.types import Detection
 
 @dataclass(frozen=True)
 class DetectionRun:
-    """A detector's outcomes on a dataset and its speed."""
+    """A detector's outcomes on a dataset and its speed: ``frames[i]`` is sample ``counted[i]``'s."""
 
     frames: list[FrameOutcome]
     fps: float
+    counted: list[int]
+    ignored: int = 0
+    """Frames left out: a detection on a don't-care robot."""
+
+    def samples(self, samples: Sequence[Sample]) -> list[Sample]:
+        """The counted ones of the ``samples`` this run was made on, aligned with ``frames``."""
+        return [samples[i] for i in self.counted]
+
+
+DONT_CARE_RULES = ("ignore", "robot-free")
+"""What a don't-care robot is to the metrics: ``ignore`` (a detection on it counts in no figure, the
+default) or ``robot-free`` (the rule before don't-care labels: the frame is robot-free)."""
+
+
+def apply_dont_care(samples: Sequence[Sample], rule: str) -> list[Sample]:
+    """The samples as ``rule`` (one of :data:`DONT_CARE_RULES`) scores them."""
+    if rule not in DONT_CARE_RULES:
+        raise ValueError(f"the don't-care rule must be one of {', '.join(DONT_CARE_RULES)}, got {rule!r}")
+    return list(samples) if rule == "ignore" else [replace(s, dont_care=()) for s in samples]
 
 
 def in_time_order(samples: Sequence[Sample]) -> list[Sample]:
@@ -59,6 +82,7 @@ def run_detector(
 ) -> DetectionRun:
     """Detect on every sample (in sequence order) and keep each frame's best detection (or track)."""
     frames: list[FrameOutcome] = []
+    counted: list[int] = []
     busy = 0.0
     current = None
     track_by: BoxTracker | None = None
@@ -81,19 +105,22 @@ def run_detector(
             track = track_by.update(dets, t)
             out = None if track is None else Detection(track.box.clipped(), track.confidence)
         busy += clock() - t0
-        frames.append((s.truth, out))
+        if (o := outcome(s.truth, s.dont_care, out)) is not None:
+            frames.append(o)
+            counted.append(i)
         if progress is not None:
             progress(i + 1, len(samples))
-    return DetectionRun(frames, len(samples) / busy if busy > 0 else 0.0)
+    fps = len(samples) / busy if busy > 0 else 0.0
+    return DetectionRun(frames, fps, counted, len(samples) - len(counted))
 
 
 def score_run(
     run: DetectionRun, threshold: float | None = None, min_precision: float = MIN_PRECISION
 ) -> tuple[Scores, dict[str, float | int | bool]]:
     """The paper's figures of a run (at the PR-curve threshold for ``min_precision`` unless a threshold
-    is given), with ``fps`` added."""
+    is given), with ``fps`` and ``ignored`` (frames left out: a detection on a don't-care robot) added."""
     scores = evaluate(run.frames, threshold, min_precision)
-    return scores, {**scores.as_dict(), "fps": run.fps}
+    return scores, {**scores.as_dict(), "fps": run.fps, "ignored": run.ignored}
 
 
 AREA_BUCKETS = ((0.01, "area<1%"), (0.05, "area 1-5%"), (0.2, "area 5-20%"), (float("inf"), "area>20%"))

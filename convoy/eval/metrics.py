@@ -9,6 +9,11 @@ image, and the detector's best detection (box and confidence) or ``None``. At a 
 
 as in the authors' evaluation code (``notes/paper-code.md`` §6), and
 
+- a frame whose only robot is *don't care* (partly in the image, under the labels' visible cut-off,
+  :data:`convoy.data.yolo.DONT_CARE`) and whose detection overlaps it counts in no figure: by the same
+  rule as a TP (whatever the IoU) the detector has seen that robot, and the labels do not ask it to
+  (:func:`outcome`); without a detection, or with one elsewhere, it is a robot-free frame (TN or FP),
+
 - accuracy ``(TP + TN) / N``, precision ``TP / (TP + FP)``, recall ``TP / (TP + FN)``,
 - ``iou``: mean IoU of the predicted with the true box over the TPs,
 - ``lfr``: localisation failure rate, the fraction of TPs with IoU < 0.5,
@@ -22,6 +27,7 @@ every figure is a finite number that JSON can carry.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -66,6 +72,14 @@ class PRCurve:
     thresholds: np.ndarray
     precision: np.ndarray
     recall: np.ndarray
+
+
+def outcome(truth: Box | None, dont_care: Iterable[Box], pred: Detection | None) -> FrameOutcome | None:
+    """One frame's outcome, or None when the frame counts in no figure: no robot to find, and the
+    prediction overlaps a don't-care robot (see above)."""
+    if truth is None and pred is not None and any(pred.box.intersection(d) > 0 for d in dont_care):
+        return None
+    return truth, pred
 
 
 def _arrays(frames: Sequence[FrameOutcome]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -146,6 +160,18 @@ def choose_threshold(frames: Sequence[FrameOutcome], min_precision: float = MIN_
     best = np.flatnonzero(curve.precision == curve.precision.max())
     best = best[curve.recall[best] == curve.recall[best].max()]
     return float(curve.thresholds[best].max()), False
+
+
+def false_alarm_threshold(frames: Sequence[FrameOutcome], max_rate: float) -> tuple[float, int]:
+    """The lowest threshold at which at most ``max_rate`` of the robot-free ``frames`` fire, and that
+    many (``floor(max_rate · N)``); 0.0 when fewer fire at any threshold."""
+    if any(truth is not None for truth, _ in frames):
+        raise ValueError("false_alarm_threshold takes robot-free frames only")
+    allowed = math.floor(max_rate * len(frames) + 1e-9)
+    conf = sorted((pred.confidence for _, pred in frames if pred is not None), reverse=True)
+    if len(conf) <= allowed:
+        return 0.0, allowed
+    return float(np.nextafter(conf[allowed], np.inf)), allowed
 
 
 def evaluate(

@@ -30,8 +30,8 @@ from scipy.stats import t as student_t
 
 from convoy.data.generate import GENERATOR_VERSION, generate, renderer_digest
 from convoy.data.reader import read_dataset
-from convoy.eval.detection import breakdown, in_time_order, run_detector
-from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, choose_threshold, scores_at
+from convoy.eval.detection import apply_dont_care, breakdown, in_time_order, run_detector
+from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, choose_threshold, false_alarm_threshold, scores_at
 from convoy.perception.detector import Detector
 
 TEST_SEEDS = tuple(range(3000, 3008))
@@ -116,6 +116,9 @@ def score_protocol(
     tracker: Callable | None = None,
     threshold: float | None = None,
     min_precision: float = MIN_PRECISION,
+    dont_care: str = "ignore",
+    robot_free: Sequence[Path] = (),
+    max_fire_rate: float | None = None,
     log: Callable[[str], None] = lambda m: None,
     frames_out: list[FrameOutcome] | None = None,
 ) -> dict:
@@ -123,12 +126,16 @@ def score_protocol(
 
     ``frames_out``, when given, receives every test frame's outcome (the seeds pooled, in order),
     for curves and scatter plots over the whole protocol. ``min_precision`` is the precision the
-    threshold must reach on the validation set (the paper's 0.95 by default)."""
+    threshold must reach on the validation set (the paper's 0.95 by default). ``dont_care`` is the
+    rule for robots only partly in view (:data:`~convoy.eval.detection.DONT_CARE_RULES`). With
+    ``robot_free`` sets (validation, pooled) and ``max_fire_rate``, the chosen threshold is raised
+    until at most that share of their frames fire (:func:`~convoy.eval.metrics.false_alarm_threshold`)."""
     if threshold_seed in seeds:
         raise ValueError(f"the threshold seed {threshold_seed} must not be one of the test seeds {list(seeds)}")
     if threshold is None:
         val = first_person_set(root, threshold_seed, count)
-        run = run_detector(detector, in_time_order(read_dataset(val)), fps=fps, tracker=tracker)
+        val_samples = apply_dont_care(in_time_order(read_dataset(val)), dont_care)
+        run = run_detector(detector, val_samples, fps=fps, tracker=tracker)
         threshold, met = choose_threshold(run.frames, min_precision)
         log(
             f"threshold {threshold:.4f} chosen on validation seed {threshold_seed} "
@@ -137,18 +144,28 @@ def score_protocol(
         chosen_on = f"validation seed {threshold_seed}" + (
             "" if min_precision == MIN_PRECISION else f", P ≥ {min_precision:g}"
         )
+        if robot_free and max_fire_rate is not None:
+            free = run_detector(detector, [s for d in robot_free for s in read_dataset(d)], fps=fps)
+            floor, allowed = false_alarm_threshold(free.frames, max_fire_rate)
+            threshold = max(threshold, floor)
+            chosen_on += f", ≤ {allowed} of {len(free.frames)} robot-free frames firing"
+            log(f"threshold {threshold:.4f} with at most {allowed} of {len(free.frames)} robot-free frames firing")
     else:
         chosen_on = "given"
     per_seed: list[SeedResult] = []
     pooled_samples, pooled_frames, conditions = [], [], {}
     for seed in seeds:
         path = first_person_set(root, seed, count)
-        samples = in_time_order(read_dataset(path))
+        samples = apply_dont_care(in_time_order(read_dataset(path)), dont_care)
         run = run_detector(detector, samples, fps=fps, tracker=tracker)
         sc = scores_at(run.frames, threshold)
-        figures = {m: getattr(sc, m) for m in METRICS} | {"frames": sc.frames, "fps": round(run.fps, 1)}
+        figures = {m: getattr(sc, m) for m in METRICS} | {
+            "frames": sc.frames,
+            "ignored": run.ignored,
+            "fps": round(run.fps, 1),
+        }
         per_seed.append(SeedResult(seed, run.frames, run.fps, figures))
-        pooled_samples += samples
+        pooled_samples += run.samples(samples)
         pooled_frames += run.frames
         conditions.update(json.loads((path / "manifest.json").read_text()).get("sequence_conditions", {}))
         log(f"seed {seed}: " + " ".join(f"{m}={figures[m]:.3f}" for m in METRICS))
@@ -157,6 +174,7 @@ def score_protocol(
     return {
         "threshold": round(threshold, 4),
         "threshold_chosen_on": chosen_on,
+        "dont_care": dont_care,
         "seeds": list(seeds),
         "frames_per_seed": count,
         "summary": summarise(per_seed),

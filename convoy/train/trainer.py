@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from convoy.data.sample import DatasetError, Sample, load_image
-from convoy.eval.metrics import IOU_FAILURE, best_detection, evaluate
+from convoy.eval.metrics import IOU_FAILURE, best_detection, evaluate, outcome
 from convoy.files import atomic_path, write_atomic
 from convoy.perception.backends import TorchBackend
 from convoy.perception.detector import to_blob
@@ -105,16 +105,21 @@ def _batch(
 
 
 def evaluate_model(model: Any, model_name: str, samples: Sequence[Sample], batch: int = 16) -> tuple[dict, list]:
-    """The paper's metrics of an in-memory torch model on ``samples`` (no augmentation); (scores, frames)."""
+    """The paper's metrics of an in-memory torch model on ``samples`` (no augmentation); (scores, frames).
+
+    ``frames`` holds every sample's (truth, best detection), in order; the scores leave out the frames
+    that count in no figure (a detection on a don't-care robot, :func:`~convoy.eval.metrics.outcome`)."""
     det = DETECTORS[model_name].with_backend(
         DetectorSettings(name=model_name, confidence=0.0), TorchBackend(model, torch.get_num_threads())
     )
-    frames = []
+    frames, counted = [], []
     for i in range(0, len(samples), batch):
         chunk = samples[i : i + batch]
         for s, dets in zip(chunk, det.detect_many([load_image(s.image) for s in chunk]), strict=True):
             frames.append((s.truth, best_detection(dets)))
-    return evaluate(frames).as_dict(), frames
+            if (o := outcome(s.truth, s.dont_care, frames[-1][1])) is not None:
+                counted.append(o)
+    return evaluate(counted).as_dict(), frames
 
 
 def is_hard(truth: Box | None, detection: Detection | None, threshold: float) -> bool:

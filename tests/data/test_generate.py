@@ -22,6 +22,17 @@ def test_training_kinds_are_reproducible(tmp_path, kind):
     assert len(samples) == 6 and any(s.boxes for s in samples)
 
 
+def test_first_person_marks_a_robot_leaving_the_image_as_dont_care(tmp_path):
+    m = generate("first-person", 40, 200, tmp_path / "fp")  # validation seed 200's first sequence
+    samples = read_dataset(tmp_path / "fp")
+    dont_care = [s for s in samples if s.dont_care]
+    assert m["stats"]["dont_care"] == len(dont_care) > 0
+    for s in dont_care:
+        assert s.truth is None and len(s.dont_care) == 1
+        x0, y0, x1, y1 = s.dont_care[0].xyxy()
+        assert min(x0, y0) < 0.01 or max(x1, y1) > 0.99 or s.dont_care[0].w * 320 < 3  # at an edge, or tiny
+
+
 def test_first_person_sequences_in_yolo_and_mot_layouts(tmp_path):
     m = generate("first-person", 20, 7, tmp_path / "fp", sequence_length=10)
     assert m["sequences"] and m["sequence_names"] == ["fp7-000", "fp7-001"]
@@ -38,7 +49,7 @@ def test_first_person_sequences_in_yolo_and_mot_layouts(tmp_path):
     manifest = json.loads((tmp_path / "fp" / "manifest.json").read_text())
     assert (
         manifest["seed"] == 7
-        and manifest["version"] == 1
+        and manifest["version"] == 2
         and manifest["conditions"]["appearances"] == ["aqua-sensor-pack"]
     )
 

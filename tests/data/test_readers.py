@@ -40,6 +40,13 @@ def test_yolo_dir_reads_boxes_and_negatives(tmp_path):
     assert detect_format(root) == "yolo"
 
 
+def test_class_1_is_a_dont_care_robot_that_is_no_truth(tmp_path):
+    root = _yolo(tmp_path, {"a": "1 0.02 0.5 0.04 0.2\n", "b": "0 0.5 0.5 0.2 0.1\n1 0.98 0.5 0.04 0.2\n"})
+    a, b = read_yolo_dir(root)
+    assert a.boxes == () and a.truth is None and a.dont_care == (Box(0.02, 0.5, 0.04, 0.2),)
+    assert b.truth == Box(0.5, 0.5, 0.2, 0.1) and b.dont_care == (Box(0.98, 0.5, 0.04, 0.2),)
+
+
 @pytest.mark.parametrize(
     "line, message",
     [

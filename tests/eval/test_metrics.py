@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from convoy.eval.metrics import best_detection, choose_threshold, evaluate, pr_curve, save_pr_curve, scores_at
+from convoy.eval.metrics import best_detection, choose_threshold, evaluate, outcome, pr_curve, save_pr_curve, scores_at
 from convoy.types import Box, Detection
 
 GT = Box(0.5, 0.5, 0.2, 0.2)
@@ -76,3 +76,13 @@ def test_best_detection_picks_the_most_confident():
 def test_pr_curve_png_is_written(tmp_path):
     path = save_pr_curve(FRAMES, tmp_path / "pr.png", "test", evaluate(FRAMES))
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_frame_counts_in_no_figure_only_when_its_detection_overlaps_a_dont_care_robot():
+    edge = Box(0.03, 0.5, 0.06, 0.3)
+    touching = D(Box(0.08, 0.5, 0.1, 0.3), 0.9)  # shares 0.01 of width with the edge robot
+    assert outcome(None, (edge,), touching) is None
+    assert outcome(None, (edge,), D(EXACT, 0.9)) == (None, D(EXACT, 0.9))  # elsewhere: a robot-free frame
+    assert outcome(None, (edge,), None) == (None, None)  # nothing fired: a TN
+    assert outcome(GT, (edge,), touching) == (GT, touching)  # a robot in view is scored as ever
+    assert outcome(None, (), touching) == (None, touching)

@@ -3,11 +3,23 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, SeedResult, first_person_set, summarise, t_interval
+from convoy.data.generate import TRAIN, generate
+from convoy.eval.protocol import (
+    TEST_SEEDS,
+    VALIDATION_SEED,
+    SeedResult,
+    first_person_set,
+    score_protocol,
+    summarise,
+    t_interval,
+)
+from convoy.perception.detector import Detector
+from convoy.types import Box, Detection
 from tests.conftest import run_convoy
 
 
@@ -69,7 +81,9 @@ def test_bench_accuracy_scores_seeds_at_a_threshold_from_the_validation_seed(tmp
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
     assert r["seeds"] == [3000, 3001] and r["threshold_chosen_on"] == "validation seed 3002, P ≥ 0.9"
-    assert [s["seed"] for s in r["per_seed"]] == [3000, 3001] and all(s["frames"] == 150 for s in r["per_seed"])
+    assert [s["seed"] for s in r["per_seed"]] == [3000, 3001] and all(
+        s["frames"] + s["ignored"] == 150 for s in r["per_seed"]
+    )
     rec = r["summary"]["recall"]
     assert rec["ci95"][0] <= rec["mean"] <= rec["ci95"][1] and rec["worst"] <= rec["mean"]
     assert any(k.startswith("water=") for k in r["breakdown"]) and any(k.startswith("area") for k in r["breakdown"])
@@ -77,3 +91,22 @@ def test_bench_accuracy_scores_seeds_at_a_threshold_from_the_validation_seed(tmp
     assert bad.returncode == 2 and "is one of the test --seeds" in bad.stderr
     bad = run_convoy("bench", "accuracy", "--min-precision", "1.5", "--cache", str(tmp_path))
     assert bad.returncode == 2 and "expected a precision in (0, 1], got '1.5'" in bad.stderr
+
+
+class _Always(Detector):
+    """Fires at one confidence on every frame, on the image's centre."""
+
+    def detect(self, image, t):
+        return [Detection(Box(0.5, 0.5, 0.2, 0.2), 0.7)]
+
+
+def test_robot_free_sets_raise_the_protocol_threshold_until_they_stay_quiet(tmp_path: Path) -> None:
+    free = tmp_path / "free"
+    generate("third-person", 6, 5, free, replace(TRAIN, negatives=1.0), scene_size=6)
+    kw = {"seeds": [3000], "threshold_seed": 200, "count": 20}
+    loose = score_protocol(_Always(), tmp_path, **kw)
+    tight = score_protocol(_Always(), tmp_path, robot_free=[free], max_fire_rate=0.0, **kw)
+    assert loose["threshold"] == pytest.approx(0.7) and loose["summary"]["recall"]["mean"] == 1.0
+    assert tight["threshold"] >= 0.7 and tight["summary"]["recall"]["mean"] == 0.0  # just above 0.7
+    assert tight["threshold_chosen_on"] == "validation seed 200, ≤ 0 of 6 robot-free frames firing"
+    assert tight["dont_care"] == "ignore"

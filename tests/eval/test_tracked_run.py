@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from convoy.data.sample import Sample
-from convoy.eval.detection import in_time_order, run_detector
+from convoy.eval.detection import apply_dont_care, in_time_order, run_detector, score_run
 from convoy.perception.detector import Detector
 from convoy.perception.settings import TrackerSettings
 from convoy.perception.tracker import create_tracker, focal_from_fov
@@ -74,3 +74,22 @@ def test_frames_out_of_order_within_a_sequence_are_a_value_error(image: Path) ->
     factory = functools.partial(create_tracker, TrackerSettings(), focal=focal_from_fov(74.0, 4 / 3))
     with pytest.raises(ValueError, match="comes after a later frame"):
         run_detector(Scripted(set()), samples, tracker=factory)
+
+
+def test_a_detection_on_a_dont_care_robot_counts_in_no_figure_and_one_elsewhere_is_a_false_positive(image):
+    edge = Box(0.02, 0.5, 0.04, 0.2)  # a robot leaving the image at its left edge
+    samples = [
+        Sample(image, (), "s", 1, (edge,)),  # the detector fires on the truth box, away from the edge: FP
+        Sample(image, (), "s", 2, (TRUTH,)),  # it fires on the don't-care robot: not counted
+        Sample(image, (TRUTH,), "s", 3),  # a robot in view: TP
+        Sample(image, (), "s", 4),  # robot-free: FP
+    ]
+    run = run_detector(Scripted(set()), samples)
+    assert run.counted == [0, 2, 3] and run.ignored == 1
+    assert [s.frame for s in run.samples(samples)] == [1, 3, 4]
+    scores, row = score_run(run, threshold=0.5)
+    assert (scores.tp, scores.fp, scores.tn, scores.fn) == (1, 2, 0, 0) and row["ignored"] == 1
+    old = run_detector(Scripted(set()), apply_dont_care(samples, "robot-free"))
+    assert old.ignored == 0 and score_run(old, threshold=0.5)[0].fp == 3
+    with pytest.raises(ValueError, match="don't-care rule must be one of ignore, robot-free"):
+        apply_dont_care(samples, "skip")
