@@ -37,8 +37,8 @@ from convoy.perception.detector import Detector
 TEST_SEEDS = tuple(range(3000, 3008))
 """Seeds no training, candidate choice or tuning has used (those were 0–2, 11–13, 21–23, 31, 32, 41, 45, 100, 200,
 201–203, 300–302, 500, 600–603, 700–703). 3100–3107 and 3200–3207 are two more such sets (``--seeds 3100-3107``).
-3000–3007 and 3100–3107 have since been scored for a ship decision (WideYOLO w2, 2026-12-21), so 3200–3207
-was kept for the next one."""
+3000–3007 and 3100–3107 have since been scored for a ship decision (WideYOLO w2, 2026-12-21), and 3200–3207
+for the next (WideYOLO w4, 2026-12-21), so a later decision needs seeds none of these used (3300 on)."""
 
 VALIDATION_SEED = 200
 """The seed the confidence threshold is chosen on (the shipped weights' own validation seed)."""
