@@ -57,6 +57,28 @@ def share(text: str) -> float:
     return value
 
 
+def add_scoring_rules(p: argparse.ArgumentParser) -> None:
+    """``--dont-care``, and ``--robot-free`` with ``--max-fire-rate`` (``convoy eval`` and ``convoy bench accuracy``)."""
+    p.add_argument(
+        "--dont-care",
+        choices=DONT_CARE_RULES,
+        default="ignore",
+        help="a detection on a robot only partly in view: counts in no figure (ignore, the default) "
+        "or as on a robot-free frame (robot-free, the rule before don't-care labels)",
+    )
+    p.add_argument(
+        "--robot-free",
+        type=Path,
+        action="append",
+        default=None,
+        help="a robot-free validation set (repeat for several, pooled): with --max-fire-rate, the chosen "
+        "threshold is raised until at most that share of its frames fire",
+    )
+    p.add_argument(
+        "--max-fire-rate", type=share, default=None, help="the share (0-1) of --robot-free frames allowed to fire"
+    )
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detector", default="reduced_yolo", choices=list(DETECTORS))
     p.add_argument("--weights", type=Path, default=None, help="weights file (default: the shipped ones)")
@@ -73,35 +95,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=MIN_PRECISION,
         help="the precision the threshold must reach on the validation seed (default 0.95, the paper's)",
     )
-    p.add_argument(
-        "--dont-care",
-        choices=DONT_CARE_RULES,
-        default="ignore",
-        help="a detection on a robot only partly in view: counts in no figure (ignore, the default) "
-        "or as on a robot-free frame (robot-free, the rule before don't-care labels)",
-    )
-    p.add_argument(
-        "--robot-free",
-        type=Path,
-        action="append",
-        default=None,
-        help="a robot-free validation set (repeat, pooled): with --max-fire-rate, the threshold is raised "
-        "until at most that share of its frames fire",
-    )
-    p.add_argument(
-        "--max-fire-rate", type=share, default=None, help="the share (0-1) of --robot-free frames allowed to fire"
-    )
+    add_scoring_rules(p)
     p.add_argument("--count", type=int, default=1500, help="frames per set (sequences of 150)")
     p.add_argument("--cache", type=Path, default=Path("runs/protocol"), help="where the rendered sets are kept")
 
 
 def check_protocol_args(args: argparse.Namespace) -> None:
-    """``--count`` holds a sequence and ``--threshold-seed`` is not a test seed, else a ``UsageError``."""
+    """``--count`` holds a sequence, ``--threshold-seed`` is not a test seed, and ``--robot-free`` comes with
+    ``--max-fire-rate`` where a command has them (``convoy compare`` has not), else a ``UsageError``."""
     if args.count < 150:
         raise UsageError(f"--count must be ≥ 150 (one sequence), got {args.count}")
     if args.threshold_seed in args.seeds:
         raise UsageError(f"--threshold-seed {args.threshold_seed} is one of the test --seeds")
-    if (args.robot_free is None) != (args.max_fire_rate is None):
+    if (getattr(args, "robot_free", None) is None) != (getattr(args, "max_fire_rate", None) is None):
         raise UsageError("--robot-free and --max-fire-rate go together")
 
 

@@ -8,18 +8,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from convoy.bench.accuracy import precision_floor, share
+from convoy.bench.accuracy import add_scoring_rules, precision_floor
 from convoy.data.reader import add_data_argument, read_dataset
 from convoy.data.sample import DatasetError
-from convoy.eval.detection import (
-    DONT_CARE_RULES,
-    apply_dont_care,
-    breakdown,
-    in_time_order,
-    run_detector,
-    score_run,
-    tracker_factory,
-)
+from convoy.eval.detection import apply_dont_care, breakdown, in_time_order, run_detector, score_run, tracker_factory
 from convoy.eval.metrics import MIN_PRECISION, false_alarm_threshold, save_pr_curve, scores_at
 from convoy.perception.backends import export_for
 from convoy.perception.detector import create
@@ -56,27 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=MIN_PRECISION,
         help="the PR-curve threshold's precision floor (default 0.95, the paper's rule)",
     )
-    p.add_argument(
-        "--dont-care",
-        choices=DONT_CARE_RULES,
-        default="ignore",
-        help="a detection on a robot only partly in view: counts in no figure (ignore, the default) "
-        "or as on a robot-free frame (robot-free, the rule before don't-care labels)",
-    )
-    p.add_argument(
-        "--robot-free",
-        type=Path,
-        action="append",
-        default=None,
-        help="a robot-free validation set (repeat for several, pooled): with --max-fire-rate, the threshold "
-        "is raised until at most that share of its frames fire",
-    )
-    p.add_argument(
-        "--max-fire-rate",
-        type=share,
-        default=None,
-        help="the share (0-1) of --robot-free frames allowed to fire at the chosen threshold",
-    )
+    add_scoring_rules(p)
     p.add_argument(
         "--fps", type=float, default=15.0, help="frame rate of the sequences (timestamps for temporal detectors)"
     )

@@ -81,3 +81,9 @@ def test_eval_refuses_a_robot_free_set_with_robots_and_half_the_option_pair(sets
     with pytest.raises(SystemExit) as exc:
         main([*base, "--robot-free", str(free), "--max-fire-rate", "1.5"])
     assert exc.value.code == 2 and "expected a share in [0, 1], got '1.5'" in capsys.readouterr().err
+
+
+def test_bench_accuracy_takes_the_robot_free_options_only_together(tmp_path, sets, capsys):
+    _, free = sets
+    assert main(["bench", "accuracy", "--robot-free", str(free), "--cache", str(tmp_path)]) == 2
+    assert "--robot-free and --max-fire-rate go together" in capsys.readouterr().err
