@@ -102,12 +102,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def check_protocol_args(args: argparse.Namespace) -> None:
     """``--count`` holds a sequence, ``--threshold-seed`` is not a test seed, and ``--robot-free`` comes with
-    ``--max-fire-rate`` where a command has them (``convoy compare`` has not), else a ``UsageError``."""
+    ``--max-fire-rate``, else a ``UsageError``."""
     if args.count < 150:
         raise UsageError(f"--count must be ≥ 150 (one sequence), got {args.count}")
     if args.threshold_seed in args.seeds:
         raise UsageError(f"--threshold-seed {args.threshold_seed} is one of the test --seeds")
-    if (getattr(args, "robot_free", None) is None) != (getattr(args, "max_fire_rate", None) is None):
+    if (args.robot_free is None) != (args.max_fire_rate is None):
         raise UsageError("--robot-free and --max-fire-rate go together")
 
 

@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -131,9 +132,11 @@ def score_row(
     tracker: str | None = "kalman",
     log: Callable[[str], None] = lambda m: None,
     clock: Callable[[], float] = time.perf_counter,
+    **rules: Any,
 ) -> tuple[dict, list[FrameOutcome]]:
     """The row's figures by the protocol (``"error"`` instead when its detector cannot be built),
-    and its pooled test frames (the detector's own boxes)."""
+    and its pooled test frames (the detector's own boxes). ``rules`` go to
+    :func:`~convoy.eval.protocol.score_protocol` (``dont_care``, ``robot_free``, ``max_fire_rate``)."""
     t0 = clock()
     head = {"row": row.label, "detector": row.detector, "weights": row.weights}
     settings = DetectorSettings(name=row.detector, weights=row.weights, threads=1, confidence=0.0)
@@ -146,7 +149,7 @@ def score_row(
         return {**head, "error": mismatch}, []
     frames: list[FrameOutcome] = []
     say = lambda m: log(f"{row.label}: {m}")  # noqa: E731
-    common = {"seeds": seeds, "threshold_seed": threshold_seed, "count": count, "log": say}
+    common = {"seeds": seeds, "threshold_seed": threshold_seed, "count": count, "log": say, **rules}
     try:
         plain = score_protocol(detector, root, frames_out=frames, **common)
         out = {**head, **_figures(plain)}

@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from convoy.bench.accuracy import check_protocol_args, seed_list
+from convoy.bench.accuracy import add_scoring_rules, check_protocol_args, seed_list
 from convoy.bench.compare import (
     load_frames,
     markdown,
@@ -56,6 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--count", type=int, default=1500, help="frames per set (sequences of 150)")
     p.add_argument("--tracker", choices=("kalman", "hold", "none"), default="kalman", help="also score through it")
     p.add_argument("--cache", type=Path, default=Path("runs/protocol"), help="where the rendered sets are kept")
+    add_scoring_rules(p)
     p.add_argument("--speed-seconds", type=float, default=2.0, help="time budget per speed row (0: no speed table)")
     p.add_argument("--out", type=Path, required=True, help="results folder (resumed if it holds results)")
     p.add_argument("--format", choices=("markdown", "json"), default="markdown")
@@ -73,6 +74,9 @@ def _key(row, args) -> dict:
         "threshold_seed": args.threshold_seed,
         "count": args.count,
         "tracker": args.tracker,
+        "dont_care": args.dont_care,
+        "robot_free": [str(d) for d in args.robot_free or []],
+        "max_fire_rate": args.max_fire_rate,
     }
 
 
@@ -114,7 +118,14 @@ def run(args: argparse.Namespace) -> int:
             curves[row.label] = load_frames(frames_path)
         else:
             say(f"{row.label}: scoring")
-            kwargs = {"seeds": args.seeds, "threshold_seed": args.threshold_seed, "count": args.count}
+            kwargs = {
+                "seeds": args.seeds,
+                "threshold_seed": args.threshold_seed,
+                "count": args.count,
+                "dont_care": args.dont_care,
+                "robot_free": args.robot_free or (),
+                "max_fire_rate": args.max_fire_rate,
+            }
             tracker = None if args.tracker == "none" else args.tracker
             result, frames = score_row(row, args.cache, tracker=tracker, log=say, **kwargs)
             if "error" not in result:

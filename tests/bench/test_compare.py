@@ -118,6 +118,7 @@ def test_one_command_scores_the_rows_keeps_going_past_bad_weights_and_resumes(tm
         (("--row", "vgg8", "--row", "vgg8"), "each row once"),
         (("--seeds", "200"), "--threshold-seed 200 is one of the test --seeds"),
         (("--count", "10"), "--count must be ≥ 150"),
+        (("--max-fire-rate", "0.05"), "--robot-free and --max-fire-rate go together"),
     ],
 )
 def test_bad_usage_is_one_line_and_exit_2(tmp_path: Path, extra: tuple[str, ...], message: str) -> None:
