@@ -12,7 +12,8 @@ import math
 import sys
 from pathlib import Path
 
-from convoy.eval.detection import DONT_CARE_RULES, tracker_factory
+from convoy.data.sample import DatasetError
+from convoy.eval.detection import DONT_CARE_RULES, read_robot_free, tracker_factory
 from convoy.eval.metrics import MIN_PRECISION
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, score_protocol
 from convoy.perception.detector import create
@@ -35,30 +36,29 @@ def seed_list(text: str) -> list[int]:
     return seeds
 
 
-def precision_floor(text: str) -> float:
-    """``--min-precision``'s value: a share in (0, 1]."""
+def _fraction(text: str, what: str, zero: bool) -> float:
     try:
         value = float(text)
     except ValueError:
         value = math.nan  # refused below with the same message
-    if not 0.0 < value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a precision in (0, 1], got {text!r}")
+    if not (0.0 <= value <= 1.0 and (zero or value > 0.0)):
+        raise argparse.ArgumentTypeError(f"expected {what} in {'[' if zero else '('}0, 1], got {text!r}")
     return value
+
+
+def precision_floor(text: str) -> float:
+    """``--min-precision``'s value: a share in (0, 1]."""
+    return _fraction(text, "a precision", zero=False)
 
 
 def share(text: str) -> float:
     """A share in [0, 1] from the command line (``--max-fire-rate``)."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a share in [0, 1], got {text!r}")
-    return value
+    return _fraction(text, "a share", zero=True)
 
 
 def add_scoring_rules(p: argparse.ArgumentParser) -> None:
-    """``--dont-care``, and ``--robot-free`` with ``--max-fire-rate`` (``convoy eval`` and ``convoy bench accuracy``)."""
+    """``--dont-care``, and ``--robot-free`` with ``--max-fire-rate`` (``convoy eval``, ``convoy bench accuracy``,
+    ``convoy compare``; :func:`scoring_rules` reads them)."""
     p.add_argument(
         "--dont-care",
         choices=DONT_CARE_RULES,
@@ -100,19 +100,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", type=Path, default=Path("runs/protocol"), help="where the rendered sets are kept")
 
 
+def scoring_rules(args: argparse.Namespace) -> dict:
+    """:func:`add_scoring_rules`' options as :func:`~convoy.eval.protocol.score_protocol` takes them, the
+    robot-free sets read; a ``UsageError`` when one comes without the other or a set is bad."""
+    if (args.robot_free is None) != (args.max_fire_rate is None):
+        raise UsageError("--robot-free and --max-fire-rate go together")
+    with usage_errors(DatasetError):
+        robot_free = read_robot_free(args.robot_free or [])
+    return {"dont_care": args.dont_care, "robot_free": robot_free, "max_fire_rate": args.max_fire_rate}
+
+
 def check_protocol_args(args: argparse.Namespace) -> None:
-    """``--count`` holds a sequence, ``--threshold-seed`` is not a test seed, and ``--robot-free`` comes with
-    ``--max-fire-rate``, else a ``UsageError``."""
+    """``--count`` holds a sequence and ``--threshold-seed`` is not a test seed, else a ``UsageError``."""
     if args.count < 150:
         raise UsageError(f"--count must be ≥ 150 (one sequence), got {args.count}")
     if args.threshold_seed in args.seeds:
         raise UsageError(f"--threshold-seed {args.threshold_seed} is one of the test --seeds")
-    if (args.robot_free is None) != (args.max_fire_rate is None):
-        raise UsageError("--robot-free and --max-fire-rate go together")
 
 
 def run(args: argparse.Namespace) -> dict:
     check_protocol_args(args)
+    rules = scoring_rules(args)
     settings = DetectorSettings(
         name=args.detector, weights=str(args.weights or ""), backend=args.backend, threads=1, confidence=0.0
     )
@@ -127,9 +135,7 @@ def run(args: argparse.Namespace) -> dict:
         tracker=tracker_factory(args.tracker),
         threshold=args.threshold,
         min_precision=args.min_precision,
-        dont_care=args.dont_care,
-        robot_free=args.robot_free or (),
-        max_fire_rate=args.max_fire_rate,
         log=lambda m: print(f"convoy bench accuracy: {m}", file=sys.stderr, flush=True),
+        **rules,
     )
     return {"detector": args.detector, "tracker": args.tracker, "backend": args.backend, **result}

@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from convoy.bench.accuracy import add_scoring_rules, check_protocol_args, seed_list
+from convoy.bench.accuracy import add_scoring_rules, check_protocol_args, scoring_rules, seed_list
 from convoy.bench.compare import (
     load_frames,
     markdown,
@@ -91,6 +91,7 @@ def _done(path: Path) -> dict[str, dict]:
 
 def run(args: argparse.Namespace) -> int:
     check_protocol_args(args)
+    rules = scoring_rules(args)
     if not args.speed_seconds >= 0:
         raise UsageError(f"--speed-seconds must be ≥ 0, got {args.speed_seconds}")
     with usage_errors(ConfigError):
@@ -118,14 +119,7 @@ def run(args: argparse.Namespace) -> int:
             curves[row.label] = load_frames(frames_path)
         else:
             say(f"{row.label}: scoring")
-            kwargs = {
-                "seeds": args.seeds,
-                "threshold_seed": args.threshold_seed,
-                "count": args.count,
-                "dont_care": args.dont_care,
-                "robot_free": args.robot_free or (),
-                "max_fire_rate": args.max_fire_rate,
-            }
+            kwargs = {"seeds": args.seeds, "threshold_seed": args.threshold_seed, "count": args.count, **rules}
             tracker = None if args.tracker == "none" else args.tracker
             result, frames = score_row(row, args.cache, tracker=tracker, log=say, **kwargs)
             if "error" not in result:

@@ -8,11 +8,19 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from convoy.bench.accuracy import add_scoring_rules, precision_floor
+from convoy.bench.accuracy import add_scoring_rules, precision_floor, scoring_rules
 from convoy.data.reader import add_data_argument, read_dataset
 from convoy.data.sample import DatasetError
-from convoy.eval.detection import apply_dont_care, breakdown, in_time_order, run_detector, score_run, tracker_factory
-from convoy.eval.metrics import MIN_PRECISION, false_alarm_threshold, save_pr_curve, scores_at
+from convoy.eval.detection import (
+    apply_dont_care,
+    breakdown,
+    in_time_order,
+    robot_free_floor,
+    run_detector,
+    score_run,
+    tracker_factory,
+)
+from convoy.eval.metrics import MIN_PRECISION, save_pr_curve, scores_at
 from convoy.perception.backends import export_for
 from convoy.perception.detector import create
 from convoy.perception.models.weights import store_threshold
@@ -119,10 +127,10 @@ def _frame_row(sample, truth, pred) -> dict:
     }
 
 
-def _bound_false_alarms(args: argparse.Namespace, run_, free, scores) -> tuple:
-    """The scores at the threshold raised (unless one was given) until at most ``--max-fire-rate`` of
-    the robot-free frames fire, and what those frames did."""
-    floor, allowed = false_alarm_threshold(free.frames, args.max_fire_rate)
+def _bound_false_alarms(args: argparse.Namespace, run_, bound: tuple, scores) -> tuple:
+    """The scores at the threshold raised (unless one was given) to the robot-free ``bound``
+    (:func:`~convoy.eval.detection.robot_free_floor`), and what the robot-free frames did."""
+    floor, allowed, free = bound
     if args.threshold is None and floor > scores.threshold:
         at = scores_at(run_.frames, floor)
         scores = replace(at, precision_met=at.precision >= args.min_precision)
@@ -166,13 +174,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"give one --weights per --detector ({len(args.detector)}), got {len(weights)}")
     if args.store_threshold and (len(args.detector) != 1 or not weights or weights[0].suffix != ".pt"):
         raise UsageError("--store-threshold needs one --detector and its --weights .pt file")
-    if (args.robot_free is None) != (args.max_fire_rate is None):
-        raise UsageError("--robot-free and --max-fire-rate go together")
+    rules = scoring_rules(args)
     with usage_errors(DatasetError):
         samples = apply_dont_care(in_time_order([s for d in args.data for s in read_dataset(d)]), args.dont_care)
-        robot_free = [s for d in args.robot_free or [] for s in read_dataset(d)]
-    if with_robot := sum(1 for s in robot_free if s.truth is not None):
-        raise UsageError(f"--robot-free: {with_robot} of {len(robot_free)} frames have a robot; give robot-free sets")
     if args.every > 1:
         samples = samples[:: args.every]
     if args.limit:
@@ -189,10 +193,14 @@ def run(args: argparse.Namespace) -> int:
         with usage_errors(ValueError):
             det = create(settings, Path.cwd())
             run_ = run_detector(det, samples, fps=args.fps, tracker=tracker_factory(args.tracker))
-            free = run_detector(det, robot_free, fps=args.fps) if robot_free else None
+            bound = (
+                robot_free_floor(det, rules["robot_free"], args.max_fire_rate, args.fps)
+                if rules["robot_free"]
+                else None
+            )
         scores, row = score_run(run_, args.threshold, args.min_precision)
-        if free is not None:
-            scores, row["robot_free"] = _bound_false_alarms(args, run_, free, scores)
+        if bound is not None:
+            scores, row["robot_free"] = _bound_false_alarms(args, run_, bound, scores)
             row.update(scores.as_dict())
         row = {"detector": name, "tracker": args.tracker, "backend": args.backend, "data": _data_desc(args.data), **row}
         if args.breakdown:

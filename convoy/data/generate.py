@@ -171,12 +171,12 @@ def visible_box(truth: Any, cond: Conditions, size: tuple[int, int]) -> Box | No
     return truth.box
 
 
-def dont_care_box(truth: Any, cond: Conditions, size: tuple[int, int]) -> Box | None:
+def dont_care_box(truth: Any, counted: Box | None) -> Box | None:
     """The box of a robot the renderer shows in the image (a part of it in view, its contrast enough)
-    that :func:`visible_box` does not count: too little of it in the image, or too small."""
-    if truth is None or truth.visible_fraction <= 0 or truth.box.area <= 0:
+    that :func:`visible_box` did not count (``counted`` is None): too little of it in the image, or too small."""
+    if counted is not None or truth is None or truth.visible_fraction <= 0 or truth.box.area <= 0:
         return None
-    return truth.box if visible_box(truth, cond, size) is None else None
+    return truth.box
 
 
 def _target(scene: _Scene, pos: np.ndarray, yaw: float, pitch: float, roll: float, rng: np.random.Generator) -> Any:
@@ -285,10 +285,9 @@ def _first_person_sequence(scene: _Scene, cond: Conditions, rng: np.random.Gener
         tgt = _target(scene, pos, heading + az.x + ryaw.x, float(rng.normal(0, 0.03)), float(rng.normal(0, 0.03)), rng)
         shot = r.render(cam, [tgt], t0 + t, rng)
         truth = shot.truth.get("robot")
-        size = (r.camera.width, r.camera.height)
-        box = visible_box(truth, cond, size)
+        box = visible_box(truth, cond, (r.camera.width, r.camera.height))
         seen = truth.visible_fraction if truth is not None and box is not None else 0.0
-        yield shot.image, box, seen, dont_care_box(truth, cond, size)
+        yield shot.image, box, seen, dont_care_box(truth, box)
 
 
 def generate(

@@ -21,9 +21,20 @@ import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
-from convoy.data.sample import Sample, load_image
-from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, Scores, best_detection, evaluate, outcome, scores_at
+from convoy.data.reader import read_dataset
+from convoy.data.sample import DatasetError, Sample, load_image
+from convoy.eval.metrics import (
+    MIN_PRECISION,
+    FrameOutcome,
+    Scores,
+    best_detection,
+    evaluate,
+    false_alarm_threshold,
+    outcome,
+    scores_at,
+)
 from convoy.perception.detector import Detector
 from convoy.perception.settings import TrackerSettings
 from convoy.perception.tracker import BoxTracker, create_tracker, focal_from_fov
@@ -55,6 +66,30 @@ def apply_dont_care(samples: Sequence[Sample], rule: str) -> list[Sample]:
     if rule not in DONT_CARE_RULES:
         raise ValueError(f"the don't-care rule must be one of {', '.join(DONT_CARE_RULES)}, got {rule!r}")
     return list(samples) if rule == "ignore" else [replace(s, dont_care=()) for s in samples]
+
+
+def read_robot_free(paths: Sequence[Path]) -> list[Sample]:
+    """Every frame of the robot-free validation sets at ``paths`` (``--robot-free``); a ``DatasetError``
+    naming the set when one is missing, malformed or holds a robot."""
+    out: list[Sample] = []
+    for path in paths:
+        samples = read_dataset(path)
+        if with_robot := sum(1 for s in samples if s.truth is not None):
+            raise DatasetError(
+                f"{path}: {with_robot} of {len(samples)} frames have a robot; --robot-free takes robot-free sets"
+            )
+        out += samples
+    return out
+
+
+def robot_free_floor(
+    detector: Detector, robot_free: Sequence[Sample], max_rate: float, fps: float = 15.0
+) -> tuple[float, int, DetectionRun]:
+    """The lowest threshold at which at most ``max_rate`` of the ``robot_free`` frames fire
+    (:func:`~convoy.eval.metrics.false_alarm_threshold`), how many may, and the detector's run on them."""
+    run = run_detector(detector, robot_free, fps=fps)
+    floor, allowed = false_alarm_threshold(run.frames, max_rate)
+    return floor, allowed, run
 
 
 def in_time_order(samples: Sequence[Sample]) -> list[Sample]:

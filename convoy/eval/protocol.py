@@ -30,8 +30,9 @@ from scipy.stats import t as student_t
 
 from convoy.data.generate import GENERATOR_VERSION, generate, renderer_digest
 from convoy.data.reader import read_dataset
-from convoy.eval.detection import apply_dont_care, breakdown, in_time_order, run_detector
-from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, choose_threshold, false_alarm_threshold, scores_at
+from convoy.data.sample import Sample
+from convoy.eval.detection import apply_dont_care, breakdown, in_time_order, robot_free_floor, run_detector
+from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, choose_threshold, scores_at
 from convoy.perception.detector import Detector
 
 TEST_SEEDS = tuple(range(3000, 3008))
@@ -117,7 +118,7 @@ def score_protocol(
     threshold: float | None = None,
     min_precision: float = MIN_PRECISION,
     dont_care: str = "ignore",
-    robot_free: Sequence[Path] = (),
+    robot_free: Sequence[Sample] = (),
     max_fire_rate: float | None = None,
     log: Callable[[str], None] = lambda m: None,
     frames_out: list[FrameOutcome] | None = None,
@@ -128,8 +129,9 @@ def score_protocol(
     for curves and scatter plots over the whole protocol. ``min_precision`` is the precision the
     threshold must reach on the validation set (the paper's 0.95 by default). ``dont_care`` is the
     rule for robots only partly in view (:data:`~convoy.eval.detection.DONT_CARE_RULES`). With
-    ``robot_free`` sets (validation, pooled) and ``max_fire_rate``, the chosen threshold is raised
-    until at most that share of their frames fire (:func:`~convoy.eval.metrics.false_alarm_threshold`)."""
+    ``robot_free`` frames (validation sets, pooled: :func:`~convoy.eval.detection.read_robot_free`) and
+    ``max_fire_rate``, the chosen threshold is raised until at most that share of them fire
+    (:func:`~convoy.eval.detection.robot_free_floor`)."""
     if threshold_seed in seeds:
         raise ValueError(f"the threshold seed {threshold_seed} must not be one of the test seeds {list(seeds)}")
     if threshold is None:
@@ -145,11 +147,10 @@ def score_protocol(
             "" if min_precision == MIN_PRECISION else f", P ≥ {min_precision:g}"
         )
         if robot_free and max_fire_rate is not None:
-            free = run_detector(detector, [s for d in robot_free for s in read_dataset(d)], fps=fps)
-            floor, allowed = false_alarm_threshold(free.frames, max_fire_rate)
+            floor, allowed, _ = robot_free_floor(detector, robot_free, max_fire_rate, fps)
             threshold = max(threshold, floor)
-            chosen_on += f", ≤ {allowed} of {len(free.frames)} robot-free frames firing"
-            log(f"threshold {threshold:.4f} with at most {allowed} of {len(free.frames)} robot-free frames firing")
+            chosen_on += f", ≤ {allowed} of {len(robot_free)} robot-free frames firing"
+            log(f"threshold {threshold:.4f} with at most {allowed} of {len(robot_free)} robot-free frames firing")
     else:
         chosen_on = "given"
     per_seed: list[SeedResult] = []

@@ -75,7 +75,8 @@ def test_eval_refuses_a_robot_free_set_with_robots_and_half_the_option_pair(sets
     with_robot, free = sets
     base = ["eval", "--detector", "wide_yolo", "--data", str(with_robot)]
     assert main([*base, "--robot-free", str(with_robot), "--max-fire-rate", "0.1"]) == 2
-    assert "frames have a robot; give robot-free sets" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"{with_robot}: " in err and " of 12 frames have a robot; --robot-free takes robot-free sets" in err
     assert main([*base, "--robot-free", str(free)]) == 2
     assert "--robot-free and --max-fire-rate go together" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
@@ -83,7 +84,13 @@ def test_eval_refuses_a_robot_free_set_with_robots_and_half_the_option_pair(sets
     assert exc.value.code == 2 and "expected a share in [0, 1], got '1.5'" in capsys.readouterr().err
 
 
-def test_bench_accuracy_takes_the_robot_free_options_only_together(tmp_path, sets, capsys):
+def test_bench_accuracy_takes_the_robot_free_options_only_together_and_refuses_a_missing_set(tmp_path, sets, capsys):
     _, free = sets
     assert main(["bench", "accuracy", "--robot-free", str(free), "--cache", str(tmp_path)]) == 2
     assert "--robot-free and --max-fire-rate go together" in capsys.readouterr().err
+    missing = tmp_path / "nowhere"
+    args = ["bench", "accuracy", "--robot-free", str(missing), "--max-fire-rate", "0.1", "--cache", str(tmp_path)]
+    assert main(args) == 2  # refused before anything is rendered
+    err = capsys.readouterr().err
+    assert f"{missing}: no such file or directory" in err and len(err.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from convoy.data.generate import TRAIN, generate
+from convoy.eval.detection import read_robot_free
 from convoy.eval.protocol import (
     TEST_SEEDS,
     VALIDATION_SEED,
@@ -105,7 +106,7 @@ def test_robot_free_sets_raise_the_protocol_threshold_until_they_stay_quiet(tmp_
     generate("third-person", 6, 5, free, replace(TRAIN, negatives=1.0), scene_size=6)
     kw = {"seeds": [3000], "threshold_seed": 200, "count": 20}
     loose = score_protocol(_Always(), tmp_path, **kw)
-    tight = score_protocol(_Always(), tmp_path, robot_free=[free], max_fire_rate=0.0, **kw)
+    tight = score_protocol(_Always(), tmp_path, robot_free=read_robot_free([free]), max_fire_rate=0.0, **kw)
     assert loose["threshold"] == pytest.approx(0.7) and loose["summary"]["recall"]["mean"] == 1.0
     assert tight["threshold"] >= 0.7 and tight["summary"]["recall"]["mean"] == 0.0  # just above 0.7
     assert tight["threshold_chosen_on"] == "validation seed 200, ≤ 0 of 6 robot-free frames firing"
