@@ -13,6 +13,7 @@ are still scored. :func:`save_pr_curves` and :func:`save_confidence_iou` draw ev
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 import time
@@ -28,7 +29,7 @@ from convoy.eval.metrics import MIN_PRECISION, FrameOutcome, pr_curve
 from convoy.eval.plots import pyplot, save_figure
 from convoy.eval.protocol import TEST_SEEDS, VALIDATION_SEED, score_protocol
 from convoy.files import atomic_path
-from convoy.perception.detector import WeightsError, create
+from convoy.perception.detector import Detector, WeightsError, create
 from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
 from convoy.settings import ConfigError
@@ -148,6 +149,7 @@ def score_row(
     if mismatch:
         return {**head, "error": mismatch}, []
     frames: list[FrameOutcome] = []
+    detector = Replay(detector)  # the tracked pass sees the plain pass's detections, not a second run
     say = lambda m: log(f"{row.label}: {m}")  # noqa: E731
     common = {"seeds": seeds, "threshold_seed": threshold_seed, "count": count, "log": say, **rules}
     try:
@@ -155,7 +157,11 @@ def score_row(
         out = {**head, **_figures(plain)}
         if tracker:
             tracked = score_protocol(detector, root, tracker=tracker_factory(tracker), **common)
-            out["tracked"] = {"tracker": tracker, **_figures(tracked)}
+            # no fps: the detections are replayed, so the pass times the tracker alone
+            fig = _figures(tracked)
+            fig.pop("fps")
+            fig["per_seed"] = [{k: v for k, v in p.items() if k != "fps"} for p in fig["per_seed"]]
+            out["tracked"] = {"tracker": tracker, **fig}
     except Exception as exc:  # one row that fails while scoring is that row's error; the table goes on
         return {**head, "error": f"{type(exc).__name__} while scoring: {exc}"}, []
     conf, iou = confidence_iou(frames)
@@ -163,6 +169,30 @@ def score_row(
     out["confidence_iou"] = {"pearson_r": None if r is None else round(r, 3), "pairs": len(conf)}
     out["wall_s"] = round(clock() - t0, 1)
     return out, frames
+
+
+class Replay(Detector):
+    """A detector that remembers what ``inner`` found in each frame (by its time and its pixels), so
+    that scoring a row again through a tracker costs the tracker alone. The frames of the second pass
+    are the first's in the same order, so a stateful detector (RROLO, MDPM, the model-free tracker)
+    is replayed exactly; a frame not seen before runs ``inner``."""
+
+    def __init__(self, inner: Detector) -> None:
+        self.inner = inner
+        self.name, self.input_size = inner.name, inner.input_size
+        self._seen: dict[tuple[float, bytes], list[Detection]] = {}
+        self.misses = 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def detect(self, image: np.ndarray, t: float) -> list[Detection]:
+        key = (float(t), hashlib.blake2b(np.ascontiguousarray(image).data, digest_size=16).digest())
+        found = self._seen.get(key)
+        if found is None:
+            self.misses += 1
+            found = self._seen[key] = list(self.inner.detect(image, t))
+        return list(found)
 
 
 def _figures(result: dict) -> dict:

@@ -18,7 +18,12 @@ from convoy.train.trainer import TrainSettings, train
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", required=True, choices=[*sorted(MODELS), "rrolo"], help="network to train")
+    p.add_argument(
+        "--model",
+        required=True,
+        choices=[*sorted(MODELS), "rrolo", "mdpm"],
+        help="network to train (mdpm: fit its colour pre-filter and amplitude threshold, convoy.train.mdpm)",
+    )
     add_data_argument(p, "training dataset")
     p.add_argument(
         "--val", type=Path, default=None, help="validation dataset (default: hold out --val-fraction of --data)"
@@ -28,7 +33,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=0, help="images per step (default 16 for YOLO, 8 for VGG)")
     p.add_argument("--lr", type=float, default=0.0, help="peak learning rate (default 1e-3 YOLO, 1e-4 VGG)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--limit", type=int, default=0, help="use at most this many training images (a budget), 0 = all")
+    p.add_argument(
+        "--limit",
+        type=int,
+        default=0,
+        help="use at most this many training images (a budget), 0 = all (mdpm: colour-model frames, default 1500)",
+    )
+    p.add_argument(
+        "--sequences", type=int, default=12, help="mdpm: training sequences its amplitude threshold is chosen on"
+    )
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads (default: all cores)")
     p.add_argument("--imagenet", type=Path, default=None, help="VGG: torchvision vgg16 state dict to start from")
     p.add_argument("--init", type=Path, default=None, help="fine-tune: start from these weights of the same model")
@@ -53,6 +66,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=3, help="rrolo: frames per window (n)")
     p.add_argument("--layers", type=int, default=1, help="rrolo: stacked LSTM layers (z)")
     p.add_argument(
+        "--stride", type=int, default=1, help="rrolo: train on the windows ending at every k-th frame (a budget)"
+    )
+    p.add_argument(
+        "--features-cache",
+        type=Path,
+        default=Path("runs/train/rrolo-features"),
+        help="rrolo: where ReducedYOLO's features of the training frames are kept for the next run",
+    )
+    p.add_argument(
         "--out",
         required=True,
         type=Path,
@@ -73,6 +95,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.model == "rrolo":
         return _rrolo(args)
+    if args.model == "mdpm":
+        return _mdpm(args)
     vgg = spec(args.model).head == "vgg"
     with usage_errors(ValueError):
         samples = [s for d in args.data for s in read_dataset(d)]
@@ -120,7 +144,27 @@ def _rrolo(args: argparse.Namespace) -> int:
             seed=args.seed,
             val_fraction=args.val_fraction if args.val_fraction != 0.1 else 0.15,
             threads=args.threads,
+            stride=args.stride,
         )
-        summary = train_rrolo(rs, samples, args.features_from, args.out)
+        summary = train_rrolo(rs, samples, args.features_from, args.out, cache=args.features_cache)
+    print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
+    return 0
+
+
+def _mdpm(args: argparse.Namespace) -> int:
+    from convoy.train.mdpm import fit_mdpm
+
+    with usage_errors(ValueError):
+        if args.limit < 0 or args.sequences < 1:
+            raise ValueError(f"mdpm: --limit must be ≥ 0 and --sequences ≥ 1, got {args.limit} and {args.sequences}")
+        samples = [s for d in args.data for s in read_dataset(d)]
+        summary = fit_mdpm(
+            samples,
+            args.out,
+            colour_frames=args.limit or 1500,
+            amplitude_sequences=args.sequences,
+            seed=args.seed,
+            data_desc=" ".join(str(d) for d in args.data),
+        )
     print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
     return 0

@@ -106,10 +106,15 @@ def to_blob(images: Sequence[np.ndarray], size: tuple[int, int]) -> np.ndarray:
     return cv2.dnn.blobFromImages(list(images), 1.0 / 255.0, size, swapRB=True, crop=False)
 
 
+WEIGHTS_SUFFIX = {"mdpm": ".json"}
+"""Detectors whose weights file is not a ``.pt`` (MDPM's learnt colour model is JSON)."""
+
+
 def default_weights_candidates(name: str, base_dir: Path) -> list[Path]:
     """Where the default weights of detector ``name`` are looked for: the robot's folder, ``$CONVOY_WEIGHTS``, shipped."""
     env = [Path(d).expanduser() for d in os.environ.get(WEIGHTS_ENV, "").split(os.pathsep) if d]
-    out = [d / f"{name}.pt" for d in (base_dir / "weights", base_dir / "robots" / "weights", *env, REPO_WEIGHTS)]
+    suffix = WEIGHTS_SUFFIX.get(name, ".pt")
+    out = [d / f"{name}{suffix}" for d in (base_dir / "weights", base_dir / "robots" / "weights", *env, REPO_WEIGHTS)]
     unique: dict[Path, Path] = {}
     for p in out:
         unique.setdefault(p.resolve(), p)  # the first of the candidates that are one file

@@ -5,8 +5,10 @@ published description (the paper's §IV-D and ``notes/paper-code.md`` §7), not 
 
 1. **Grid.** Each frame is resized to ``work_size`` and cut into square cells of ``cell_px``; a
    cell's observation is the mean of a per-pixel map in [0, 1]: the grayscale intensity
-   (``mask = "gray"``) or an HSV in-range colour mask (``mask = "hsv"``, the original's flipper
-   colours), after a 3×3 box blur.
+   (``mask = "gray"``), an HSV in-range colour mask (``mask = "hsv"``, the original's flipper
+   colours), or a colour model learnt from labelled training frames (``mask = "learnt"``:
+   P(robot | HSV colour) from histograms of the pixels inside and outside the labelled boxes,
+   :class:`ColourModel`, fitted by ``convoy train --model mdpm``), after a 3×3 box blur.
 2. **Volume.** The last ``window`` observations of every cell, with their timestamps.
 3. **HMM pruning.** ``sequences`` candidate motion directions (paths of cells over time) start at the
    cells with the strongest evidence (for gray, the deviation from the window mean; for hsv, the
@@ -27,22 +29,36 @@ published description (the paper's §IV-D and ``notes/paper-code.md`` §7), not 
 The paper found the Aqua's flipper signature weak and irregular (its Table III: IoU 0.25, recall
 0.26, but a low localisation failure rate and the highest FPS); this implementation is the
 baseline, fps-parameterised so it works at any camera rate. A robot TOML names it ``mdpm``.
+
+Weights file (``mdpm.json``, ``format = "convoy-mdpm"``, ``version = 1``; JSON, no code)::
+
+    {"format", "version", "model": "mdpm", "settings": {MDPMSettings keys it sets},
+     "colour": {"bins": [h, s, v], "posterior": [h·s·v values in [0, 1], row-major]}, "meta": {...}}
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from convoy.perception.detector import Detector
+from convoy.files import write_atomic
+from convoy.perception.detector import Detector, default_weights_candidates, resolve_weights
+from convoy.perception.models.weights import WeightsError
 from convoy.perception.registry import DETECTORS
 from convoy.perception.settings import DetectorSettings
-from convoy.settings import setting
+from convoy.settings import ConfigError, build, setting
 from convoy.types import Box, Detection
+
+FORMAT = "convoy-mdpm"
+VERSION = 1
+HSV_RANGES = [0, 180, 0, 256, 0, 256]
+"""OpenCV's 8-bit HSV: hue in [0, 180), saturation and value in [0, 256)."""
 
 
 @dataclass(frozen=True)
@@ -62,7 +78,11 @@ class MDPMSettings:
     band_hz: tuple[float, ...] = setting((1.0, 3.0), length=2, ge=0, doc="frequency band of the gait, Hz")
     min_amplitude: float = setting(0.1, gt=0, le=1, doc="least mean band amplitude (map units) to accept")
     hann: bool = setting(False, doc="taper the window before the DFT")
-    mask: str = setting("gray", choices=("gray", "hsv"), doc="per-pixel map: grayscale or an HSV colour mask")
+    mask: str = setting(
+        "gray",
+        choices=("gray", "hsv", "learnt"),
+        doc="per-pixel map: grayscale, an HSV colour mask, or the weights file's learnt colour model",
+    )
     hsv_low: tuple[int, ...] = setting((20, 90, 150), length=3, ge=0, le=255, doc="HSV lower bound (yellow)")
     hsv_high: tuple[int, ...] = setting((50, 150, 220), length=3, ge=0, le=255, doc="HSV upper bound")
     cluster_px: float = setting(100.0, gt=0, doc="greedy clustering distance, working pixels")
@@ -75,12 +95,92 @@ class MDPMSettings:
             raise ValueError(f"mdpm.band_hz must be (low, high) with low < high, got {self.band_hz}")
 
 
-class MDPMDetector(Detector):
-    """A stateful detector over a stream of frames: ``detect(image, t) -> list[Detection]``."""
+@dataclass(frozen=True)
+class ColourModel:
+    """P(robot | colour) on an HSV histogram grid: ``posterior`` has shape ``bins`` (h, s, v), values in [0, 1]."""
 
-    def __init__(self, settings: MDPMSettings | None = None) -> None:
+    posterior: np.ndarray
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.posterior, dtype=np.float32)
+        if p.ndim != 3 or min(p.shape) < 1 or p.shape[0] > 180 or max(p.shape[1:]) > 256:
+            raise ValueError(f"colour model: posterior must be h×s×v bins (h ≤ 180, s, v ≤ 256), got shape {p.shape}")
+        if not np.all(np.isfinite(p)) or p.min() < 0 or p.max() > 1:
+            raise ValueError("colour model: posterior values must be finite and in [0, 1]")
+        object.__setattr__(self, "posterior", p)
+
+    @property
+    def bins(self) -> tuple[int, int, int]:
+        return tuple(int(b) for b in self.posterior.shape)  # type: ignore[return-value]
+
+    def map(self, hsv: np.ndarray) -> np.ndarray:
+        """Per-pixel P(robot | colour) of an 8-bit HSV image (H×W×3), as uint8 (0–255)."""
+        _, bs, bv = self.bins
+        lut = self._lut()
+        idx = self._h_lut[hsv[..., 0]] * (bs * bv) + self._sv_lut[0][hsv[..., 1]] * bv + self._sv_lut[1][hsv[..., 2]]
+        return lut[idx]
+
+    def _lut(self) -> np.ndarray:
+        if "_table" not in self.__dict__:
+            bh, bs, bv = self.bins
+            edges = np.asarray(HSV_RANGES, float)
+            # the bin of every 8-bit value, as cv2.calcHist counts it (uniform bins over each range)
+            object.__setattr__(self, "_h_lut", np.minimum(np.arange(256) * bh // int(edges[1]), bh - 1).astype(np.intp))
+            object.__setattr__(
+                self, "_sv_lut", tuple(np.minimum(np.arange(256) * b // 256, b - 1).astype(np.intp) for b in (bs, bv))
+            )
+            object.__setattr__(self, "_table", np.round(self.posterior.ravel() * 255.0).astype(np.uint8))
+        return self.__dict__["_table"]
+
+
+def save_mdpm(path: Path, colour: ColourModel, settings: dict[str, Any], meta: dict[str, Any] | None = None) -> None:
+    """Write a learnt MDPM (its colour model and the settings it overrides) to ``path`` as JSON, atomically."""
+    build(MDPMSettings, settings, source=str(path), prefix="settings")  # never write a file that cannot load
+    blob = {
+        "format": FORMAT,
+        "version": VERSION,
+        "model": "mdpm",
+        "settings": settings,
+        "colour": {"bins": list(colour.bins), "posterior": [round(float(v), 5) for v in colour.posterior.ravel()]},
+        "meta": dict(meta or {}),
+    }
+    write_atomic(path, json.dumps(blob, indent=None, separators=(",", ":")) + "\n")
+
+
+def load_mdpm(path: Path) -> tuple[MDPMSettings, ColourModel, dict[str, Any]]:
+    """The settings, colour model and metadata of an MDPM weights file; ``WeightsError`` naming it if it is not one."""
+    try:
+        blob = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise WeightsError(f"{path}: detector.weights file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise WeightsError(f"{path}: not an MDPM weights file (JSON): {e}") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise WeightsError(f"{path}: not an MDPM weights file (format {FORMAT!r} expected)")
+    if blob.get("version") != VERSION:
+        raise WeightsError(f"{path}: MDPM weights version {blob.get('version')!r}, this convoy reads {VERSION}")
+    try:
+        settings = build(MDPMSettings, blob.get("settings", {}), source=str(path), prefix="settings")
+        col = blob["colour"]
+        bins = [int(b) for b in col["bins"]]
+        colour = ColourModel(np.asarray(col["posterior"], dtype=np.float32).reshape(bins))
+    except (ConfigError, KeyError, TypeError, ValueError) as e:
+        raise WeightsError(f"{path}: bad MDPM weights: {e}") from None
+    meta = blob.get("meta", {})
+    return settings, colour, meta if isinstance(meta, dict) else {}
+
+
+class MDPMDetector(Detector):
+    """A stateful detector over a stream of frames: ``detect(image, t) -> list[Detection]``.
+
+    ``colour`` is the learnt colour model that ``mask = "learnt"`` needs."""
+
+    def __init__(self, settings: MDPMSettings | None = None, colour: ColourModel | None = None) -> None:
         self.settings = settings if settings is not None else MDPMSettings()
+        self.colour = colour
         s = self.settings
+        if s.mask == "learnt" and colour is None:
+            raise ValueError('mdpm.mask = "learnt" needs a colour model (an MDPM weights file)')
         self.nx = s.work_width // s.cell_px
         self.ny = s.work_height // s.cell_px
         if self.nx < 1 or self.ny < 1:
@@ -110,6 +210,8 @@ class MDPMDetector(Detector):
         if s.mask == "hsv":
             hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
             m = cv2.inRange(hsv, np.array(s.hsv_low, np.uint8), np.array(s.hsv_high, np.uint8))
+        elif s.mask == "learnt":
+            m = self.colour.map(cv2.cvtColor(img, cv2.COLOR_BGR2HSV))  # type: ignore[union-attr]
         else:
             m = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         m = m[: self.ny * s.cell_px, : self.nx * s.cell_px].astype(np.float32) / 255.0
@@ -118,7 +220,7 @@ class MDPMDetector(Detector):
 
     def _evidence(self) -> np.ndarray:
         cur = self._obs[-1]
-        if self.settings.mask == "hsv":
+        if self.settings.mask in ("hsv", "learnt"):
             return cur
         return np.abs(cur - np.mean(np.stack(self._obs), axis=0))
 
@@ -208,11 +310,22 @@ class MDPMDetector(Detector):
         if len(ok) == 0:
             return []
         box = self._box([self._paths[i][-1] for i in ok])
-        conf = min(1.0, float(np.mean(sc[ok])) / (2.0 * self.settings.min_amplitude))
+        mean = float(np.mean(sc[ok]))
+        conf = mean / (mean + self.settings.min_amplitude)  # ½ at the threshold, → 1 above; never saturates
         return [Detection(box, conf)]
 
 
 @DETECTORS.register("mdpm")
 def from_settings(settings: DetectorSettings, config_dir: Path) -> MDPMDetector:
-    """The ``mdpm`` detector of a robot TOML: MDPM with its default parameters (the paper's 1–3 Hz band); no weights."""
-    return MDPMDetector(MDPMSettings())
+    """The ``mdpm`` detector of a robot TOML: the learnt MDPM of ``detector.weights`` (default: the
+    shipped ``mdpm.json``); with no weights file anywhere, the original's defaults (grayscale map)."""
+    if settings.weights:
+        path = resolve_weights(settings, config_dir)
+    else:
+        path = next((p for p in default_weights_candidates("mdpm", config_dir) if p.is_file()), None)
+        if path is None:
+            return MDPMDetector(MDPMSettings())
+    mdpm_settings, colour, _meta = load_mdpm(path)
+    det = MDPMDetector(mdpm_settings, colour)
+    det.weights_path = path
+    return det

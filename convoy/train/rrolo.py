@@ -1,13 +1,15 @@
 """Training RROLO on ReducedYOLO features of labelled sequences (paper §IV-C).
 
 Features are computed once per frame with a fixed ReducedYOLO (its ``.pt`` digest is stored in the
-RROLO weights, so the detector can refuse a mismatched pair), then windows of ``n`` frames are fed
+RROLO weights, so the detector can refuse a mismatched pair; kept on disk by :func:`cached_features`
+so that the six configurations of Table I compute them once), then windows of ``n`` frames are fed
 many-to-one (the label is the last frame's box). Adam (lr 1e-4, batch 16) as the authors; the
 best epoch on held-out sequences (score ``recall × IoU`` at the P ≥ 0.95 threshold) is kept.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import sys
 import time
@@ -21,6 +23,7 @@ import torch
 
 from convoy.data.sample import DatasetError, Sample, load_image
 from convoy.eval.metrics import FrameOutcome, evaluate
+from convoy.files import atomic_path
 from convoy.perception.detector import create
 from convoy.perception.models.rrolo import RROLO, frame_features, rrolo_loss, save_rrolo, windows
 from convoy.perception.models.weights import file_digest
@@ -38,6 +41,36 @@ class RROLOSettings:
     seed: int = 0
     val_fraction: float = 0.15
     threads: int = 1
+    stride: int = 1  # train on the windows ending at every stride-th frame (validation: every frame)
+
+
+def features_key(samples: Sequence[Sample], weights: Path) -> str:
+    """What the features of ``samples`` depend on: the ReducedYOLO file's digest, each frame's image
+    file (path, size, mtime) and its label."""
+    h = hashlib.sha256(file_digest(weights).encode())
+    for s in samples:
+        st = s.image.stat()
+        h.update(f"{s.image}|{st.st_size}|{st.st_mtime_ns}|{s.sequence}|{s.frame}|{s.truth}\n".encode())
+    return h.hexdigest()[:20]
+
+
+def cached_features(
+    samples: Sequence[Sample], weights: Path, cache: Path | None, threads: int = 1
+) -> dict[str, dict[str, np.ndarray]]:
+    """:func:`extract_features`, kept in ``cache/features-<key>.npz`` so the next run on the same
+    frames and ReducedYOLO (another n or z) reads them instead (``cache`` None: always computed)."""
+    if cache is None:
+        return extract_features(samples, weights, threads)
+    path = cache / f"features-{features_key(samples, weights)}.npz"
+    if path.is_file():
+        with np.load(path) as z:
+            names = sorted({k.rsplit("/", 1)[0] for k in z.files})
+            return {n: {f: z[f"{n}/{f}"] for f in ("features", "boxes", "present")} for n in names}
+    seqs = extract_features(samples, weights, threads)
+    cache.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **{f"{n}/{f}": v for n, d in seqs.items() for f, v in d.items()})
+    return seqs
 
 
 def extract_features(samples: Sequence[Sample], weights: Path, threads: int = 1) -> dict[str, dict[str, np.ndarray]]:
@@ -70,11 +103,11 @@ def extract_features(samples: Sequence[Sample], weights: Path, threads: int = 1)
 
 
 def _dataset(
-    seqs: dict[str, dict[str, np.ndarray]], names: Sequence[str], n: int
+    seqs: dict[str, dict[str, np.ndarray]], names: Sequence[str], n: int, stride: int = 1
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    x = np.concatenate([windows(seqs[k]["features"], n) for k in names])
-    y = np.concatenate([seqs[k]["boxes"] for k in names])
-    p = np.concatenate([seqs[k]["present"] for k in names])
+    x = np.concatenate([windows(seqs[k]["features"], n)[::stride] for k in names])
+    y = np.concatenate([seqs[k]["boxes"][::stride] for k in names])
+    p = np.concatenate([seqs[k]["present"][::stride] for k in names])
     return x, y, p
 
 
@@ -94,19 +127,22 @@ def train_rrolo(
     features_from: Path,
     out: Path,
     *,
+    cache: Path | None = None,
     log: Callable[[str], None] = lambda m: print(m, file=sys.stderr, flush=True),
     clock: Callable[[], float] = time.monotonic,
 ) -> dict[str, Any]:
     """Train RROLO z=``layers``, n=``steps`` on the sequences of ``samples``; the best epoch goes to ``out``."""
     torch.set_num_threads(rs.threads)
     t0 = clock()
-    seqs = extract_features(samples, features_from, rs.threads)
+    if rs.stride < 1:
+        raise ValueError(f"rrolo: stride must be ≥ 1, got {rs.stride}")
+    seqs = cached_features(samples, features_from, cache, rs.threads)
     names = sorted(seqs)
     rng = np.random.default_rng([rs.seed, 5])
     order = [names[i] for i in rng.permutation(len(names))]
     n_val = max(1, round(rs.val_fraction * len(names))) if len(names) > 1 else 0
     val_names, train_names = order[:n_val], order[n_val:]
-    x, y, p = _dataset(seqs, train_names, rs.steps)
+    x, y, p = _dataset(seqs, train_names, rs.steps, rs.stride)
     xv, yv, pv = _dataset(seqs, val_names, rs.steps) if val_names else (x, y, p)
     log(
         f"train rrolo n={rs.steps} z={rs.layers}: {len(x)} windows from {len(train_names)} sequences, "

@@ -124,3 +124,34 @@ def test_one_command_scores_the_rows_keeps_going_past_bad_weights_and_resumes(tm
 def test_bad_usage_is_one_line_and_exit_2(tmp_path: Path, extra: tuple[str, ...], message: str) -> None:
     out = run_convoy("compare", "--out", str(tmp_path), *extra, timeout=60)
     assert out.returncode == 2 and message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_replay_runs_the_detector_once_per_frame_and_gives_the_same_boxes_again() -> None:
+    from convoy.bench.compare import Replay
+    from convoy.perception.detector import Detector
+
+    class Counting(Detector):
+        """Stateful: its box depends on how many frames it has seen since the last reset."""
+
+        name, input_size = "counting", (0, 0)
+
+        def __init__(self) -> None:
+            self.calls, self.n = 0, 0
+
+        def reset(self) -> None:
+            self.n = 0
+
+        def detect(self, image, t):
+            self.calls += 1
+            self.n += 1
+            return [Detection(Box(0.5, 0.5, 0.01 * self.n, 0.1), 0.5)]
+
+    inner = Counting()
+    replay = Replay(inner)
+    frames = [np.full((4, 4, 3), k, np.uint8) for k in range(5)]
+    first = [replay.detect(f, k / 15) for k, f in enumerate(frames)]
+    replay.reset()
+    again = [replay.detect(f, k / 15) for k, f in enumerate(frames)]
+    assert again == first and inner.calls == 5 and replay.misses == 5
+    replay.detect(frames[0], 9.0)  # another time is another frame: the detector runs
+    assert inner.calls == 6
