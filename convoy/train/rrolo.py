@@ -150,6 +150,7 @@ def train_rrolo(
     )
     torch.manual_seed(rs.seed)
     model = RROLO(layers=rs.layers)
+    model.set_input_scaling(np.concatenate([seqs[k]["features"] for k in train_names]))
     opt = torch.optim.Adam(model.parameters(), lr=rs.lr)
     xt, yt, pt = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(p)
     best, best_epoch, history = -math.inf, 0, []

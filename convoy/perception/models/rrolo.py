@@ -18,7 +18,7 @@ Loss (the paper's equation, one sample; summed over the batch and halved like ``
 with I = 1 when the robot is in the last frame and IoU = 0 when it is not. (The released code
 takes no square root of x and y; the paper's formula does; we follow the paper.)
 
-Weights file (``format = "convoy-rrolo"``, ``version = 1``): ``{"format", "version", "model": "rrolo",
+Weights file (``format = "convoy-rrolo"``, ``version = 2``; version 1, before the input scaling, is refused): ``{"format", "version", "model": "rrolo",
 "steps", "layers", "features_sha256": digest of the ReducedYOLO .pt it learnt from, "state_dict",
 "meta"}``.
 """
@@ -41,7 +41,7 @@ BOX_VALUES = 6
 INPUT = FEATURES + BOX_VALUES
 COORD, OBJ, NOOBJ = 5.0, 1.0, 0.5
 FORMAT = "convoy-rrolo"
-VERSION = 1
+VERSION = 2  # 2: inputs standardised (input_mean, input_std in the state dict)
 
 
 def frame_features(raw: np.ndarray, detections: Sequence[Detection]) -> np.ndarray:
@@ -74,6 +74,10 @@ class RROLO(nn.Module):
         if layers < 1:
             raise ValueError(f"RROLO layers must be ≥ 1, got {layers}")
         self.layers, self.hidden = layers, hidden
+        # each input value standardised by the training frames' mean and spread (set by the trainer,
+        # saved in the state dict): the region logits (spread ≈ 3) would otherwise drown the best box (≈ 0.1)
+        self.register_buffer("input_mean", torch.zeros(INPUT))
+        self.register_buffer("input_std", torch.ones(INPUT))
         self.lstm = nn.LSTM(INPUT, hidden, num_layers=layers, batch_first=True)
         drop = 1.0 - keep_prob
         self.head = nn.Sequential(
@@ -94,8 +98,14 @@ class RROLO(nn.Module):
                 if "weight" in name:
                     p.uniform_(-0.05, 0.05)  # TF's uniform init, scaled down for 1086 inputs
 
+    def set_input_scaling(self, features: np.ndarray) -> None:
+        """Standardise inputs by the mean and spread of ``features`` (N, 1086), the training frames'."""
+        f = torch.as_tensor(np.asarray(features, np.float32).reshape(-1, INPUT))
+        self.input_mean.copy_(f.mean(0))
+        self.input_std.copy_(f.std(0).clamp(min=1e-3))
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out, _ = self.lstm(x)
+        out, _ = self.lstm((x - self.input_mean) / self.input_std)
         return self.head(out[:, -1])
 
 
