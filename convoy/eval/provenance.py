@@ -15,9 +15,9 @@ from convoy.perception.detector import WeightsError, resolve_weights
 from convoy.perception.models.weights import file_digest as sha256_of_file
 from convoy.perception.settings import DetectorSettings
 
-LOADS: dict[str, tuple[str, ...]] = {"model_free": ("reduced_yolo",), "rrolo": ("rrolo", "reduced_yolo"), "mdpm": ()}
-"""The weights each detector loads, by detector name (the others load their own): the model-free
-tracker is re-initialised by ReducedYOLO, RROLO runs on ReducedYOLO's features, MDPM has none."""
+LOADS: dict[str, tuple[str, ...]] = {"model_free": ("reduced_yolo",), "rrolo": ("rrolo", "reduced_yolo")}
+"""The weights each detector loads, by detector name (the others load their own, MDPM its learnt
+``mdpm.json``): the model-free tracker is re-initialised by ReducedYOLO, RROLO runs on ReducedYOLO's features."""
 
 
 def file_digest(path: Path) -> str:

@@ -133,6 +133,13 @@ class ColourModel:
         return self.__dict__["_table"]
 
 
+def learnt_hsv(image: np.ndarray) -> np.ndarray:
+    """The HSV pixels the learnt colour model sees: the BGR image at its own size after a 3×3 box blur."""
+    import cv2
+
+    return cv2.cvtColor(cv2.blur(image, (3, 3)), cv2.COLOR_BGR2HSV)
+
+
 def save_mdpm(path: Path, colour: ColourModel, settings: dict[str, Any], meta: dict[str, Any] | None = None) -> None:
     """Write a learnt MDPM (its colour model and the settings it overrides) to ``path`` as JSON, atomically."""
     build(MDPMSettings, settings, source=str(path), prefix="settings")  # never write a file that cannot load
@@ -205,15 +212,19 @@ class MDPMDetector(Detector):
         s = self.settings
         if image.ndim != 3 or image.shape[2] != 3:
             raise ValueError(f"MDPM needs an H×W×3 BGR image, got shape {image.shape}")
-        img = cv2.resize(image, (s.work_width, s.work_height), interpolation=cv2.INTER_AREA)
-        img = cv2.blur(img, (3, 3))
-        if s.mask == "hsv":
-            hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-            m = cv2.inRange(hsv, np.array(s.hsv_low, np.uint8), np.array(s.hsv_high, np.uint8))
-        elif s.mask == "learnt":
-            m = self.colour.map(cv2.cvtColor(img, cv2.COLOR_BGR2HSV))  # type: ignore[union-attr]
+        if s.mask == "learnt":
+            # the colour model maps the camera's own pixels (a quarter of the work size's at 320×240;
+            # the model was fitted on them, convoy.train.mdpm), and the map is resized
+            m = self.colour.map(learnt_hsv(image))  # type: ignore[union-attr]
+            m = cv2.resize(m, (s.work_width, s.work_height), interpolation=cv2.INTER_LINEAR)
         else:
-            m = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            img = cv2.resize(image, (s.work_width, s.work_height), interpolation=cv2.INTER_AREA)
+            img = cv2.blur(img, (3, 3))
+            if s.mask == "hsv":
+                hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+                m = cv2.inRange(hsv, np.array(s.hsv_low, np.uint8), np.array(s.hsv_high, np.uint8))
+            else:
+                m = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         m = m[: self.ny * s.cell_px, : self.nx * s.cell_px].astype(np.float32) / 255.0
         cells = m.reshape(self.ny, s.cell_px, self.nx, s.cell_px).mean(axis=(1, 3))
         return cells.ravel()

@@ -3,17 +3,20 @@
 The original MDPM finds a diver's flippers through a hand-set HSV range of their colour. Ours
 learns both of its hand-set parts from labelled training data instead:
 
-1. **Colour model.** Each training frame is resized and blurred as the detector does it and turned
-   to HSV; a histogram of the pixels inside the labelled robot boxes and one of the pixels outside
+1. **Colour model.** Each training frame is blurred as the detector does it and turned to HSV
+   (:func:`~convoy.perception.mdpm.learnt_hsv`); a histogram of the pixels inside the labelled robot boxes and one of the pixels outside
    them (``bins`` h × s × v). A box holds water as well as robot, so the inside histogram is
    unmixed first: the share of water in it is read off the commonest water colours and taken away.
    Then P(robot | colour) = p_robot / (p_robot + p_water), equal priors (``alpha`` pseudo-counts of
    water in every bin, so a colour too rare to tell maps near 0, not ½).
    This becomes the per-pixel map (``mask = "learnt"``).
 2. **Amplitude threshold.** ``min_amplitude`` is chosen on the training *sequences*: each candidate
-   on a geometric grid runs the whole detector over them, and the one with the best recall × IoU at
-   the paper's P ≥ 0.95 confidence threshold is kept (the score every network here is trained to;
-   ties go to the higher threshold).
+   on a geometric grid runs the whole detector over them, every box it gives counted (MDPM's own
+   rule: a box when the band amplitude reaches the threshold), and the one with the best accuracy ×
+   IoU (the paper's ACC and IoU) is kept; ties go to the higher threshold. (Recall × IoU at the
+   P ≥ 0.95 confidence rule, what the networks are kept by, is degenerate here: MDPM's strongest
+   responses are not always on the robot, so that rule often keeps a handful of frames.) The
+   confidence threshold of the comparison is chosen afterwards on validation data, as for every row.
 
 Nothing here looks at a test or validation water. ``convoy train --model mdpm`` calls :func:`fit_mdpm`.
 """
@@ -32,7 +35,7 @@ import numpy as np
 from convoy.data.sample import DatasetError, Sample, load_image
 from convoy.eval.detection import run_detector
 from convoy.eval.metrics import evaluate
-from convoy.perception.mdpm import HSV_RANGES, ColourModel, MDPMDetector, MDPMSettings, save_mdpm
+from convoy.perception.mdpm import HSV_RANGES, ColourModel, MDPMDetector, MDPMSettings, learnt_hsv, save_mdpm
 from convoy.types import Box
 
 BINS = (30, 16, 16)
@@ -40,25 +43,17 @@ AMPLITUDES = tuple(float(a) for a in np.geomspace(0.005, 0.16, 11))
 """The candidate ``min_amplitude`` values (in the map's units: 0.1 = a 10 % swing of P(robot))."""
 
 
-def fit_colour(
-    samples: Sequence[Sample],
-    settings: MDPMSettings = MDPMSettings(),
-    *,
-    bins: tuple[int, int, int] = BINS,
-    alpha: float = 10.0,
-) -> ColourModel:
+def fit_colour(samples: Sequence[Sample], *, bins: tuple[int, int, int] = BINS, alpha: float = 10.0) -> ColourModel:
     """P(robot | HSV colour) from the pixels inside and outside the robot boxes of ``samples``."""
     import cv2
 
     if not any(s.boxes for s in samples):
         raise DatasetError("mdpm: the colour model needs training frames with a robot in view; these have none")
-    w, h = settings.work_width, settings.work_height
     inside = np.zeros(bins, np.float64)
     outside = np.zeros(bins, np.float64)
     for s in samples:
-        img = cv2.blur(cv2.resize(load_image(s.image), (w, h), interpolation=cv2.INTER_AREA), (3, 3))
-        hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-        robot = _fill(np.zeros((h, w), np.uint8), s.boxes)
+        hsv = learnt_hsv(load_image(s.image))
+        robot = _fill(np.zeros(hsv.shape[:2], np.uint8), s.boxes)
         seen = _fill(robot.copy(), s.dont_care)  # a robot partly in view is neither robot nor water here
         if s.boxes:
             inside += cv2.calcHist([hsv], [0, 1, 2], robot, list(bins), HSV_RANGES)
@@ -121,7 +116,7 @@ def fit_mdpm(
     names = sorted({s.sequence for s in seq_samples})
     chosen = {names[i] for i in rng.permutation(len(names))[:amplitude_sequences]}
     pick = rng.permutation(len(samples))[:colour_frames]
-    colour = fit_colour([samples[i] for i in sorted(pick)], base)
+    colour = fit_colour([samples[i] for i in sorted(pick)])
     log(f"mdpm: colour model {colour.bins} from {len(pick)} frames in {clock() - t0:.0f} s")
 
     seq = [s for s in seq_samples if s.sequence in chosen]
@@ -130,13 +125,13 @@ def fit_mdpm(
     for a in amplitudes:
         settings = replace(base, mask="learnt", min_amplitude=a)
         run = run_detector(MDPMDetector(settings, colour), seq, fps=fps)
-        scores = evaluate(run.frames).as_dict()
-        score = scores["recall"] * scores["iou"]
+        scores = evaluate(run.frames, threshold=0.0).as_dict()
+        score = scores["accuracy"] * scores["iou"]
         history.append(
             {
                 "min_amplitude": round(a, 5),
                 "score": round(score, 5),
-                **{k: round(scores[k], 4) for k in ("precision", "recall", "iou", "lfr", "threshold")},
+                **{k: round(scores[k], 4) for k in ("accuracy", "precision", "recall", "iou", "lfr")},
             }
         )
         log(" ".join(f"{k}={v}" for k, v in history[-1].items()))
@@ -158,7 +153,7 @@ def fit_mdpm(
         "train_seconds": round(clock() - t0, 1),
     }
     save_mdpm(out, colour, chosen_settings, meta)
-    log(f"mdpm: min_amplitude {best[1]:.4f} (recall × IoU {best[0]:.4f}) → {out}")
+    log(f"mdpm: min_amplitude {best[1]:.4f} (accuracy × IoU {best[0]:.4f}) → {out}")
     return {
         "out": str(out),
         "settings": chosen_settings,
