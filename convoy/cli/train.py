@@ -13,6 +13,7 @@ from convoy.data.reader import add_data_argument, read_dataset
 from convoy.perception.models import MODELS, spec
 from convoy.settings import usage_errors
 from convoy.train.augment import AugmentSettings
+from convoy.train.mdpm import fit_mdpm
 from convoy.train.rrolo import RROLOSettings, train_rrolo
 from convoy.train.trainer import TrainSettings, train
 
@@ -152,8 +153,6 @@ def _rrolo(args: argparse.Namespace) -> int:
 
 
 def _mdpm(args: argparse.Namespace) -> int:
-    from convoy.train.mdpm import fit_mdpm
-
     with usage_errors(ValueError):
         if args.limit < 0 or args.sequences < 1:
             raise ValueError(f"mdpm: --limit must be ≥ 0 and --sequences ≥ 1, got {args.limit} and {args.sequences}")
