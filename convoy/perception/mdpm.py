@@ -108,6 +108,13 @@ class ColourModel:
         if not np.all(np.isfinite(p)) or p.min() < 0 or p.max() > 1:
             raise ValueError("colour model: posterior values must be finite and in [0, 1]")
         object.__setattr__(self, "posterior", p)
+        # the bin of every 8-bit value in each channel, as cv2.calcHist counts it (uniform bins over
+        # each range), pre-multiplied into a flat index; and the map's uint8 value of every bin
+        bh, bs, bv = p.shape
+        values = np.arange(256)
+        h, s, v = (np.minimum(values * b // hi, b - 1) for b, hi in ((bh, HSV_RANGES[1]), (bs, 256), (bv, 256)))
+        object.__setattr__(self, "_index", (h * bs * bv, s * bv, v))
+        object.__setattr__(self, "_table", np.round(p.ravel() * 255.0).astype(np.uint8))
 
     @property
     def bins(self) -> tuple[int, int, int]:
@@ -115,22 +122,8 @@ class ColourModel:
 
     def map(self, hsv: np.ndarray) -> np.ndarray:
         """Per-pixel P(robot | colour) of an 8-bit HSV image (H×W×3), as uint8 (0–255)."""
-        _, bs, bv = self.bins
-        lut = self._lut()
-        idx = self._h_lut[hsv[..., 0]] * (bs * bv) + self._sv_lut[0][hsv[..., 1]] * bv + self._sv_lut[1][hsv[..., 2]]
-        return lut[idx]
-
-    def _lut(self) -> np.ndarray:
-        if "_table" not in self.__dict__:
-            bh, bs, bv = self.bins
-            edges = np.asarray(HSV_RANGES, float)
-            # the bin of every 8-bit value, as cv2.calcHist counts it (uniform bins over each range)
-            object.__setattr__(self, "_h_lut", np.minimum(np.arange(256) * bh // int(edges[1]), bh - 1).astype(np.intp))
-            object.__setattr__(
-                self, "_sv_lut", tuple(np.minimum(np.arange(256) * b // 256, b - 1).astype(np.intp) for b in (bs, bv))
-            )
-            object.__setattr__(self, "_table", np.round(self.posterior.ravel() * 255.0).astype(np.uint8))
-        return self.__dict__["_table"]
+        h, s, v = self._index  # type: ignore[attr-defined]
+        return self._table[h[hsv[..., 0]] + s[hsv[..., 1]] + v[hsv[..., 2]]]  # type: ignore[attr-defined]
 
 
 def learnt_hsv(image: np.ndarray) -> np.ndarray:
@@ -180,11 +173,14 @@ def load_mdpm(path: Path) -> tuple[MDPMSettings, ColourModel, dict[str, Any]]:
 class MDPMDetector(Detector):
     """A stateful detector over a stream of frames: ``detect(image, t) -> list[Detection]``.
 
-    ``colour`` is the learnt colour model that ``mask = "learnt"`` needs."""
+    ``colour`` is the learnt colour model that ``mask = "learnt"`` needs; ``weights_path`` names the
+    file it came from, if any."""
 
-    def __init__(self, settings: MDPMSettings | None = None, colour: ColourModel | None = None) -> None:
+    def __init__(
+        self, settings: MDPMSettings | None = None, colour: ColourModel | None = None, weights_path: Path | None = None
+    ) -> None:
         self.settings = settings if settings is not None else MDPMSettings()
-        self.colour = colour
+        self.colour, self.weights_path = colour, weights_path
         s = self.settings
         if s.mask == "learnt" and colour is None:
             raise ValueError('mdpm.mask = "learnt" needs a colour model (an MDPM weights file)')
@@ -337,6 +333,4 @@ def from_settings(settings: DetectorSettings, config_dir: Path) -> MDPMDetector:
         if path is None:
             return MDPMDetector(MDPMSettings())
     mdpm_settings, colour, _meta = load_mdpm(path)
-    det = MDPMDetector(mdpm_settings, colour)
-    det.weights_path = path
-    return det
+    return MDPMDetector(mdpm_settings, colour, weights_path=path)

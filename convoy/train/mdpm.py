@@ -64,12 +64,11 @@ def fit_colour(samples: Sequence[Sample], *, bins: tuple[int, int, int] = BINS, 
     # equal priors, ``alpha`` pseudo-counts of water in every bin so a colour too rare to tell maps near 0.
     p_in, p_out = inside / max(inside.sum(), 1.0), outside / max(outside.sum(), 1.0)
     order = np.argsort(-p_out, axis=None)
-    mass = np.cumsum(p_out.ravel()[order])
-    water = order[: int(np.searchsorted(mass, 0.8)) + 1]
-    ratio = p_in.ravel()[water] / p_out.ravel()[water]
+    water = order[: int(np.searchsorted(np.cumsum(p_out.flat[order]), 0.8)) + 1]  # the commonest 80 % of water
+    ratio, weight = p_in.flat[water] / p_out.flat[water], p_out.flat[water]
     by = np.argsort(ratio)
-    half = np.searchsorted(np.cumsum(p_out.ravel()[water][by]), 0.5 * p_out.ravel()[water].sum())
-    mix = float(np.clip(ratio[by][min(half, len(by) - 1)], 0.0, 0.95))
+    half = min(np.searchsorted(np.cumsum(weight[by]), 0.5 * weight.sum()), len(by) - 1)
+    mix = float(np.clip(ratio[by][half], 0.0, 0.95))
     robot = np.maximum(p_in - mix * p_out, 0.0) / (1.0 - mix)
     n = outside.sum()
     posterior = robot * n / (robot * n + outside + alpha)
