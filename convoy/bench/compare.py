@@ -73,7 +73,8 @@ def paper_rows(weights_dir: Path) -> list[Row]:
     return [parse_row(label, weights_dir) for label in PAPER_TABLE_I]
 
 
-_RROLO = re.compile(r"rrolo-n(\d+)-z(\d+)")
+_RROLO = re.compile(r"rrolo(-res)?-n(\d+)-z(\d+)")
+"""``rrolo-nN-zZ``: the paper's RROLO; ``rrolo-res-nN-zZ``: its residual variant (a correction to ReducedYOLO's box)."""
 
 
 def _detector_of(label: str) -> str:
@@ -81,18 +82,23 @@ def _detector_of(label: str) -> str:
         return label
     if _RROLO.fullmatch(label):
         return "rrolo"
-    raise ConfigError(f"unknown row {label!r}: a detector ({', '.join(DETECTORS)}) or rrolo-nN-zZ")
+    raise ConfigError(f"unknown row {label!r}: a detector ({', '.join(DETECTORS)}), rrolo-nN-zZ or rrolo-res-nN-zZ")
 
 
-def _label_mismatch(row: Row, detector) -> str | None:
-    """An error when an ``rrolo-nN-zZ`` row's weights hold another history length or depth."""
+def weights_mismatch(row: Row, detector) -> str | None:
+    """An error when an RROLO row's weights hold another history length, depth or head."""
     m = _RROLO.fullmatch(row.label)
     if m is None:
         return None
-    n, z = int(m[1]), int(m[2])
-    got = (getattr(detector, "steps", None), getattr(getattr(detector, "model", None), "layers", None))
-    if got != (n, z):
-        return f"WeightsError: {row.weights}: holds RROLO n={got[0]} z={got[1]}, not the row's n={n} z={z}"
+    want = (int(m[2]), int(m[3]), bool(m[1]))
+    model = getattr(detector, "model", None)
+    got = (getattr(detector, "steps", None), getattr(model, "layers", None), bool(getattr(model, "residual", False)))
+    if got != want:
+
+        def name(n, z, res):
+            return f"{'residual ' if res else ''}RROLO n={n} z={z}"
+
+        return f"WeightsError: {row.weights}: holds {name(*got)}, not the row's {name(*want)}"
     return None
 
 
@@ -145,7 +151,7 @@ def score_row(
         detector = create(settings, Path.cwd())
     except (WeightsError, ConfigError, ValueError, OSError) as exc:
         return {**head, "error": f"{type(exc).__name__}: {exc}"}, []
-    mismatch = _label_mismatch(row, detector)
+    mismatch = weights_mismatch(row, detector)
     if mismatch:
         return {**head, "error": mismatch}, []
     frames: list[FrameOutcome] = []

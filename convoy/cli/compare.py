@@ -47,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="LABEL[:WEIGHTS]",
-        help="a row: a detector name or rrolo-nN-zZ, with its weights (default WEIGHTS_DIR/LABEL.pt); "
+        help="a row: a detector name, rrolo-nN-zZ or rrolo-res-nN-zZ (the residual variant), with its weights (default WEIGHTS_DIR/LABEL.pt); "
         "repeatable; default every row of the paper's Table I",
     )
     p.add_argument("--weights-dir", type=Path, default=Path("runs/weights"), help="where trained weights are")

@@ -67,6 +67,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=3, help="rrolo: frames per window (n)")
     p.add_argument("--layers", type=int, default=1, help="rrolo: stacked LSTM layers (z)")
     p.add_argument(
+        "--residual",
+        action="store_true",
+        help="rrolo: predict a correction to ReducedYOLO's latest box instead of the box itself (not the paper's head)",
+    )
+    p.add_argument(
         "--stride", type=int, default=1, help="rrolo: train on the windows ending at every k-th frame (a budget)"
     )
     p.add_argument(
@@ -146,6 +151,7 @@ def _rrolo(args: argparse.Namespace) -> int:
             val_fraction=args.val_fraction if args.val_fraction != 0.1 else 0.15,
             threads=args.threads,
             stride=args.stride,
+            residual=args.residual,
         )
         summary = train_rrolo(rs, samples, args.features_from, args.out, cache=args.features_cache)
     print(json.dumps({k: v for k, v in summary.items() if k != "history"}))

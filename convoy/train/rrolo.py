@@ -5,6 +5,8 @@ RROLO weights, so the detector can refuse a mismatched pair; kept on disk by :fu
 so that the six configurations of Table I compute them once), then windows of ``n`` frames are fed
 many-to-one (the label is the last frame's box). Adam (lr 1e-4, batch 16) as the authors; the
 best epoch on held-out sequences (score ``recall × IoU`` at the P ≥ 0.95 threshold) is kept.
+What it has to beat, ReducedYOLO's own most confident box on the same held-out frames, is scored
+first and kept beside it (``meta["val_reduced_yolo"]``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from convoy.data.sample import DatasetError, Sample, load_image
 from convoy.eval.metrics import FrameOutcome, evaluate
 from convoy.files import atomic_path
 from convoy.perception.detector import create
-from convoy.perception.models.rrolo import RROLO, frame_features, rrolo_loss, save_rrolo, windows
+from convoy.perception.models.rrolo import FEATURES, RROLO, frame_features, rrolo_loss, save_rrolo, windows
 from convoy.perception.models.weights import file_digest
 from convoy.perception.settings import DetectorSettings
 from convoy.types import Box, Detection
@@ -42,6 +44,7 @@ class RROLOSettings:
     val_fraction: float = 0.15
     threads: int = 1
     stride: int = 1  # train on the windows ending at every stride-th frame (validation: every frame)
+    residual: bool = False  # predict a correction to ReducedYOLO's latest box (not the paper's network)
 
 
 def features_key(samples: Sequence[Sample], weights: Path) -> str:
@@ -148,8 +151,14 @@ def train_rrolo(
         f"train rrolo n={rs.steps} z={rs.layers}: {len(x)} windows from {len(train_names)} sequences, "
         f"{len(xv)} validation windows; features in {clock() - t0:.0f} s"
     )
+    # what RROLO has to beat: ReducedYOLO's own most confident box of each validation frame
+    base = evaluate(_frames(xv[:, -1, FEATURES + 1 :], yv, pv)).as_dict()
+    log(
+        "ReducedYOLO alone on the validation windows: "
+        + " ".join(f"{k}={round(base[k], 4)}" for k in ("precision", "recall", "iou", "lfr", "threshold"))
+    )
     torch.manual_seed(rs.seed)
-    model = RROLO(layers=rs.layers)
+    model = RROLO(layers=rs.layers, residual=rs.residual)
     model.set_input_scaling(np.concatenate([seqs[k]["features"] for k in train_names]))
     opt = torch.optim.Adam(model.parameters(), lr=rs.lr)
     xt, yt, pt = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(p)
@@ -195,6 +204,7 @@ def train_rrolo(
                     },
                     "epoch": epoch,
                     "val": scores,
+                    "val_reduced_yolo": base,
                     "threshold": scores["threshold"],
                     "train_seconds": round(clock() - t0, 1),
                 },

@@ -4,11 +4,21 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from convoy.bench.compare import PAPER_TABLE_I, Row, load_frames, paper_rows, parse_row, pearson, save_frames
+from convoy.bench.compare import (
+    PAPER_TABLE_I,
+    Row,
+    load_frames,
+    paper_rows,
+    parse_row,
+    pearson,
+    save_frames,
+    weights_mismatch,
+)
 from convoy.settings import ConfigError
 from convoy.types import Box, Detection
 from tests.conftest import ROOT, run_convoy
@@ -27,9 +37,27 @@ def test_rows_parse_with_and_without_weights(tmp_path: Path) -> None:
     assert parse_row("vgg8", tmp_path) == Row("vgg8", "vgg8", str(tmp_path / "vgg8.pt"))
     assert parse_row("rrolo-n9-z1:/w/x.pt", tmp_path) == Row("rrolo-n9-z1", "rrolo", "/w/x.pt")
     assert parse_row("reduced_yolo", tmp_path) == Row("reduced_yolo", "reduced_yolo", "")
-    for bad in ("yolo9", "rrolo-3-1", "rrolo-n3"):
+    assert parse_row("rrolo-res-n3-z1", tmp_path) == Row(
+        "rrolo-res-n3-z1", "rrolo", str(tmp_path / "rrolo-res-n3-z1.pt")
+    )
+    for bad in ("yolo9", "rrolo-3-1", "rrolo-n3", "rrolo-resid-n3-z1"):
         with pytest.raises(ConfigError, match=f"unknown row '{bad}'"):
             parse_row(bad, tmp_path)
+
+
+def test_an_rrolo_row_refuses_weights_of_another_length_depth_or_head() -> None:
+    def det(n, z, residual):
+        return SimpleNamespace(steps=n, model=SimpleNamespace(layers=z, residual=residual))
+
+    assert weights_mismatch(Row("rrolo-n3-z1", "rrolo", "a.pt"), det(3, 1, False)) is None
+    assert weights_mismatch(Row("rrolo-res-n3-z1", "rrolo", "b.pt"), det(3, 1, True)) is None
+    assert weights_mismatch(Row("rrolo-res-n3-z1", "rrolo", "a.pt"), det(3, 1, False)) == (
+        "WeightsError: a.pt: holds RROLO n=3 z=1, not the row's residual RROLO n=3 z=1"
+    )
+    assert "holds residual RROLO n=6 z=2, not the row's RROLO n=3 z=1" in weights_mismatch(
+        Row("rrolo-n3-z1", "rrolo", "b.pt"), det(6, 2, True)
+    )
+    assert weights_mismatch(Row("reduced_yolo", "reduced_yolo"), det(3, 1, False)) is None
 
 
 def test_frames_round_trip_and_pearson(tmp_path: Path) -> None:

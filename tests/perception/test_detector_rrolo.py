@@ -13,7 +13,16 @@ from convoy.data.generate import generate
 from convoy.data.reader import read_dataset
 from convoy.perception.detector import create
 from convoy.perception.models import spec
-from convoy.perception.models.rrolo import INPUT, RROLO, frame_features, rrolo_loss, windows
+from convoy.perception.models.rrolo import (
+    INPUT,
+    RROLO,
+    frame_features,
+    latest_box,
+    load_rrolo,
+    rrolo_loss,
+    save_rrolo,
+    windows,
+)
 from convoy.perception.models.weights import WeightsError, save_weights
 from convoy.perception.settings import DetectorSettings
 from convoy.train.rrolo import RROLOSettings, train_rrolo
@@ -58,6 +67,60 @@ def test_rrolo_shapes(layers):
     assert [x.out_features for x in m.head if isinstance(x, torch.nn.Linear)] == [1086, 256, 32, 5]
 
 
+def _window(boxes):
+    """A (1, n, 1086) window whose frames carry ReducedYOLO boxes ``(cx, cy, w, h, conf)`` or None."""
+    x = torch.randn(1, len(boxes), INPUT)
+    x[0, :, 1080:] = 0
+    for k, b in enumerate(boxes):
+        if b is not None:
+            x[0, k, 1081:] = torch.tensor(b)
+    return x
+
+
+def test_latest_box_is_the_most_recent_frame_with_a_detection():
+    a, b = (0.2, 0.3, 0.1, 0.2, 0.7), (0.6, 0.5, 0.3, 0.1, 0.4)
+    assert latest_box(_window([a, b, None]))[0].tolist() == pytest.approx(b)
+    assert latest_box(_window([a, None, None]))[0].tolist() == pytest.approx(a)
+    assert latest_box(_window([None, b, a]))[0].tolist() == pytest.approx(a)
+    assert latest_box(_window([None, None, None]))[0].tolist() == [0] * 5
+
+
+def test_residual_rrolo_starts_as_reduced_yolos_detection_and_learns_a_correction(tmp_path):
+    torch.manual_seed(0)
+    m = RROLO(residual=True).eval()
+    box = (0.4, 0.55, 0.25, 0.15, 0.9)
+    x = _window([None, box, None])
+    with torch.no_grad():
+        y = m(x)[0]
+    assert y.tolist() == pytest.approx(box, abs=1e-6)  # box and confidence both ReducedYOLO's
+    # a few steps towards a shifted truth move the box off ReducedYOLO's
+    gt = torch.tensor([[0.45, 0.55, 0.25, 0.15]])
+    opt = torch.optim.Adam(m.parameters(), lr=1e-3)
+    m.train()
+    for _ in range(30):
+        loss = rrolo_loss(m(x), gt, torch.tensor([1.0]))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    m.eval()
+    with torch.no_grad():
+        moved = float(m(x)[0, 0])
+    assert abs(moved - 0.45) < abs(box[0] - 0.45)
+    # the flag travels with the file; the paper's head stays the default
+    save_rrolo(tmp_path / "r.pt", m, 3, "0" * 64, {})
+    back, header = load_rrolo(tmp_path / "r.pt")
+    assert back.residual and header["residual"] is True
+    with torch.no_grad():
+        assert torch.equal(back(x), m(x))
+    assert not RROLO().residual and not load_rrolo(_paper_head(tmp_path))[0].residual
+
+
+def _paper_head(tmp_path):
+    path = tmp_path / "paper.pt"
+    save_rrolo(path, RROLO(), 3, "0" * 64, {})
+    return path
+
+
 def test_train_and_detect_end_to_end(tmp_path):
     generate("first-person", 24, 3, tmp_path / "fp", sequence_length=8)
     robot = tmp_path / "robot"
@@ -72,6 +135,8 @@ def test_train_and_detect_end_to_end(tmp_path):
         log=lambda m: None,
     )
     assert summary["best_epoch"] == 1
+    meta = load_rrolo(robot / "weights" / "rrolo.pt")[1]["meta"]
+    assert {"precision", "recall", "iou", "lfr"} <= set(meta["val_reduced_yolo"]) and not meta["trained"]["residual"]
     det = create(DetectorSettings(name="rrolo", backend="onnx", confidence=0.0), robot)
     img = np.zeros((240, 320, 3), np.uint8)
     outs = [det.detect(img, k / 15) for k in range(4)]

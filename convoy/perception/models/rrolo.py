@@ -10,6 +10,12 @@ LSTM has no peepholes, the authors' TF cell had them), the output of the **last*
 fully connected layers 1086 → 1086 → 256 → 32 → 5, all sigmoid, with dropout (keep 0.6) on the
 dense layers while training. Output ``(cx, cy, w, h, p)`` in [0, 1].
 
+The residual variant (``residual=True``, rows ``rrolo-res-nN-zZ``; not the paper's network): the same
+LSTM and layers, with the last sigmoid dropped, give a correction in logit space to ReducedYOLO's most
+recent detection in the window, box and confidence, so ``sigmoid(logit(prior) + head)``. The last layer
+starts at zero, so an untrained model outputs ReducedYOLO's own detection; where the window holds none,
+the prior is the empty box at confidence 0 (kept ``PRIOR_EPS`` inside (0, 1)).
+
 Loss (the paper's equation, one sample; summed over the batch and halved like ``tf.nn.l2_loss``)::
 
     I·α_coord·[(√x̄ − √x)² + (√ȳ − √y)² + (√w̄ − √w)² + (√h̄ − √h)²]
@@ -19,7 +25,7 @@ with I = 1 when the robot is in the last frame and IoU = 0 when it is not. (The 
 takes no square root of x and y; the paper's formula does; we follow the paper.)
 
 Weights file (``format = "convoy-rrolo"``, ``version = 2``; version 1, before the input scaling, is refused): ``{"format", "version", "model": "rrolo",
-"steps", "layers", "features_sha256": digest of the ReducedYOLO .pt it learnt from, "state_dict",
+"steps", "layers", "residual" (absent: False), "features_sha256": digest of the ReducedYOLO .pt it learnt from, "state_dict",
 "meta"}``.
 """
 
@@ -42,6 +48,7 @@ INPUT = FEATURES + BOX_VALUES
 COORD, OBJ, NOOBJ = 5.0, 1.0, 0.5
 FORMAT = "convoy-rrolo"
 VERSION = 2  # 2: inputs standardised (input_mean, input_std in the state dict)
+PRIOR_EPS = 1e-3  # the residual variant's prior box is kept this far inside (0, 1) before its logit
 
 
 def frame_features(raw: np.ndarray, detections: Sequence[Detection]) -> np.ndarray:
@@ -69,11 +76,11 @@ def windows(features: np.ndarray, n: int) -> np.ndarray:
 class RROLO(nn.Module):
     """``forward((B, n, 1086)) -> (B, 5)`` sigmoid ``(cx, cy, w, h, p)``."""
 
-    def __init__(self, layers: int = 1, hidden: int = INPUT, keep_prob: float = 0.6) -> None:
+    def __init__(self, layers: int = 1, hidden: int = INPUT, keep_prob: float = 0.6, residual: bool = False) -> None:
         super().__init__()
         if layers < 1:
             raise ValueError(f"RROLO layers must be ≥ 1, got {layers}")
-        self.layers, self.hidden = layers, hidden
+        self.layers, self.hidden, self.residual = layers, hidden, residual
         # each input value standardised by the training frames' mean and spread (set by the trainer,
         # saved in the state dict): the region logits (spread ≈ 3) would otherwise drown the best box (≈ 0.1)
         self.register_buffer("input_mean", torch.zeros(INPUT))
@@ -91,12 +98,15 @@ class RROLO(nn.Module):
             nn.Linear(256, 32),
             nn.Sigmoid(),
             nn.Linear(32, 5),
-            nn.Sigmoid(),
+            *([] if residual else [nn.Sigmoid()]),
         )
         with torch.no_grad():
             for name, p in self.lstm.named_parameters():
                 if "weight" in name:
                     p.uniform_(-0.05, 0.05)  # TF's uniform init, scaled down for 1086 inputs
+            if residual:  # start as ReducedYOLO's own box and confidence: the correction begins at zero
+                self.head[-1].weight.zero_()
+                self.head[-1].bias.zero_()
 
     def set_input_scaling(self, features: np.ndarray) -> None:
         """Standardise inputs by the mean and spread of ``features`` (N, 1086), the training frames'."""
@@ -106,7 +116,22 @@ class RROLO(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out, _ = self.lstm((x - self.input_mean) / self.input_std)
-        return self.head(out[:, -1])
+        y = self.head(out[:, -1])
+        if not self.residual:
+            return y
+        prior = latest_box(x).clamp(PRIOR_EPS, 1 - PRIOR_EPS)
+        return torch.sigmoid(torch.logit(prior) + y)
+
+
+def latest_box(x: torch.Tensor) -> torch.Tensor:
+    """(B, n, 1086) windows → (B, 5): ReducedYOLO's most recent box and its confidence in each window
+    (zeros where it found none)."""
+    conf = x[:, :, FEATURES + 5]
+    seen = conf > 0
+    step = torch.arange(1, x.shape[1] + 1, device=x.device) * seen
+    idx = step.argmax(dim=1)
+    box = x[torch.arange(x.shape[0], device=x.device), idx, FEATURES + 1 :]
+    return box * seen.any(dim=1, keepdim=True)
 
 
 def _iou(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
@@ -138,6 +163,7 @@ def save_rrolo(path: Path, model: RROLO, steps: int, features_sha256: str, meta:
             "model": "rrolo",
             "steps": steps,
             "layers": model.layers,
+            "residual": model.residual,
             "features_sha256": features_sha256,
             "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
             "meta": meta,
@@ -148,7 +174,7 @@ def save_rrolo(path: Path, model: RROLO, steps: int, features_sha256: str, meta:
 def load_rrolo(path: Path) -> tuple[RROLO, dict[str, Any]]:
     """The RROLO module (eval mode) and the file's header (steps, layers, features_sha256, meta)."""
     blob = read_weights(path, FORMAT, VERSION)
-    model = RROLO(layers=int(blob["layers"]))
+    model = RROLO(layers=int(blob["layers"]), residual=bool(blob.get("residual", False)))
     try:
         model.load_state_dict(blob["state_dict"])
     except RuntimeError as exc:
