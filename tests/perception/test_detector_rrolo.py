@@ -14,6 +14,7 @@ from convoy.data.reader import read_dataset
 from convoy.perception.detector import create
 from convoy.perception.models import spec
 from convoy.perception.models.rrolo import (
+    FEATURES,
     INPUT,
     RROLO,
     frame_features,
@@ -70,10 +71,10 @@ def test_rrolo_shapes(layers):
 def _window(boxes):
     """A (1, n, 1086) window whose frames carry ReducedYOLO boxes ``(cx, cy, w, h, conf)`` or None."""
     x = torch.randn(1, len(boxes), INPUT)
-    x[0, :, 1080:] = 0
+    x[0, :, FEATURES:] = 0
     for k, b in enumerate(boxes):
         if b is not None:
-            x[0, k, 1081:] = torch.tensor(b)
+            x[0, k, FEATURES + 1 :] = torch.tensor(b)
     return x
 
 
@@ -112,13 +113,8 @@ def test_residual_rrolo_starts_as_reduced_yolos_detection_and_learns_a_correctio
     assert back.residual and header["residual"] is True
     with torch.no_grad():
         assert torch.equal(back(x), m(x))
-    assert not RROLO().residual and not load_rrolo(_paper_head(tmp_path))[0].residual
-
-
-def _paper_head(tmp_path):
-    path = tmp_path / "paper.pt"
-    save_rrolo(path, RROLO(), 3, "0" * 64, {})
-    return path
+    save_rrolo(tmp_path / "paper.pt", RROLO(), 3, "0" * 64, {})
+    assert not RROLO().residual and not load_rrolo(tmp_path / "paper.pt")[0].residual
 
 
 def test_train_and_detect_end_to_end(tmp_path):
